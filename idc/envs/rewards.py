@@ -1,0 +1,402 @@
+"""Reward terms of IDC-SRAN as small, pure, batched numpy functions (MODEL.md §6–§7).
+
+Every term is a function of arrays with a leading batch axis B and returns a float64 array of shape (B,).
+Weights are plain floats (:class:`RewardWeights`); nothing here reads a config. The env computes each raw
+term, hands them to :func:`combine` by name, and logs both the raw and the weighted values
+(``reward/<term>``), as ARCHITECTURE.md asks.
+
+All vectors are in the inertial (world) frame, SI units (m, m/s, N, N·m). ``boundary`` is the 4-vector of
+state items 5–8, ``[d_+X, d_-X, d_+Y, d_-Y]``: the distances (m) from the robot centre to the first
+impermeable boundary along each axis direction (MODEL.md §5.1).
+
+Sign conventions (chosen here and used by the env):
+
+* Raw terms are dimensionless and bounded; every weight is **non-negative**, so the sign lives in the term.
+* ``force`` R_f ∈ [−1, 1] (Eq. 18): +1 when the driving force points at the goal, −1 when it points away.
+* ``avoidance`` R_o ∈ [−(K+1), K+1] (Eqs. 19–21): negative when the force accelerates the robot toward an
+  approaching obstacle, positive when it brakes. It is a sum over the K pedestrian slots and the two walls
+  (one per axis; each wall contributes at most ½, see :func:`avoidance_reward`).
+* ``yaw`` R_ψ ∈ [−1, 0], ``squeeze`` R_sq ∈ [−1, 0] (§7.5), ``discomfort`` ∈ [−K, 0] (§7.4, optional).
+* ``collision`` R_coll = −1 on collision, else 0 (Eq. 22); ``completion`` R_com = +1 on reaching the goal
+  without colliding, else 0 (Eq. 23). With c_coll = c_com = 10 they contribute −10 / +10.
+* ``social`` is the learned R_θ ∈ [−1, 0] (§7.6, A21), computed by the env from the IRL network; here it
+  is just another named term, usually passed with the per-term scale Δt_c/Δt_E (:func:`social_scale`).
+
+Total reward (Eqs. 24–25): R = Σ_name weight[name] · scale[name] · term[name].
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+__all__ = [
+    "TERM_WEIGHT_FIELDS",
+    "RewardWeights",
+    "avoidance_reward",
+    "collision",
+    "collision_reward",
+    "combine",
+    "completion_reward",
+    "discomfort_penalty",
+    "distance_weight",
+    "force_reward",
+    "goal_reached",
+    "social_scale",
+    "squeeze_penalty",
+    "yaw_penalty",
+]
+
+#: Default reference force of the magnitude-scaled R_o variant, F_ref = 4 τ_max / r (τ_max = 2 N·m,
+#: r = 0.075 m from MODEL.md §3.7), in N.
+F_REF_DEFAULT = 4.0 * 2.0 / 0.075
+
+
+def _f(x) -> np.ndarray:
+    return np.asarray(x, dtype=np.float64)
+
+
+def _unit(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit vectors and norms of ``v`` (..., 2), overflow-safe; the unit vector of 0 is 0.
+
+    A vector with an infinite component (e.g. from an overflowing p_g − p) keeps its direction of
+    infinities and gets norm inf.
+    """
+    inf = np.isinf(v)
+    inf_rows = inf.any(axis=-1, keepdims=True)
+    v = np.where(inf_rows, np.where(inf, np.sign(v), 0.0), v)
+    s = np.max(np.abs(v), axis=-1, keepdims=True)
+    safe = np.where(s > 0, s, 1.0)
+    w = v / safe  # components in [-1, 1]
+    h = np.hypot(w[..., 0], w[..., 1])[..., None]  # in [1, √2] where s > 0
+    u = np.where(s > 0, w / np.where(h > 0, h, 1.0), 0.0)
+    with np.errstate(over="ignore"):
+        norm = np.where(inf_rows, np.inf, s * h)[..., 0]
+    return u, norm
+
+
+def _sgn_eps(x: np.ndarray, eps: float) -> np.ndarray:
+    """sgn(x) with a dead zone: 0 where |x| < eps (MODEL.md §7.2)."""
+    return np.where(np.abs(x) >= eps, np.sign(x), 0.0)
+
+
+# --------------------------------------------------------------------------------------------------------
+# Driving-force-guided reward, Eqs. (16)-(18)
+# --------------------------------------------------------------------------------------------------------
+
+
+def force_reward(
+    F,
+    goal_vec,
+    F_eps: float = 1.0,
+    variant: str = "goal",
+    vel=None,
+    v_pref: float = 1.3,
+) -> np.ndarray:
+    """Driving-force-guided reward R_f (MODEL.md Eqs. 16–18, A13–A14).
+
+    Args:
+        F: (B, 2) world-frame tractive force (F_X, F_Y) = R₂(φ)·(F_x, F_y) of Eqs. 14–15, in N, computed from
+            the post-action torque τ_{k+1} (A13).
+        goal_vec: (B, 2) d = p_g − p, in m.
+        F_eps: dead zone ε_F (N): R_f = 0 when ‖F‖ < F_eps.
+        variant: ``"goal"`` (Eq. 18): cos θ between F and d. ``"velocity_error"`` (§6 variant, not in the
+            paper): cos of the angle between F and e = v_pref·d̂ − v, which also rewards braking of off-goal
+            velocity. At the goal (d = 0) d̂ = 0, so e = −v (brake to rest).
+        vel: (B, 2) robot velocity (m/s); required for ``"velocity_error"``.
+        v_pref: preferred speed (m/s) of the velocity-error variant.
+
+    Returns:
+        (B,) R_f ∈ [−1, 1]; 0 when ‖F‖ < F_eps or the reference direction is the zero vector.
+    """
+    F = _f(F)
+    d = _f(goal_vec)
+    if variant == "goal":
+        ref = d
+    elif variant == "velocity_error":
+        if vel is None:
+            raise ValueError("force_reward(variant='velocity_error') needs vel")
+        d_hat, _ = _unit(d)
+        with np.errstate(over="ignore"):
+            ref = v_pref * d_hat - _f(vel)
+    else:
+        raise ValueError(f"unknown force_reward variant {variant!r}; choose 'goal' or 'velocity_error'")
+    uF, nF = _unit(F)
+    ur, nr = _unit(ref)
+    cos = np.clip(np.sum(uF * ur, axis=-1), -1.0, 1.0)
+    return np.where((nF >= F_eps) & (nr > 0), cos, 0.0)
+
+
+# --------------------------------------------------------------------------------------------------------
+# Collision-avoidance reward, Eqs. (19)-(21)
+# --------------------------------------------------------------------------------------------------------
+
+
+def distance_weight(d, d_act: float = 3.0, d_coll: float = 0.61) -> np.ndarray:
+    """Linear hinge w(d) = clip((d_act − d)/(d_act − d_coll), 0, 1) of Eq. 21 (A18); d in m, any shape."""
+    if not d_act > d_coll:
+        raise ValueError(f"need d_act > d_coll, got d_act={d_act}, d_coll={d_coll}")
+    with np.errstate(over="ignore", invalid="ignore"):
+        return np.clip((d_act - _f(d)) / (d_act - d_coll), 0.0, 1.0)
+
+
+def _axis_terms(F_axis, dv, active, F_eps, magnitude_scaled, F_ref):
+    """−A·sgn_ε(F·Δv) per axis (Eqs. 19–20), sign-invariant form (A17), optionally × min(1, |F|/F_ref)."""
+    r = -_sgn_eps(F_axis, F_eps) * np.sign(dv)
+    if magnitude_scaled:
+        r = r * np.minimum(1.0, np.abs(F_axis) / F_ref)
+    return np.where(active, r, 0.0)
+
+
+def avoidance_reward(
+    pos,
+    vel,
+    F,
+    ped_pos,
+    ped_vel,
+    ped_mask,
+    boundary,
+    d_act: float = 3.0,
+    d_coll_ped: float = 0.61,
+    d_coll_wall: float = 0.36,
+    F_eps: float = 1.0,
+    magnitude_scaled: bool = False,
+    F_ref: float = F_REF_DEFAULT,
+) -> np.ndarray:
+    """Force-sign collision-avoidance reward R_o (MODEL.md Eqs. 19–21, §7.1–7.3, A15–A18).
+
+    For each obstacle i with Δp = p − p_i and Δv = v − v_i:
+    R_{o-x,i} = −A_i·sgn_ε(F_X)·sgn(Δv_x), R_{o-y,i} = −A_i·sgn_ε(F_Y)·sgn(Δv_y) (the sign-invariant form
+    −sgn(F_X Δv_x) of A17: a force along the closing velocity gives −1, braking gives +1), and
+    R_o = Σ_i w(d_i)·½(R_{o-x,i} + R_{o-y,i}).
+
+    * Pedestrians: joint activation A_i = 1[Δv_xΔp_x < 0]·1[Δv_yΔp_y < 0] (§7.1), d_i = ‖Δp‖,
+      w with d_coll = d_coll_ped.
+    * Walls (A16): per axis, only the nearest wall in the direction of motion counts (the +X wall when
+      v_X > 0, the −X wall when v_X < 0, none when v_X = 0). Its obstacle point is p ± d along that axis,
+      its velocity 0, and the single-axis activation 1[Δv_XΔp_X < 0] is used. The obstacle point lies on
+      the robot's axis line, so the other axis term is 0 and a wall contributes w(d)·½·R_{o-x,w}
+      (the literal Eq. 21), i.e. at most ½. w uses d_coll = d_coll_wall.
+    * sgn_ε is 0 when the force *component* on that axis is below F_eps (our reading of "|F| < F_ε").
+    * ``magnitude_scaled`` (§7.2 variant) multiplies each axis term by min(1, |F_axis|/F_ref).
+
+    Args:
+        pos, vel, F: (B, 2) robot position (m), velocity (m/s), world tractive force (N).
+        ped_pos, ped_vel: (B, K, 2) pedestrian positions and absolute velocities; K may be 0.
+        ped_mask: (B, K) bool, True for real pedestrians (padding slots are ignored, even if NaN).
+        boundary: (B, 4) [d_+X, d_-X, d_+Y, d_-Y] in m.
+
+    Returns:
+        (B,) R_o, bounded by K + 1 in absolute value.
+    """
+    pos, vel, F = _f(pos), _f(vel), _f(F)
+    ped_pos, ped_vel, boundary = _f(ped_pos), _f(ped_vel), _f(boundary)
+    mask = np.asarray(ped_mask, dtype=bool)
+    if not F_ref > 0:
+        raise ValueError(f"need F_ref > 0, got {F_ref}")
+    with np.errstate(over="ignore", invalid="ignore"):
+        # pedestrians
+        dp = pos[..., None, :] - ped_pos  # (B, K, 2)
+        dv = vel[..., None, :] - ped_vel
+        closing = np.sign(dv) * np.sign(dp) < 0  # per axis, (B, K, 2)
+        active = closing[..., 0] & closing[..., 1] & mask
+        Fb = np.broadcast_to(F[..., None, :], dp.shape)
+        rx = _axis_terms(Fb[..., 0], dv[..., 0], active, F_eps, magnitude_scaled, F_ref)
+        ry = _axis_terms(Fb[..., 1], dv[..., 1], active, F_eps, magnitude_scaled, F_ref)
+        d_ped = np.hypot(dp[..., 0], dp[..., 1])
+        ped = np.where(active, distance_weight(d_ped, d_act, d_coll_ped) * 0.5 * (rx + ry), 0.0)
+        total = ped.sum(axis=-1)
+        # walls: nearest in the direction of motion, one per axis
+        for ax in (0, 1):
+            s = np.sign(vel[..., ax])
+            d_w = np.where(s > 0, boundary[..., 2 * ax], boundary[..., 2 * ax + 1])
+            dp_w = -s * d_w  # p − p_w with p_w = p + s·d_w along this axis
+            dv_w = vel[..., ax]  # wall velocity 0
+            act_w = np.sign(dv_w) * np.sign(dp_w) < 0
+            r_w = _axis_terms(F[..., ax], dv_w, act_w, F_eps, magnitude_scaled, F_ref)
+            total = total + np.where(act_w, distance_weight(d_w, d_act, d_coll_wall) * 0.5 * r_w, 0.0)
+    return total
+
+
+# --------------------------------------------------------------------------------------------------------
+# Discrete events, Eqs. (22)-(23)
+# --------------------------------------------------------------------------------------------------------
+
+
+def collision(
+    pos,
+    ped_pos,
+    ped_mask,
+    boundary,
+    r_robot: float = 0.36,
+    r_ped: float = 0.25,
+    wall_hit=None,
+) -> np.ndarray:
+    """Collision flag of Eq. 22 (A19): physical contact with a pedestrian or a boundary.
+
+    True when ‖p − p_i‖ ≤ r_robot + r_ped for a real pedestrian, or min(d_±X, d_±Y) ≤ r_robot, or
+    ``wall_hit`` (B,) bool is set (a swept/diagonal wall contact detected by the scene, e.g. at the inner
+    corner of the L-shaped scene 1, which the 4 axis rays cannot see).
+
+    Args: pos (B, 2); ped_pos (B, K, 2); ped_mask (B, K) bool; boundary (B, 4); radii in m.
+    Returns: (B,) bool.
+    """
+    pos, ped_pos, boundary = _f(pos), _f(ped_pos), _f(boundary)
+    mask = np.asarray(ped_mask, dtype=bool)
+    with np.errstate(over="ignore", invalid="ignore"):
+        dp = pos[..., None, :] - ped_pos
+        d = np.hypot(dp[..., 0], dp[..., 1])
+        hit = np.any(mask & (d <= r_robot + r_ped), axis=-1)
+        hit = hit | (np.min(boundary, axis=-1) <= r_robot)
+    if wall_hit is not None:
+        hit = hit | np.asarray(wall_hit, dtype=bool)
+    return hit
+
+
+def goal_reached(pos, goal, eps: float = 0.3) -> np.ndarray:
+    """Goal flag of Eq. 23: ‖p − p_g‖ ≤ ε_g. pos, goal: (B, 2) in m. Returns (B,) bool."""
+    dp = _f(pos) - _f(goal)
+    with np.errstate(over="ignore"):
+        return np.hypot(dp[..., 0], dp[..., 1]) <= eps
+
+
+def collision_reward(collided) -> np.ndarray:
+    """R_coll of Eq. 22: −1.0 where ``collided`` (B,) bool, else 0.0."""
+    return -np.asarray(collided, dtype=bool).astype(np.float64)
+
+
+def completion_reward(reached, collided=None) -> np.ndarray:
+    """R_com of Eq. 23: +1.0 where the goal is reached, else 0.0.
+
+    If ``collided`` is given, a step that both reaches the goal and collides earns no completion reward,
+    matching the metric "reached ε_g … without collision" (MODEL.md §11.1, A41).
+    """
+    ok = np.asarray(reached, dtype=bool)
+    if collided is not None:
+        ok = ok & ~np.asarray(collided, dtype=bool)
+    return ok.astype(np.float64)
+
+
+# --------------------------------------------------------------------------------------------------------
+# Regularisers and optional comfort term, §7.4-7.5
+# --------------------------------------------------------------------------------------------------------
+
+
+def yaw_penalty(Mz, L: float, r: float, tau_max: float) -> np.ndarray:
+    """R_ψ = −|M_z| / (4 L τ_max / r) (MODEL.md §7.5, A8), clipped to [−1, 0].
+
+    Mz: (B,) yaw moment of Eq. 12 in N·m; L = a + b (m); r wheel radius (m); τ_max (N·m). With
+    |τ_i| ≤ τ_max the clip is inactive (|M_z| ≤ 4Lτ_max/r); it only keeps the term bounded otherwise.
+    """
+    scale = 4.0 * L * tau_max / r
+    with np.errstate(over="ignore"):
+        return -np.clip(np.abs(_f(Mz)) / scale, 0.0, 1.0)
+
+
+def squeeze_penalty(tau, tau_max: float) -> np.ndarray:
+    """R_sq = −|τ₁ + τ₂ − τ₃ − τ₄| / (4 τ_max) (MODEL.md §7.5), clipped to [−1, 0].
+
+    tau: (B, 4) wheel torques (FL, FR, RL, RR) in N·m. The pattern (1, 1, −1, −1) is the internal
+    ("squeeze") mode, orthogonal to F_x, F_y and M_z: it wastes torque without moving the robot.
+    """
+    tau = _f(tau)
+    with np.errstate(over="ignore", invalid="ignore"):
+        s = (tau[..., 0] + tau[..., 1]) - (tau[..., 2] + tau[..., 3])
+        return -np.clip(np.abs(np.nan_to_num(s, nan=np.inf)) / (4.0 * tau_max), 0.0, 1.0)
+
+
+def discomfort_penalty(clearance, mask, zone: float = 0.5) -> np.ndarray:
+    """Optional intimate-zone penalty (MODEL.md §7.4, A19): −Σ_i clip((zone − c_i)/zone, 0, 1).
+
+    clearance: (B, K) c_i = d_i − r_R − r_P in m; mask: (B, K) bool for real pedestrians. Each
+    pedestrian contributes at most −1 (reached at contact, c_i ≤ 0), so the term lies in [−K, 0].
+    """
+    c = _f(clearance)
+    m = np.asarray(mask, dtype=bool)
+    with np.errstate(over="ignore", invalid="ignore"):
+        p = np.clip((zone - c) / zone, 0.0, 1.0)
+    return -np.where(m, p, 0.0).sum(axis=-1)
+
+
+# --------------------------------------------------------------------------------------------------------
+# Weights and total, Eqs. (24)-(25)
+# --------------------------------------------------------------------------------------------------------
+
+#: Term name (as logged, ``reward/<name>``) → weight field of :class:`RewardWeights`.
+TERM_WEIGHT_FIELDS: dict[str, str] = {
+    "social": "c_s",
+    "force": "c_f",
+    "avoidance": "c_o",
+    "yaw": "c_psi",
+    "squeeze": "c_sq",
+    "collision": "c_coll",
+    "completion": "c_com",
+    "discomfort": "c_disc",
+}
+
+
+@dataclass(frozen=True)
+class RewardWeights:
+    """Non-negative weights c_i of Eq. 25 (defaults: MODEL.md §7.6; c_disc = 0 leaves §7.4's option off).
+
+    The paper's "IDC" ablation (no R_f) is ``dataclasses.replace(w, c_f=0.0)``.
+    """
+
+    c_s: float = 1.0
+    c_f: float = 0.05
+    c_o: float = 0.01
+    c_psi: float = 0.01
+    c_sq: float = 0.005
+    c_coll: float = 10.0
+    c_com: float = 10.0
+    c_disc: float = 0.0
+
+    def __post_init__(self):
+        for k, v in asdict(self).items():
+            if not (np.isfinite(v) and v >= 0):
+                raise ValueError(
+                    f"RewardWeights.{k} must be finite and >= 0 (signs live in the terms), got {v}"
+                )
+
+    def by_term(self) -> dict[str, float]:
+        """{term name: weight}, keyed as in :data:`TERM_WEIGHT_FIELDS`."""
+        return {name: float(getattr(self, field)) for name, field in TERM_WEIGHT_FIELDS.items()}
+
+
+def social_scale(dt_control: float = 0.02, dt_expert: float = 0.4) -> float:
+    """Per-term scale Δt_c/Δt_E of the social term R_s (Eq. 25, A21): keeps R_θ's rate per second."""
+    return dt_control / dt_expert
+
+
+def combine(
+    terms: Mapping[str, np.ndarray],
+    weights: RewardWeights | Mapping[str, float],
+    scales: Mapping[str, float] | None = None,
+) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """Weighted sum of named terms (Eqs. 24–25).
+
+    Args:
+        terms: {name: (B,) raw term}; names from :data:`TERM_WEIGHT_FIELDS` when ``weights`` is a
+            :class:`RewardWeights` (any names when it is a mapping). Terms not supplied are simply absent
+            (e.g. ADM-RL has no force terms).
+        weights: :class:`RewardWeights` or {name: weight}.
+        scales: optional {name: extra factor}, e.g. ``{"social": social_scale()}``; default 1.
+
+    Returns:
+        (total (B,), weighted {name: weight·scale·term (B,)}).
+    """
+    if not terms:
+        raise ValueError("combine() needs at least one term")
+    w = weights.by_term() if isinstance(weights, RewardWeights) else dict(weights)
+    scales = {} if scales is None else dict(scales)
+    unknown = sorted(set(terms) - set(w)) + sorted(set(scales) - set(w))
+    if unknown:
+        raise KeyError(f"no weight for reward term(s) {unknown}; known terms: {sorted(w)}")
+    weighted = {
+        name: float(w[name]) * float(scales.get(name, 1.0)) * _f(value) for name, value in terms.items()
+    }
+    arrays = np.broadcast_arrays(*weighted.values())
+    total = np.sum(np.stack(arrays), axis=0)
+    return total, weighted
