@@ -1,0 +1,420 @@
+"""Batched pedestrian crowds: TE random walk and social force model (MODEL.md §10.1, §10.2, §11.2).
+
+Interface (every crowd kind; a new kind such as ``"zara_replay"`` subclasses :class:`Crowd`, sets
+``kind`` and ``Params``, implements ``_reset_env`` and ``step``, and registers itself in ``CROWD_KINDS``):
+
+===============  ===========  ==================================================================
+attribute        shape        meaning
+===============  ===========  ==================================================================
+``n``            int          pedestrians per env
+``radius``       float        body radius r_P [m] (0.25)
+``dt``           float        pedestrian update period Δt_p [s] (0.05, MODEL.md §11.2)
+``pos``          (B, n, 2)    positions [m], world frame
+``vel``          (B, n, 2)    velocities [m/s]; constant between updates, so
+                              ``positions_at(t) = pos + vel·t`` is exact for 0 ≤ t ≤ dt
+``active``       (B, n) bool  pedestrian present (always True after ``reset`` for these two kinds)
+``goal``         (B, n, 2)    current goal [m] (NaN for the random walk, which has none)
+``respawns``     (B, n) int   respawn / goal-reached events since the env's last reset
+===============  ===========  ==================================================================
+
+``reset(env_ids, rngs, avoid=None)`` re-initialises the envs ``env_ids``; ``avoid`` (len(env_ids), K, 2) are
+points (robot start and goal) that spawns keep ``robot_clearance`` (1.5 m) away from.
+``step(env_ids, rngs, robot_pos=None, robot_vel=None)`` advances those envs by one Δt_p. ``rngs`` is the full
+list of B ``np.random.Generator`` (env i draws only from ``rngs[i]``); ``robot_pos`` / ``robot_vel`` are full
+(B, 2) arrays indexed by env id: respawns also keep clear of the robot's current position, and the social
+force crowd with ``robot_visible=True`` treats the robot as an extra repulsive agent of radius r_R.
+
+Determinism: the same generator states give bit-identical arrays, and an env's trajectory does not depend on
+which other envs are stepped with it (all numerics are per-env elementwise or reductions over the env's own
+pedestrians). There are no Python loops over pedestrians or pairs; the only loops run over envs where an
+env's own generator must be drawn from, and over the 5 SFM substeps.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, fields
+from typing import Any, ClassVar
+
+import numpy as np
+
+from idc.envs.scene import Scene, to_complex
+
+DT_PED = 0.05  # pedestrian update period [s] (MODEL.md §11.2)
+
+
+class Crowd:
+    """Base class: storage, reset bookkeeping, spawn rules (see the module docstring for the interface)."""
+
+    kind: ClassVar[str] = ""
+    Params: ClassVar[type] = object
+
+    def __init__(self, scene: Scene, n: int, batch_size: int, params: Any = None):
+        self.scene, self.n, self.batch_size = scene, int(n), int(batch_size)
+        self.params = self.Params() if params is None else params
+        self.radius = float(self.params.radius)
+        self.dt = float(self.params.dt)
+        shape = (self.batch_size, self.n)
+        self.pos = np.zeros(shape + (2,))
+        self.vel = np.zeros(shape + (2,))
+        self.goal = np.full(shape + (2,), np.nan)
+        self.active = np.zeros(shape, dtype=bool)
+        self.respawns = np.zeros(shape, dtype=np.int64)
+        self._avoid = [np.empty((0, 2)) for _ in range(self.batch_size)]
+
+    # -------------------------------------------------------------- interface
+    def reset(self, env_ids: np.ndarray, rngs: Sequence[np.random.Generator],
+              avoid: np.ndarray | None = None) -> None:
+        ids = self._ids(env_ids)
+        for k, i in enumerate(ids):
+            self._avoid[i] = np.empty((0, 2)) if avoid is None else np.asarray(avoid[k], float).reshape(-1, 2)
+            self._reset_env(i, rngs[i])
+        self.active[ids] = True
+        self.respawns[ids] = 0
+
+    def step(self, env_ids: np.ndarray, rngs: Sequence[np.random.Generator],
+             robot_pos: np.ndarray | None = None, robot_vel: np.ndarray | None = None) -> None:
+        raise NotImplementedError
+
+    def positions_at(self, dt_since_update: float) -> np.ndarray:
+        """(B, n, 2) positions ``dt_since_update`` seconds after the last update (constant velocity)."""
+        return self.pos + self.vel * dt_since_update
+
+    # -------------------------------------------------------------- helpers for subclasses
+    def _reset_env(self, i: int, rng: np.random.Generator) -> None:
+        raise NotImplementedError
+
+    def _ids(self, env_ids) -> np.ndarray:
+        ids = np.arange(self.batch_size) if env_ids is None else np.asarray(env_ids, dtype=np.int64).ravel()
+        if ids.size and (ids.min() < 0 or ids.max() >= self.batch_size):
+            raise IndexError(f"env ids {ids} out of range for batch size {self.batch_size}")
+        return ids
+
+    def _spawn(self, i: int, rng: np.random.Generator, which: np.ndarray | None, margin: float,
+               robot_pos: np.ndarray | None) -> np.ndarray:
+        """Spawn points for env i: all pedestrians (``which`` None) or those in the bool mask ``which``.
+
+        Uniform in Ω, ≥ ``margin`` from walls, ≥ robot_clearance from the avoid points (and the robot's
+        current position), ≥ ped_clearance from the other pedestrians and from each other (MODEL.md §10.1).
+        """
+        p = self.params
+        pts = [self._avoid[i]]
+        if robot_pos is not None:
+            pts.append(np.asarray(robot_pos[i], dtype=np.float64).reshape(1, 2))
+        dists = [np.full(len(a), p.robot_clearance) for a in pts]
+        count = self.n
+        if which is not None:
+            pts.append(self.pos[i][~which])
+            dists.append(np.full(len(pts[-1]), p.ped_clearance))
+            count = int(which.sum())
+        return self.scene.sample_free(rng, count, margin, avoid=np.concatenate(pts),
+                                      avoid_dist=np.concatenate(dists), min_sep=p.ped_clearance)
+
+
+# ====================================================================== random walk (MODEL.md §10.1)
+@dataclass(frozen=True)
+class RandomWalkParams:
+    """TE random walk (MODEL.md §10.1, A33). Speeds in m/s, lengths in m."""
+
+    dv: float = 0.05  # per-axis velocity increment bound per step
+    v_max: float = 1.8  # speed cap
+    v_init: float = 1.2  # per-axis initial velocity bound
+    v_init_min: float = 0.5  # initial speed resampled until in [v_init_min, v_init_max]
+    v_init_max: float = 1.7
+    robot_clearance: float = 1.5  # spawn distance from the robot's start/goal (and current position)
+    ped_clearance: float = 0.6  # spawn distance between pedestrians
+    radius: float = 0.25
+    dt: float = DT_PED
+    wall_margin: float | None = None  # centre-to-wall margin defining "inside Ω"; None → radius
+
+
+class RandomWalkCrowd(Crowd):
+    """v ← clip_{‖v‖≤v_max}(v + U[−dv, dv]²), p ← p + v·Δt_p; respawn (new position and velocity) when the
+    next position would leave Ω. "Inside Ω" means the whole body: centre ≥ ``wall_margin`` (= r_P) from every
+    wall, so a walker never overlaps a wall."""
+
+    kind = "random_walk"
+    Params = RandomWalkParams
+
+    @property
+    def _margin(self) -> float:
+        m = self.params.wall_margin
+        return self.radius if m is None else float(m)
+
+    def _init_vel(self, rng: np.random.Generator, count: int) -> np.ndarray:
+        p = self.params
+        v = np.empty((count, 2))
+        bad = np.ones(count, dtype=bool)
+        while bad.any():
+            v[bad] = rng.uniform(-p.v_init, p.v_init, size=(int(bad.sum()), 2))
+            s = np.hypot(v[:, 0], v[:, 1])
+            bad = (s < p.v_init_min) | (s > p.v_init_max)
+        return v
+
+    def _reset_env(self, i, rng):
+        self.pos[i] = self._spawn(i, rng, None, self._margin, None)
+        self.vel[i] = self._init_vel(rng, self.n)
+
+    def step(self, env_ids, rngs, robot_pos=None, robot_vel=None):
+        ids = self._ids(env_ids)
+        if ids.size == 0:
+            return
+        p = self.params
+        v = self.vel[ids] + np.stack([rngs[i].uniform(-p.dv, p.dv, size=(self.n, 2)) for i in ids])
+        speed = np.hypot(v[..., 0], v[..., 1])
+        v *= np.minimum(1.0, p.v_max / np.maximum(speed, 1e-12))[..., None]
+        nxt = self.pos[ids] + v * self.dt
+        out = ~self.scene.contains(nxt, self._margin)
+        self.pos[ids], self.vel[ids] = nxt, v
+        for k in np.flatnonzero(out.any(axis=1)):
+            i, which = ids[k], out[k]
+            self.pos[i, which] = self._spawn(i, rngs[i], which, self._margin, robot_pos)
+            self.vel[i, which] = self._init_vel(rngs[i], int(which.sum()))
+            self.respawns[i, which] += 1
+
+
+# ====================================================================== social force (MODEL.md §10.2)
+@dataclass(frozen=True)
+class SFMParams:
+    """Helbing–Farkas–Vicsek 2000 social force model (MODEL.md §10.2). SI units."""
+
+    mass: float = 80.0  # m [kg]
+    tau: float = 0.5  # relaxation time [s]
+    A: float = 2e3  # repulsion strength A_p = A_w [N]
+    B: float = 0.08  # repulsion range B_p = B_w [m]
+    k: float = 1.2e5  # body (contact) stiffness [kg/s²]
+    kappa: float = 2.4e5  # sliding friction [kg/(m·s)]
+    radius: float = 0.25  # r_i [m]
+    v0: float = 1.3  # desired speed [m/s]
+    v0_random: bool = False  # True: v0 ~ N(v0_mean, v0_std²) clipped to [v0_min, v0_max], per pedestrian
+    v0_mean: float = 1.34
+    v0_std: float = 0.26
+    v0_min: float = 0.8
+    v0_max: float = 1.8
+    anisotropy: float = 0.5  # λ of w(φ) = λ + (1 − λ)(1 + cos φ)/2
+    speed_factor: float = 1.3  # ‖v‖ ≤ speed_factor · v0
+    dt: float = DT_PED  # one update = substeps × (dt / substeps) of semi-implicit Euler
+    substeps: int = 5
+    goal_tol: float = 0.5  # goal reached within this distance → new random goal
+    min_goal_dist: float = 4.0  # a new goal is at least this far from the pedestrian
+    goal_margin: float = 0.6  # goals keep this far from walls
+    spawn_margin: float = 0.35  # spawn points keep this far from walls
+    robot_clearance: float = 1.5
+    ped_clearance: float = 0.6
+    route_clearance: float = 0.55  # a straight path within this of a reflex corner goes via a waypoint
+    waypoint_reach: float = 1.0  # within this of the waypoint, head for the goal
+    robot_visible: bool = False  # True: the robot is an extra repulsive agent
+    robot_radius: float = 0.36  # r_R [m]
+
+
+class SocialForceCrowd(Crowd):
+    """Social force crowd (MODEL.md §10.2).
+
+    m dv/dt = m (v0 e − v)/τ + Σ_j f_ij + Σ_W f_iW, ‖v‖ ≤ 1.3 v0, integrated by semi-implicit Euler
+    (v ← v + a·h, cap, p ← p + v·h) with ``substeps`` substeps h = dt/substeps (5 × 0.01 s).
+
+    * e points at the current target: the goal, or in scene 1 the inner-corner waypoint while the straight
+      path is blocked (:meth:`Scene.route`). The "via waypoint" flag is set when a leg starts and cleared
+      once the path to the goal is clear or the walker is within ``waypoint_reach`` of the waypoint; it is
+      never set again during that leg (no flip-flopping).
+    * Walls: f_iW summed over all wall segments at their closest points, each wall taken as the half-open
+      segment [a, b) so that a polygon vertex, shared by two walls whose closest points coincide there,
+      repels once and not twice (a wall whose closest point is its end vertex b is skipped; the next wall,
+      which starts at b, accounts for it).
+    * Respawn: within ``goal_tol`` of the goal the walker keeps its position and velocity and gets a new
+      random goal (≥ ``min_goal_dist`` away), so the crowd never teleports in front of the robot. A walker
+      found outside Ω (which the wall forces prevent) would be respawned with a new start and goal.
+    * Inside the force kernel 2-D vectors are complex numbers x + iy: one numpy call per vector operation,
+      which is what bounds the cost at 15 pedestrians (bench/bench_sfm.py).
+    """
+
+    kind = "social_force"
+    Params = SFMParams
+
+    def __init__(self, scene, n, batch_size, params=None):
+        super().__init__(scene, n, batch_size, params)
+        shape = (self.batch_size, self.n)
+        self.v0 = np.full(shape, float(self.params.v0))
+        self.via = np.zeros(shape, dtype=bool)
+        self.via_point = np.zeros(shape + (2,))
+        self.escapes = np.zeros(shape, dtype=np.int64)
+        p, n, n_w = self.params, self.n, len(scene.walls)
+        inv_m, lam = 1.0 / p.mass, p.anisotropy
+        off = np.zeros((n, n + 1), dtype=np.complex128)
+        off[np.arange(n), np.arange(n)] = 1e6  # moves each walker's self-pair 1000 km away
+
+        def partners(k):  # k = 1: walkers only; k = 2: walkers and the robot; then the walls
+            walker = [2.0 * self.radius] * n + [self.radius + p.robot_radius] * (k - 1)
+            m = n + k - 1
+            return {"off": np.ascontiguousarray(off[:, :m]),
+                    "rsum": np.array(walker + [self.radius] * n_w),
+                    "w0": np.array([0.5 * (1 + lam) * p.A * inv_m] * m + [p.A * inv_m] * n_w),
+                    "w1": np.array([0.5 * (1 - lam) * p.A * inv_m] * m + [0.0] * n_w)}
+
+        self._c = {"free": partners(1), "robot": partners(2), "inv_tau": 1.0 / p.tau, "inv_B": 1.0 / p.B,
+                   "k": p.k * inv_m, "kappa": p.kappa * inv_m}
+
+    # -------------------------------------------------------------- legs, goals, spawns
+    def _new_goals(self, rng: np.random.Generator, start: np.ndarray) -> np.ndarray:
+        p, sc = self.params, self.scene
+        lo, hi = np.array(sc.bounds[:2]), np.array(sc.bounds[2:])
+        goal = np.empty_like(start)
+        bad = np.ones(len(start), dtype=bool)
+        for _ in range(10000):
+            if not bad.any():
+                return goal
+            c = rng.uniform(lo, hi, size=(int(bad.sum()), 2))
+            ok = sc.contains(c, p.goal_margin) & (np.hypot(*(c - start[bad]).T) >= p.min_goal_dist)
+            idx = np.flatnonzero(bad)[ok]
+            goal[idx] = c[ok]
+            bad[idx] = False
+        raise RuntimeError(f"scene '{sc.name}': no goal {p.min_goal_dist} m away could be sampled")
+
+    def _start_legs(self, i: int, which: np.ndarray | slice) -> None:
+        if len(self.scene.waypoints) == 0:
+            self.via[i, which] = False
+            return
+        pos, goal = self.pos[i, which], self.goal[i, which]
+        target = self.scene.route(pos, goal, self.params.route_clearance)
+        self.via_point[i, which] = target
+        self.via[i, which] = np.any(target != goal, axis=-1)
+
+    def _reset_env(self, i, rng):
+        p = self.params
+        self.pos[i] = self._spawn(i, rng, None, p.spawn_margin, None)
+        self.goal[i] = self._new_goals(rng, self.pos[i])
+        if p.v0_random:
+            self.v0[i] = np.clip(rng.normal(p.v0_mean, p.v0_std, self.n), p.v0_min, p.v0_max)
+        else:
+            self.v0[i] = p.v0
+        self.via[i] = False
+        self._start_legs(i, slice(None))
+        self.escapes[i] = 0
+        tgt = np.where(self.via[i, :, None], self.via_point[i], self.goal[i])
+        e = tgt - self.pos[i]
+        self.vel[i] = self.v0[i, :, None] * e / np.maximum(np.hypot(*e.T), 1e-9)[:, None]
+
+    # -------------------------------------------------------------- forces
+    def _accel(self, z, u, tgt, v0_tau, rz, ru):
+        """Acceleration (b, n) complex [m/s²] of walkers at z (b, n) with velocities u toward targets tgt.
+
+        v0_tau: (b, n) v0/τ; rz, ru: (b,) complex robot position and velocity, or None (robot invisible).
+        Returns (acceleration, max over all pairs of the overlap r_ij − d_ij).
+
+        One force law serves walkers, the robot and walls: a wall acts as a static partner of radius 0 at
+        its closest point (HFV's f_iW is f_ij with v_j = 0, r_j = 0 and no anisotropy). The partner axis
+        holds [walkers | robot, if visible | walls]; per-partner constants are precomputed in ``_c``.
+        """
+        c = self._c
+        to_t = tgt - z
+        inv = 1.0 / np.maximum(np.abs(to_t), 1e-9)
+        e_conj = (to_t * inv).conj()[:, :, None]
+        acc = to_t * (v0_tau * inv) - u * c["inv_tau"]
+        if rz is None:
+            cols, oz = c["free"], z
+        else:
+            cols, oz = c["robot"], np.concatenate([z, rz[:, None]], 1)
+        dw, t = self.scene.wall_offsets(z)
+        dw = np.where(t < 1.0, dw, 1e6)  # half-open walls [a, b): every vertex belongs to one wall
+        dz = np.concatenate([z[:, :, None] - oz[:, None, :] + cols["off"], dw], axis=2)
+        d = np.maximum(np.abs(dz), 1e-9)
+        inv_d = 1.0 / d
+        s = cols["rsum"] - d  # r_ij − d_ij
+        # (A/m) w(φ_ij), cos φ_ij = −n_ij·e_i:  (A/m)[(1+λ)/2 − (1−λ)/2 · n_ij·e_i]; walls: A/m
+        w = cols["w0"] - cols["w1"] * ((dz * e_conj).real * inv_d)
+        mag = w * np.exp(s * c["inv_B"])
+        overlap = s.max()
+        if overlap > 0:  # body force k g and sliding friction κ g Δv^t_ji t_ij, t_ij = i n_ij
+            g = np.maximum(s, 0.0)
+            ou = np.concatenate([u if ru is None else np.concatenate([u, ru[:, None]], 1),
+                                 np.zeros((len(z), len(self.scene.walls)), complex)], axis=1)
+            dvt = ((ou[:, None, :] - u[:, :, None]) * (1j * dz).conj()).real
+            f = dz * (((mag + c["k"] * g) + 1j * (c["kappa"] * g * dvt * inv_d)) * inv_d)
+        else:
+            f = dz * (mag * inv_d)
+        acc += f.sum(axis=2)
+        return acc, overlap
+
+    # -------------------------------------------------------------- step
+    def step(self, env_ids, rngs, robot_pos=None, robot_vel=None):
+        ids = self._ids(env_ids)
+        if ids.size == 0:
+            return
+        p, sc = self.params, self.scene
+        # routing state: drop the waypoint once the goal is visible or the waypoint is reached
+        via = self.via[ids]
+        if via.any():
+            pv, gv, wv = self.pos[ids][via], self.goal[ids][via], self.via_point[ids][via]
+            keep = sc.path_blocked(pv, gv, p.route_clearance) & (np.hypot(*(pv - wv).T) > p.waypoint_reach)
+            via[via] = keep
+            self.via[ids] = via
+        z = to_complex(self.pos[ids])
+        u = to_complex(self.vel[ids])
+        tgt = np.where(via, to_complex(self.via_point[ids]), to_complex(self.goal[ids]))
+        v0 = self.v0[ids]
+        v0_tau, vmax = v0 * (1.0 / p.tau), p.speed_factor * v0
+        rz = ru = None
+        if p.robot_visible and robot_pos is not None:
+            rz = to_complex(np.asarray(robot_pos, float)[ids])
+            ru = np.zeros_like(rz) if robot_vel is None else to_complex(np.asarray(robot_vel, float)[ids])
+        h = self.dt / p.substeps
+        deepest = -np.inf
+        for k in range(p.substeps):
+            a, dmax = self._accel(z, u, tgt, v0_tau, None if rz is None else rz + ru * (k * h), ru)
+            deepest = max(deepest, dmax)
+            u = u + a * h
+            u *= np.minimum(1.0, vmax / np.maximum(np.abs(u), 1e-12))
+            z = z + u * h
+        self.pos[ids] = z.view(np.float64).reshape(len(ids), self.n, 2)
+        self.vel[ids] = u.view(np.float64).reshape(len(ids), self.n, 2)
+        # goals reached → new goal; escaped walkers (never expected) → new start and goal
+        reached = np.abs(z - to_complex(self.goal[ids])) < p.goal_tol
+        # a walker can only cross a wall (≤ 2.4 cm per substep) after overlapping it by more than r/2
+        escaped = ~sc.contains(self.pos[ids]) if deepest > 0.5 * self.radius else np.zeros_like(reached)
+        for k in np.flatnonzero((reached | escaped).any(axis=1)):
+            i = ids[k]
+            if escaped[k].any():
+                w = escaped[k]
+                self.pos[i, w] = self._spawn(i, rngs[i], w, p.spawn_margin, robot_pos)
+                self.vel[i, w] = 0.0
+                self.escapes[i, w] += 1
+            w = reached[k] | escaped[k]
+            self.goal[i, w] = self._new_goals(rngs[i], self.pos[i, w])
+            self.respawns[i, reached[k]] += 1
+            self._start_legs(i, w)
+
+
+# ====================================================================== factory
+CROWD_KINDS: dict[str, type[Crowd]] = {c.kind: c for c in (RandomWalkCrowd, SocialForceCrowd)}
+_ALIASES = {"sfm_v0": "v0", "sfm_v0_random": "v0_random", "sfm_lambda": "anisotropy"}
+
+
+def make_crowd(kind: str, scene: Scene, n: int, batch_size: int, /, **params: Any) -> Crowd:
+    """Crowd of ``kind`` ("random_walk", "social_force", or any kind registered in ``CROWD_KINDS``).
+
+    ``params`` are fields of the kind's ``Params`` dataclass; the config-file names ``sfm_v0``,
+    ``sfm_v0_random``, ``sfm_lambda`` are accepted as aliases, and a "kind" key or random-walk fields
+    passed to the social force crowd (its config group inherits the random-walk group) are ignored.
+    ``robot_visible`` is accepted by both kinds (the random walk never reacts to the robot).
+    """
+    kind = str(getattr(kind, "value", kind))  # accepts str enums such as idc.config.CrowdKind
+    if "kind" in params and str(getattr(params["kind"], "value", params["kind"])) != kind:
+        raise ValueError(f"crowd kind {kind!r} given with parameters of kind {params['kind']!r}")
+    if kind not in CROWD_KINDS:
+        raise ValueError(f"unknown crowd kind {kind!r}; choose one of {sorted(CROWD_KINDS)}")
+    cls = CROWD_KINDS[kind]
+    names = {f.name for f in fields(cls.Params)}
+    if cls is RandomWalkCrowd:
+        aliases, ignorable = {}, {"kind", "robot_visible", *_ALIASES}
+    else:
+        aliases, ignorable = _ALIASES, {"kind", "robot_visible", *(f.name for f in fields(RandomWalkParams))}
+    kw, unknown = {}, []
+    for key, val in params.items():
+        key = aliases.get(key, key)
+        if key in names:
+            kw[key] = val
+        elif key not in ignorable:
+            unknown.append(key)
+    if unknown:
+        raise TypeError(f"unknown {kind} crowd parameters {unknown}; valid: {sorted(names)}")
+    return cls(scene, n, batch_size, cls.Params(**kw))

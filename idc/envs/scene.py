@@ -1,0 +1,360 @@
+"""Static scene geometry: walkable polygon, walls, ray casts, distances and swept collision.
+
+This is the only module in idc that imports pymunk (ARCHITECTURE.md). Everything except
+:meth:`Scene.sweep_hits` is plain vectorised numpy over M query points; pymunk is used for the exact
+continuous collision of a moving disc against the walls, and only for the few movers near a wall.
+
+Geometry (MODEL.md §10.3), all lengths in metres, world frame X right, Y up:
+
+* ``"eth"`` (scene 1): the L-shaped walkable region
+  Ω₁ = [0, 21.6]×[7.7, 17.4] ∪ [15.5, 21.6]×[0, 7.7], polygon (0,7.7), (15.5,7.7), (15.5,0), (21.6,0),
+  (21.6,17.4), (0,17.4); area 256.5 m²; inner-corner waypoint (16.5, 8.7); robot task (18.5,1) → (2,15.5).
+* ``"corridor"`` (scene 2): Ω₂ = [0, 12]×[0, 8.5]; robot task (1,1) → (11,7.5).
+* :func:`make_box_scene`: an axis-aligned box (ZARA replay and GOED, whose box is fitted to data).
+
+A scene is a walkable polygon (CCW) with optional interior obstacle polygons (holes). Its walls are all
+polygon edges. How the queries are done:
+
+* ``contains``: crossing-number point-in-polygon over all edges (holes included by parity), and, for
+  ``margin > 0``, ``wall_distance ≥ margin``. This is exact for any polygon, so the L-shape needs no special
+  case; the union of two eroded boxes would wrongly drop a strip along their shared edge y = 7.7.
+* ``ray_distances`` (MODEL.md §5.1): the four axis rays against every segment at once, closed form.
+* ``closest_wall_points`` / ``wall_distance``: point-to-segment projection. Internally 2-D points are
+  complex numbers (x + iy), one numpy call per vector operation, which the social-force kernel reuses.
+* ``route`` (MODEL.md §10.2): the inner-corner waypoint rule of the L-shape, written as visibility: a
+  straight path is *blocked* when it crosses a wall or passes within ``clearance`` (0.55 m) of a reflex
+  corner; then the best waypoint is returned. In scene 1 this covers "start and goal in different arms"
+  whenever the straight line would cut the block or scrape its corner; it does not detour walkers whose
+  straight line between the arms clears the corner anyway (lower arm → upper-right part), and it does
+  route a walker whose path inside the upper arm would graze the corner within the clearance.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+import pymunk
+
+ArrayLike = Any
+DEFAULT_RAY_MAX = 30.0  # cap of the boundary distances d_{±X}, d_{±Y} [m] (MODEL.md §5.1)
+
+
+def _points(p: ArrayLike) -> np.ndarray:
+    p = np.asarray(p, dtype=np.float64)
+    if p.shape[-1:] != (2,):
+        raise ValueError(f"points must have a trailing axis of size 2, got shape {p.shape}")
+    return p
+
+
+def to_complex(p: ArrayLike) -> np.ndarray:
+    """(..., 2) float points → (...) complex x + iy (a view when ``p`` is contiguous float64)."""
+    p = np.ascontiguousarray(_points(p))
+    return p.view(np.complex128)[..., 0]
+
+
+def to_real(z: np.ndarray) -> np.ndarray:
+    """(...) complex → (..., 2) float64."""
+    z = np.ascontiguousarray(z, dtype=np.complex128)
+    return z.view(np.float64).reshape(z.shape + (2,))
+
+
+def _signed_area(poly: np.ndarray) -> float:
+    x, y = poly[:, 0], poly[:, 1]
+    return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+
+
+def _edges(poly: np.ndarray) -> np.ndarray:
+    return np.stack([poly, np.roll(poly, -1, axis=0)], axis=1)  # (V, 2, 2)
+
+
+def _reflex(poly: np.ndarray, region_ccw: bool) -> np.ndarray:
+    """Vertices of ``poly`` that are reflex as seen from the walkable region."""
+    e_in = poly - np.roll(poly, 1, axis=0)
+    e_out = np.roll(poly, -1, axis=0) - poly
+    cross = e_in[:, 0] * e_out[:, 1] - e_in[:, 1] * e_out[:, 0]  # > 0: left turn
+    if region_ccw:  # outer boundary, CCW: a right turn is a reflex corner of the region
+        is_reflex = cross < -1e-12
+    else:  # hole: its own convex corners are reflex corners of the region
+        is_reflex = cross > 1e-12 if _signed_area(poly) > 0 else cross < -1e-12
+    return poly[is_reflex]
+
+
+class Scene:
+    """Immutable walkable region with walls (MODEL.md §5.1, §7.4, §10.3).
+
+    Args:
+        name: scene name.
+        polygon: (V, 2) vertices of the walkable region in CCW order [m].
+        obstacles: interior obstacle polygons (holes), each (Vk, 2), any orientation.
+        waypoints: (K, 2) routing waypoints (scene 1: the inner-corner point (16.5, 8.7)).
+        robot_start, robot_goal: (2,) the scene's default robot task [m] (MODEL.md §10.3), or None.
+        ray_max: cap of :meth:`ray_distances` [m].
+        n_pedestrians, t_max: optional scene metadata (pedestrian count, episode time-out [s]), unused here.
+
+    Attributes (read-only arrays): ``polygon``, ``obstacles``, ``walls`` (S, 2, 2), ``waypoints`` (K, 2),
+    ``reflex_vertices`` (R, 2), ``bounds`` (xmin, ymin, xmax, ymax), ``area`` [m²], ``size`` (W, H).
+    """
+
+    def __init__(self, name: str, polygon: ArrayLike, obstacles: Sequence[ArrayLike] = (),
+                 waypoints: ArrayLike = (), robot_start: ArrayLike | None = None,
+                 robot_goal: ArrayLike | None = None, ray_max: float = DEFAULT_RAY_MAX,
+                 n_pedestrians: int | None = None, t_max: float | None = None):
+        poly = _points(polygon).reshape(-1, 2).copy()
+        if len(poly) < 3:
+            raise ValueError(f"scene '{name}': polygon needs at least 3 vertices, got {len(poly)}")
+        if _signed_area(poly) <= 0:
+            raise ValueError(f"scene '{name}': polygon vertices must be counter-clockwise")
+        obs = [_points(o).reshape(-1, 2).copy() for o in obstacles]
+        if any(len(o) < 3 for o in obs):
+            raise ValueError(f"scene '{name}': every obstacle polygon needs at least 3 vertices")
+        self.name = str(name)
+        self.polygon = poly
+        self.obstacles = tuple(obs)
+        self.walls = np.concatenate([_edges(poly)] + [_edges(o) for o in obs], axis=0)
+        self.waypoints = _points(np.asarray(waypoints, dtype=np.float64).reshape(-1, 2)).copy()
+        self.reflex_vertices = np.concatenate([_reflex(poly, True)] + [_reflex(o, False) for o in obs])
+        self.robot_start = None if robot_start is None else _points(robot_start).reshape(2).copy()
+        self.robot_goal = None if robot_goal is None else _points(robot_goal).reshape(2).copy()
+        self.ray_max = float(ray_max)
+        self.n_pedestrians = n_pedestrians
+        self.t_max = t_max
+        lo, hi = poly.min(axis=0), poly.max(axis=0)
+        self.bounds = (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
+        self.size = (float(hi[0] - lo[0]), float(hi[1] - lo[1]))
+        self.area = _signed_area(poly) - sum(abs(_signed_area(o)) for o in obs)
+        for arr in (self.polygon, self.walls, self.waypoints, self.reflex_vertices, *self.obstacles,
+                    *(a for a in (self.robot_start, self.robot_goal) if a is not None)):
+            arr.setflags(write=False)
+        # complex segment form: start a, direction ab, 1/|ab|^2
+        self._wa = to_complex(self.walls[:, 0])
+        self._wab = to_complex(self.walls[:, 1]) - self._wa
+        self._wab_conj = self._wab.conj()
+        self._winv = 1.0 / np.abs(self._wab) ** 2
+        self._reflex_c = to_complex(self.reflex_vertices)
+        self._wends = np.stack([self._wa, self._wa + self._wab])[:, None, :]  # (2, 1, S)
+        self._space: pymunk.Space | None = None
+
+    # ------------------------------------------------------------------ construction helpers
+    @classmethod
+    def from_dict(cls, cfg: Mapping[str, Any]) -> Scene:
+        """Build from plain values, e.g. ``dataclasses.asdict(cfg.scene)``.
+
+        Keys: name, polygon, obstacles, waypoints, start (or robot_start), goal (or robot_goal), ray_max,
+        n_pedestrians, t_max, kind ("polygon" or "box"; a box gives ``polygon`` as [xmin, ymin, xmax, ymax]).
+        Unknown keys raise ``TypeError``.
+        """
+        d = dict(cfg)
+        kind = d.pop("kind", "polygon")
+        for short, long in (("start", "robot_start"), ("goal", "robot_goal")):
+            if short in d:
+                d[long] = d.pop(short)
+        if kind == "box":
+            xmin, ymin, xmax, ymax = np.asarray(d.pop("polygon"), dtype=np.float64).reshape(4)
+            d["polygon"] = [(xmin, ymin), (xmax, ymin), (xmax, ymax), (xmin, ymax)]
+        elif kind != "polygon":
+            raise ValueError(f"scene kind must be 'polygon' or 'box', got {kind!r}")
+        return cls(**d)
+
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        state["_space"] = None  # pymunk space is rebuilt lazily after unpickling
+        return state
+
+    def __repr__(self) -> str:
+        return f"Scene({self.name!r}, bounds={self.bounds}, walls={len(self.walls)}, area={self.area:.2f})"
+
+    # ------------------------------------------------------------------ distances
+    def wall_offsets(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Offsets from the closest point of every wall to complex points ``z`` (...,).
+
+        Returns (dw (..., S) complex = z − closest point, t (..., S) the segment parameter in [0, 1]; 0 or 1
+        means the closest point is a wall endpoint). The one point-to-segment projection of this module.
+        """
+        za = z[..., None] - self._wa
+        t = (za * self._wab_conj).real * self._winv
+        np.minimum(np.maximum(t, 0.0, out=t), 1.0, out=t)
+        return za - t * self._wab, t
+
+    def closest_complex(self, z: np.ndarray) -> np.ndarray:
+        """Closest point (..., S) complex on every wall to complex points ``z`` (...,)."""
+        return z[..., None] - self.wall_offsets(z)[0]
+
+    def closest_wall_points(self, p: ArrayLike) -> np.ndarray:
+        """(M, 2) points → (M, S, 2) closest point on each wall segment [m] (for SFM wall forces)."""
+        return to_real(self.closest_complex(to_complex(p)))
+
+    def wall_distance(self, p: ArrayLike) -> np.ndarray:
+        """(M, 2) points → (M,) Euclidean distance to the nearest wall [m] (inside or outside Ω)."""
+        return np.abs(self.wall_offsets(to_complex(p))[0]).min(axis=-1)
+
+    def ray_distances(self, p: ArrayLike, max_dist: float | None = None) -> np.ndarray:
+        """Boundary distances of MODEL.md §5.1: (M, 2) → (M, 4) = (d₊X, d₋X, d₊Y, d₋Y) [m].
+
+        Distance along each axis direction to the first wall crossed, capped at ``max_dist`` (default
+        ``ray_max``). Walls parallel to a ray are ignored by that ray.
+        """
+        p = _points(p)
+        cap = self.ray_max if max_dist is None else float(max_dist)
+        a, b = self.walls[:, 0], self.walls[:, 1]
+        out = np.empty(p.shape[:-1] + (4,))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            for k in (0, 1):  # k = axis of the ray, o = the other axis
+                o = 1 - k
+                den = b[:, o] - a[:, o]
+                s = (p[..., o, None] - a[:, o]) / den
+                ok = (den != 0) & (s >= 0.0) & (s <= 1.0)
+                delta = a[:, k] + s * (b[:, k] - a[:, k]) - p[..., k, None]
+                out[..., 2 * k] = np.where(ok & (delta >= 0), delta, np.inf).min(axis=-1)
+                out[..., 2 * k + 1] = np.where(ok & (delta <= 0), -delta, np.inf).min(axis=-1)
+        return np.minimum(out, cap)
+
+    def contains(self, p: ArrayLike, margin: float = 0.0) -> np.ndarray:
+        """(..., 2) points → (...) bool: inside the walkable region and ≥ ``margin`` [m] from every wall."""
+        p = _points(p)
+        a, b = self.walls[:, 0], self.walls[:, 1]
+        py = p[..., 1, None]
+        straddle = (a[:, 1] > py) != (b[:, 1] > py)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            x_cross = a[:, 0] + (py - a[:, 1]) * (b[:, 0] - a[:, 0]) / (b[:, 1] - a[:, 1])
+        inside = (np.count_nonzero(straddle & (p[..., 0, None] < x_cross), axis=-1) % 2) == 1
+        if margin > 0:
+            inside &= self.wall_distance(p) >= margin
+        return inside
+
+    # ------------------------------------------------------------------ routing (MODEL.md §10.2)
+    def path_blocked(self, p: ArrayLike, q: ArrayLike, clearance: float = 0.55) -> np.ndarray:
+        """(M, 2), (M, 2) → (M,) bool: segment p→q crosses a wall or passes within ``clearance`` of a reflex
+        corner (scene 1: the block corner (15.5, 7.7))."""
+        zp, zq = to_complex(p)[..., None], to_complex(q)[..., None]
+        pq = zq - zp
+        # proper crossing: p, q on opposite sides of the wall line and the wall ends on opposite sides of pq
+        side_w = ((np.stack([zp, zq]) - self._wa) * self._wab_conj).imag  # (2, M, S)
+        side_pq = ((self._wends - zp) * pq.conj()).imag  # (2, M, S)
+        blocked = ((side_w[0] * side_w[1] < 0) & (side_pq[0] * side_pq[1] < 0)).any(axis=-1)
+        if len(self.reflex_vertices) and clearance > 0:
+            v = self._reflex_c
+            t = ((v - zp) * pq.conj()).real / np.maximum((pq * pq.conj()).real, 1e-18)
+            np.minimum(np.maximum(t, 0.0, out=t), 1.0, out=t)
+            blocked |= (np.abs(zp + t * pq - v) < clearance).any(axis=-1)
+        return blocked
+
+    def route(self, p: ArrayLike, goal: ArrayLike, clearance: float = 0.55) -> np.ndarray:
+        """Next target (M, 2) for walkers at ``p`` heading for ``goal`` (MODEL.md §10.2, scene 1).
+
+        ``goal`` itself when the straight path is not blocked (:meth:`path_blocked`) or the scene has no
+        waypoints; otherwise the waypoint minimising |p − w| + |w − goal|. Stateless: callers that must not
+        flip back and forth (pedestrians) keep their own "heading for the waypoint" flag.
+        """
+        p, goal = _points(p), _points(goal)
+        if len(self.waypoints) == 0:
+            return goal.copy()
+        blocked = self.path_blocked(p, goal, clearance)
+        zp, zg, w = to_complex(p)[..., None], to_complex(goal)[..., None], to_complex(self.waypoints)
+        best = self.waypoints[np.argmin(np.abs(zp - w) + np.abs(w - zg), axis=-1)]
+        return np.where(blocked[..., None], best, goal)
+
+    # ------------------------------------------------------------------ collision (MODEL.md §7.4)
+    @property
+    def space(self) -> pymunk.Space:
+        """pymunk space holding one static zero-thickness Segment per wall (built once, lazily)."""
+        if self._space is None:
+            space = pymunk.Space()
+            for (ax, ay), (bx, by) in self.walls:
+                space.add(pymunk.Segment(space.static_body, (ax, ay), (bx, by), 0.0))
+            self._space = space
+        return self._space
+
+    def sweep_hits(self, p0: ArrayLike, p1: ArrayLike, radius: float,
+                   margin: float = 1e-3) -> tuple[np.ndarray, np.ndarray]:
+        """Continuous collision of discs of ``radius`` [m] moving straight from p0 to p1 (both (M, 2)).
+
+        Returns ``hit`` (M,) bool and ``frac`` (M,) in [0, 1], the fraction of the move at first contact
+        (1.0 when there is no hit, 0.0 when the start disc already overlaps a wall). A vectorised prefilter
+        (start distance to the nearest wall < radius + |p1 − p0| + margin) selects the few movers that can
+        touch a wall; only those are queried with pymunk's exact ``segment_query_first``.
+        """
+        p0, p1 = _points(p0).reshape(-1, 2), _points(p1).reshape(-1, 2)
+        d0 = self.wall_distance(p0)
+        step = np.hypot(*(p1 - p0).T)
+        hit = d0 < radius
+        frac = np.where(hit, 0.0, 1.0)
+        near = ~hit & (step > 0) & (d0 < radius + step + margin)
+        if near.any():
+            space, flt = self.space, pymunk.ShapeFilter()
+            for i in np.flatnonzero(near):
+                info = space.segment_query_first(tuple(p0[i]), tuple(p1[i]), float(radius), flt)
+                if info is not None:
+                    hit[i], frac[i] = True, min(max(float(info.alpha), 0.0), 1.0)
+        return hit, frac
+
+    # ------------------------------------------------------------------ sampling
+    def sample_free(self, rng: np.random.Generator, n: int, margin: float = 0.0,
+                    avoid: ArrayLike | None = None, avoid_dist: ArrayLike | None = None, min_sep: float = 0.0,
+                    max_rounds: int = 1000) -> np.ndarray:
+        """Rejection-sample ``n`` points (n, 2) uniformly in Ω with all constraints:
+
+        * ≥ ``margin`` from every wall;
+        * ≥ ``avoid_dist`` (scalar or (K,); None → ``min_sep``) from each of the ``avoid`` points (K, 2);
+        * ≥ ``min_sep`` from each other.
+
+        Candidates are drawn in rounds from the bounding box with ``rng`` only (same generator state → same
+        points). Within a round a candidate is kept if no earlier valid candidate conflicts with it (a
+        conservative, loop-free greedy). Raises ``RuntimeError`` if ``max_rounds`` rounds do not suffice.
+        """
+        lo, hi = np.array(self.bounds[:2]), np.array(self.bounds[2:])
+        av = None if avoid is None else _points(avoid).reshape(-1, 2)
+        if av is not None and len(av) == 0:
+            av = None
+        if av is not None:
+            dist = min_sep if avoid_dist is None else avoid_dist
+            av_d = np.broadcast_to(np.asarray(dist, dtype=np.float64), (len(av),))
+        out = np.empty((0, 2))
+        for _ in range(max_rounds):
+            need = n - len(out)
+            if need <= 0:
+                return out
+            c = rng.uniform(lo, hi, size=(2 * need + 8, 2))
+            ok = self.contains(c, margin)
+            if av is not None:
+                ok &= (np.hypot(*(c[:, None] - av).transpose(2, 0, 1)) >= av_d).all(axis=1)
+            if min_sep > 0 and len(out):
+                ok &= (np.hypot(*(c[:, None] - out).transpose(2, 0, 1)) >= min_sep).all(axis=1)
+            c = c[ok]
+            if min_sep > 0 and len(c) > 1:
+                close = np.hypot(*(c[:, None] - c).transpose(2, 0, 1)) < min_sep
+                c = c[~np.triu(close, 1).any(axis=0)]
+            out = np.concatenate([out, c[:need]])
+        if len(out) >= n:
+            return out
+        raise RuntimeError(f"scene '{self.name}': could not place {n} points (margin={margin}, "
+                           f"min_sep={min_sep}) in {max_rounds} rounds")
+
+
+# ---------------------------------------------------------------------- factories
+SCENE_PRESETS: dict[str, dict[str, Any]] = {
+    "eth": {  # scene 1, MODEL.md §10.3
+        "polygon": [(0.0, 7.7), (15.5, 7.7), (15.5, 0.0), (21.6, 0.0), (21.6, 17.4), (0.0, 17.4)],
+        "waypoints": [(16.5, 8.7)], "robot_start": (18.5, 1.0), "robot_goal": (2.0, 15.5),
+        "n_pedestrians": 15, "t_max": 90.0},
+    "corridor": {  # scene 2
+        "polygon": [(0.0, 0.0), (12.0, 0.0), (12.0, 8.5), (0.0, 8.5)],
+        "robot_start": (1.0, 1.0), "robot_goal": (11.0, 7.5), "n_pedestrians": 10, "t_max": 45.0},
+}
+
+
+def make_scene(name: str, **overrides: Any) -> Scene:
+    """Preset scene ``"eth"`` (scene 1) or ``"corridor"`` (scene 2); keyword overrides replace preset values
+    (e.g. ``robot_start=(2, 9)``, ``ray_max=10``)."""
+    if name not in SCENE_PRESETS:
+        raise ValueError(f"unknown scene {name!r}; choose one of {sorted(SCENE_PRESETS)}")
+    return Scene(name=name, **{**SCENE_PRESETS[name], **overrides})
+
+
+def make_box_scene(xmin: float, ymin: float, xmax: float, ymax: float, name: str = "box",
+                   **kwargs: Any) -> Scene:
+    """Axis-aligned rectangular scene [xmin, xmax]×[ymin, ymax] (ZARA replay, GOED)."""
+    if not (xmax > xmin and ymax > ymin):
+        raise ValueError(f"empty box [{xmin}, {xmax}]x[{ymin}, {ymax}]")
+    return Scene(name=name, polygon=[(xmin, ymin), (xmax, ymin), (xmax, ymax), (xmin, ymax)], **kwargs)
