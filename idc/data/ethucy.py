@@ -19,6 +19,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from idc.errors import IdcError
+
 ETH_DT = 0.4 * 10 / 6  # s per 10-frame step in eth/biwi_eth*.txt (≈ 0.6667)
 ZARA_DT = 0.4  # s per 10-frame step in the zara files
 
@@ -43,7 +45,7 @@ COLUMNS = ("frame", "ped", "x", "y", "t")
 _MAX_ID = 2.0**53  # integral floats beyond this cannot be checked exactly
 
 
-class DataFormatError(ValueError):
+class DataFormatError(IdcError, ValueError):
     """A trajectory file violates the format; ``str(e)`` is one line ``file:line: reason``."""
 
     def __init__(self, path: str | Path, line: int, reason: str):

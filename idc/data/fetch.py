@@ -31,6 +31,8 @@ import urllib.request
 from collections.abc import Callable
 from pathlib import Path, PurePosixPath
 
+from idc.errors import IdcError
+
 log = logging.getLogger(__name__)
 
 MANIFEST = Path(__file__).with_name("eth_ucy.sha256")
@@ -57,7 +59,7 @@ _LINE = re.compile(r"^([0-9a-fA-F]{64}) [ *](.+)$")
 Progress = Callable[[str], None]
 
 
-class FetchError(RuntimeError):
+class FetchError(IdcError, RuntimeError):
     """Fetching or verifying failed; ``str(e)`` is one line naming the file."""
 
     def __init__(self, message: str):

@@ -1,0 +1,13 @@
+# The batched torchrl env (MODEL.md §11.2 multi-rate timing).
+batch_size: 8
+control_dt: 0.02       # FMWR control step [s]
+decision_steps: 1      # FMWR decision period = decision_steps x control_dt (increments scaled by the same factor)
+adm_decision_dt: 0.4   # point-mass decision period [s]
+ped_dt: 0.05           # pedestrian update period [s]
+rk4_substeps: 4
+yaw_mode: project      # project | penalty | observe | none   (MODEL.md §7.5, A8)
+goal_eps: 0.3
+r_ped: 0.25
+task: random           # random: random start and goal >= min_task_distance apart | fixed: the scene's start/goal
+min_task_distance: 8.0
+t_max: null            # null: the scene's t_max

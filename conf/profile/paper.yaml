@@ -1,0 +1,3 @@
+# @package _global_
+# The paper's budgets.
+profile_name: paper

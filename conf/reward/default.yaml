@@ -1,0 +1,16 @@
+# Named, weighted reward terms (MODEL.md §6-7, Eqs. 18-25).
+force: true            # R_f on (IDC-SRAN); false = the paper's "IDC" ablation
+force_variant: goal    # goal (Eq. 18) | velocity_error (MODEL.md §6 variant)
+social: true           # R_s from the learned MEDIRL reward (outputs/irl/<scene>/reward.pt)
+social_path: null      # null: ${paths.outputs}/irl/<irl scene>/reward.pt
+c_s: 1.0
+c_f: 0.05
+c_o: 0.01
+c_psi: 0.01
+c_sq: 0.005
+c_coll: 10.0
+c_com: 10.0
+c_disc: 0.0
+F_eps: 1.0
+v_pref: 1.3
+d_act: 3.0

@@ -1,0 +1,122 @@
+"""The ``idc`` command line: parse, compose the config, call one stage, print where results went.
+
+Every command takes Hydra-style ``key=value`` overrides after its name, e.g.
+``idc sim scene=corridor crowd=social_force seed=3``. Options such as ``--episodes 3`` are sugar for the
+matching override (``sim.episodes=3``), so the saved config is the single truth.
+
+Start-up is fast: no torch, torchrl or mlflow import happens before a command runs.
+"""
+
+from __future__ import annotations
+
+import sys
+from typing import List, Optional
+
+import typer
+from rich.console import Console
+
+from idc.errors import IdcError
+
+app = typer.Typer(
+    help="idc: integrated decision-control for social robot navigation (IDC-SRAN), as a staged pipeline.",
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    add_completion=False,
+)
+config_app = typer.Typer(help="Inspect the composed configuration.", no_args_is_help=True)
+data_app = typer.Typer(help="Get the ETH/UCY trajectories (checksummed).", no_args_is_help=True)
+goed_app = typer.Typer(help="Goal-oriented expert demonstrations (GOED) from ZARA.", no_args_is_help=True)
+app.add_typer(config_app, name="config")
+app.add_typer(data_app, name="data")
+app.add_typer(goed_app, name="goed")
+
+out = Console(soft_wrap=True)
+err = Console(stderr=True, soft_wrap=True)
+
+OVERRIDES = typer.Argument(None, help="Config overrides, key=value (e.g. scene=corridor reward.force=false).")
+
+
+def _overrides(overrides: Optional[List[str]], **sugar) -> list[str]:
+    ovs = list(overrides or [])
+    for key, value in sugar.items():
+        if value is not None:
+            ovs.append(f"{key}={value}")
+    return ovs
+
+
+def _load(overrides: list[str]):
+    from idc.config import load_config
+
+    return load_config(overrides)
+
+
+def _report(result) -> None:
+    if result.message:
+        out.print(result.message)
+    for name, path in result.outputs.items():
+        out.print(f"  {name:<14} {path}")
+
+
+@config_app.command("show")
+def config_show(
+    overrides: Optional[List[str]] = OVERRIDES,
+    groups: bool = typer.Option(False, "--groups", help="List the config groups and their choices instead."),
+) -> None:
+    """Print the composed, resolved config (YAML)."""
+    from idc.config import config_groups, group_choices, to_yaml
+
+    if groups:
+        for g in config_groups():
+            out.print(f"{g}: {', '.join(group_choices(g))}")
+        return
+    print(to_yaml(_load(_overrides(overrides))), end="")
+
+
+@app.command()
+def sim(
+    overrides: Optional[List[str]] = OVERRIDES,
+    episodes: Optional[int] = typer.Option(None, help="Number of seeded episodes (sim.episodes)."),
+    controller: Optional[str] = typer.Option(None, help="goal_pd | random | zero (sim.controller)."),
+) -> None:
+    """Run seeded episodes with a scripted controller; write a trajectory plot, curves and a CSV."""
+    cfg = _load(_overrides(overrides, **{"sim.episodes": episodes, "sim.controller": controller}))
+    from idc.stages import sim as stage
+
+    _report(stage.run(cfg))
+
+
+@data_app.command("fetch")
+def data_fetch(
+    overrides: Optional[List[str]] = OVERRIDES,
+    source: Optional[str] = typer.Option(None, help="Local directory or http(s) URL base (data.source)."),
+) -> None:
+    """Copy or download the ETH/UCY files into data/raw/eth_ucy/, verified against committed checksums."""
+    cfg = _load(_overrides(overrides, **{"data.source": source}))
+    from idc.stages import fetch as stage
+
+    _report(stage.run(cfg))
+
+
+@goed_app.command("build")
+def goed_build(overrides: Optional[List[str]] = OVERRIDES) -> None:
+    """Build data/goed/goed.parquet (24-D social features + expert actions) from the fetched ZARA tracks."""
+    cfg = _load(_overrides(overrides))
+    from idc.stages import goed as stage
+
+    _report(stage.run(cfg))
+
+
+def main() -> None:
+    """Console entry point: user errors become one line on stderr and a non-zero exit, no traceback."""
+    try:
+        app(standalone_mode=True)
+    except IdcError as exc:
+        err.print(f"[red]error:[/red] {exc}", highlight=False)
+        sys.exit(exc.exit_code)
+    except KeyboardInterrupt:
+        err.print("interrupted")
+        sys.exit(130)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,344 @@
+"""The one place that composes Hydra configs and turns them into typed dataclasses.
+
+``load_config(["scene=corridor", "reward.force=false"])`` composes ``conf/config.yaml`` with the Hydra
+compose API (no ``@hydra.main``, no change of working directory), validates the result against the
+:class:`Config` schema below (unknown keys and wrong types are errors), resolves interpolations and returns a
+:class:`Config` instance. Stages receive that object and nothing reads a ``DictConfig`` later.
+
+Every way an override can be wrong becomes a :class:`~idc.errors.ConfigError` with a one-line message that
+names the key and, for config groups, the valid choices; the CLI prints it and exits with code 2.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Dict, List, Optional
+
+from idc.errors import ConfigError
+
+CONF_DIR = Path(__file__).resolve().parent.parent / "conf"
+
+
+class YawMode(str, enum.Enum):
+    """How the torque policy is kept from spinning the robot (MODEL.md §7.5, A8)."""
+
+    project = "project"  # project increments onto the yaw-free subspace (default)
+    penalty = "penalty"  # literal per-wheel saturation plus the R_psi and R_sq penalty terms
+    observe = "observe"  # literal saturation; the state gains (cos phi, sin phi, omega): 33-D
+    none = "none"  # the paper's literal setting
+
+
+class CrowdKind(str, enum.Enum):
+    random_walk = "random_walk"
+    social_force = "social_force"
+
+
+class RobotKind(str, enum.Enum):
+    fmwr = "fmwr"
+    point_mass = "point_mass"
+
+
+class Controller(str, enum.Enum):
+    goal_pd = "goal_pd"
+    random = "random"
+    zero = "zero"
+
+
+class ForceVariant(str, enum.Enum):
+    goal = "goal"
+    velocity_error = "velocity_error"
+
+
+class TaskMode(str, enum.Enum):
+    random = "random"
+    fixed = "fixed"
+
+
+@dataclass
+class PathsConfig:
+    root: str = "."
+    data: str = "${paths.root}/data"
+    outputs: str = "${paths.root}/outputs"
+
+
+@dataclass
+class SimConfig:
+    controller: Controller = Controller.goal_pd
+    episodes: int = 2
+    batch_size: int = 2
+    kp: float = 2.0
+    kv: float = 2.0
+    v_pref: float = 1.2
+
+
+@dataclass
+class SceneConfig:
+    name: str = "eth"
+    kind: str = "polygon"
+    polygon: List[List[float]] = field(default_factory=list)
+    waypoints: List[List[float]] = field(default_factory=list)
+    start: List[float] = field(default_factory=lambda: [0.0, 0.0])
+    goal: List[float] = field(default_factory=lambda: [0.0, 0.0])
+    n_pedestrians: int = 15
+    t_max: float = 90.0
+
+
+@dataclass
+class CrowdConfig:
+    kind: CrowdKind = CrowdKind.random_walk
+    dv: float = 0.05
+    v_max: float = 1.8
+    v_init: float = 1.2
+    v_init_min: float = 0.5
+    v_init_max: float = 1.7
+    robot_clearance: float = 1.5
+    ped_clearance: float = 0.6
+    robot_visible: bool = False
+    sfm_v0: float = 1.3
+    sfm_v0_random: bool = False
+    sfm_lambda: float = 0.5
+
+
+@dataclass
+class RobotConfig:
+    kind: RobotKind = RobotKind.fmwr
+    m_b: float = 30.0
+    m_w: float = 1.0
+    r: float = 0.075
+    a: float = 0.20
+    b: float = 0.20
+    I_w: float = 4.0e-3
+    I_b: float = 1.3
+    b_v: float = 0.01
+    tau_c: float = 0.20
+    eps: float = 0.1
+    dtau_max: float = 1.0
+    tau_max: float = 2.0
+    radius: float = 0.36
+    v_max: float = 1.5
+
+
+@dataclass
+class EnvConfig:
+    batch_size: int = 8
+    control_dt: float = 0.02
+    decision_steps: int = 1
+    adm_decision_dt: float = 0.4
+    ped_dt: float = 0.05
+    rk4_substeps: int = 4
+    yaw_mode: YawMode = YawMode.project
+    goal_eps: float = 0.3
+    r_ped: float = 0.25
+    task: TaskMode = TaskMode.random
+    min_task_distance: float = 8.0
+    t_max: Optional[float] = None
+
+
+@dataclass
+class RewardConfig:
+    force: bool = True
+    force_variant: ForceVariant = ForceVariant.goal
+    social: bool = True
+    social_path: Optional[str] = None
+    c_s: float = 1.0
+    c_f: float = 0.05
+    c_o: float = 0.01
+    c_psi: float = 0.01
+    c_sq: float = 0.005
+    c_coll: float = 10.0
+    c_com: float = 10.0
+    c_disc: float = 0.0
+    F_eps: float = 1.0
+    v_pref: float = 1.3
+    d_act: float = 3.0
+
+
+@dataclass
+class GoedConfig:
+    scenes: List[str] = field(default_factory=lambda: ["zara01", "zara02"])
+    min_frames: int = 8
+    min_displacement: float = 2.0
+    box_pad: float = 0.2
+    val_fraction: float = 0.2
+    seed: int = 0
+
+
+@dataclass
+class DataConfig:
+    source: str = "../shared/data/eth_ucy"
+    dt: Dict[str, float] = field(default_factory=dict)
+
+
+@dataclass
+class TrackingConfig:
+    enabled: bool = True
+    experiment: str = "idc"
+    uri: Optional[str] = None
+
+
+@dataclass
+class Config:
+    seed: int = 0
+    profile_name: str = "default"
+    paths: PathsConfig = field(default_factory=PathsConfig)
+    sim: SimConfig = field(default_factory=SimConfig)
+    scene: SceneConfig = field(default_factory=SceneConfig)
+    crowd: CrowdConfig = field(default_factory=CrowdConfig)
+    robot: RobotConfig = field(default_factory=RobotConfig)
+    env: EnvConfig = field(default_factory=EnvConfig)
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    goed: GoedConfig = field(default_factory=GoedConfig)
+    data: DataConfig = field(default_factory=DataConfig)
+    tracking: TrackingConfig = field(default_factory=TrackingConfig)
+
+
+def group_choices(group: str) -> list[str]:
+    """The options of a config group: the YAML files in ``conf/<group>/``."""
+    return sorted(p.stem for p in (CONF_DIR / group).glob("*.yaml"))
+
+
+def config_groups() -> list[str]:
+    return sorted(p.name for p in CONF_DIR.iterdir() if p.is_dir())
+
+
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split())
+
+
+def _check_group_choices(overrides: list[str]) -> None:
+    """Name the valid choices for a bad ``group=choice`` before Hydra reports it less plainly."""
+    groups = set(config_groups())
+    for ov in overrides:
+        m = re.fullmatch(r"([+~]?)([\w.]+)=(.*)", ov)
+        if not m:
+            continue
+        key, value = m.group(2), m.group(3)
+        if key in groups:
+            choices = group_choices(key)
+            if value not in choices:
+                raise ConfigError(
+                    f"unknown choice '{value}' for config group '{key}' (valid: {', '.join(choices)})"
+                )
+
+
+def _unknown_key_message(key: str) -> str:
+    import difflib
+
+    known = list(flatten(to_dict(Config())))
+    close = difflib.get_close_matches(key, known, n=3, cutoff=0.6)
+    hint = f" (did you mean {', '.join(close)}?)" if close else ""
+    return f"unknown config key '{key}'{hint}"
+
+
+def compose(overrides: list[str] | None = None):
+    """Compose the raw Hydra config (a DictConfig). Errors become :class:`ConfigError`."""
+    from hydra import compose as hydra_compose
+    from hydra import initialize_config_dir
+    from hydra.errors import HydraException
+    from omegaconf.errors import OmegaConfBaseException
+
+    overrides = list(overrides or [])
+    for ov in overrides:
+        if "=" not in ov:
+            raise ConfigError(f"override '{ov}' is not of the form key=value")
+    _check_group_choices(overrides)
+    try:
+        with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
+            return hydra_compose(config_name="config", overrides=overrides)
+    except (HydraException, OmegaConfBaseException) as exc:
+        msg = _one_line(exc)
+        m = re.search(r"Could not override '([^']+)'", msg)
+        if m:
+            key = m.group(1)
+            if "To append to your config" in msg or "not in struct" in msg:
+                raise ConfigError(_unknown_key_message(key)) from None
+            raise ConfigError(f"cannot override '{key}': {msg}") from None
+        raise ConfigError(f"bad override: {msg}") from None
+
+
+def load_config(overrides: list[str] | None = None) -> Config:
+    """Compose, validate and convert the config to a :class:`Config` (interpolations resolved)."""
+    from omegaconf import OmegaConf
+    from omegaconf.errors import ConfigKeyError, OmegaConfBaseException, ValidationError
+
+    raw = compose(overrides)
+    schema = OmegaConf.structured(Config)
+    try:
+        merged = OmegaConf.merge(schema, raw)
+        OmegaConf.resolve(merged)
+        cfg = OmegaConf.to_object(merged)
+    except ConfigKeyError as exc:
+        key = getattr(exc, "full_key", None) or _one_line(exc)
+        raise ConfigError(_unknown_key_message(key)) from None
+    except ValidationError as exc:
+        key = getattr(exc, "full_key", None)
+        detail = _one_line(exc).split(" full_key:")[0]
+        where = f"'{key}': " if key else ""
+        raise ConfigError(f"invalid value for {where}{detail}") from None
+    except OmegaConfBaseException as exc:
+        raise ConfigError(f"bad config: {_one_line(exc).split(' full_key:')[0]}") from None
+    _validate(cfg)
+    return cfg
+
+
+def _validate(cfg: Config) -> None:
+    """Semantic checks a schema cannot express."""
+    if cfg.env.decision_steps < 1:
+        raise ConfigError("env.decision_steps must be >= 1")
+    for name in ("control_dt", "ped_dt", "adm_decision_dt"):
+        if getattr(cfg.env, name) <= 0:
+            raise ConfigError(f"env.{name} must be > 0")
+    if cfg.env.batch_size < 1:
+        raise ConfigError("env.batch_size must be >= 1")
+    if len(cfg.scene.polygon) < 3:
+        raise ConfigError(f"scene.polygon of scene '{cfg.scene.name}' needs at least 3 vertices")
+    if cfg.sim.episodes < 1 or cfg.sim.batch_size < 1:
+        raise ConfigError("sim.episodes and sim.batch_size must be >= 1")
+    unknown = [s for s in cfg.goed.scenes if s not in cfg.data.dt]
+    if unknown:
+        raise ConfigError(
+            f"goed.scenes names {unknown} with no sampling interval in data.dt "
+            f"(known: {', '.join(sorted(cfg.data.dt))})"
+        )
+
+
+def to_dict(cfg: Config) -> dict[str, Any]:
+    """A plain, YAML/JSON-friendly dict of a :class:`Config` (enums as their values)."""
+
+    def conv(v):
+        if isinstance(v, enum.Enum):
+            return v.value
+        if isinstance(v, dict):
+            return {k: conv(x) for k, x in v.items()}
+        if isinstance(v, (list, tuple)):
+            return [conv(x) for x in v]
+        return v
+
+    return conv(dataclasses.asdict(cfg))
+
+
+def to_yaml(cfg: Config) -> str:
+    from omegaconf import OmegaConf
+
+    return OmegaConf.to_yaml(OmegaConf.create(to_dict(cfg)))
+
+
+def flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """``{"a": {"b": 1}}`` -> ``{"a.b": 1}`` (lists kept as values), for MLflow params."""
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out.update(flatten(v, key + "."))
+        else:
+            out[key] = v
+    return out
+
+
+def resolve_path(cfg: Config, path: str) -> Path:
+    """Paths in the config are relative to the current directory unless absolute."""
+    return Path(path).expanduser()

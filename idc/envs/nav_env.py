@@ -1,0 +1,173 @@
+"""The torchrl env: a natively batched ``EnvBase`` (``batch_size=[B]``) around :class:`NavSim`.
+
+The simulation itself is vectorised numpy in :mod:`idc.envs.nav_core`; this module only converts arrays to
+tensors and declares the specs. Keys of a step's output (all with batch shape ``[B]``):
+
+* ``observation`` (B, 30 | 33 | 24) float32: the normalised policy state (MODEL.md §5.1 / §5.2);
+* ``reward`` (B, 1); ``done``, ``terminated``, ``truncated`` (B, 1) bool — a time-out is a truncation;
+* ``terms`` (B, 8): every weighted reward term, columns named by :data:`TERMS` (``force``, ``avoidance``,
+  ``yaw``, ``squeeze``, ``collision``, ``completion``, ``discomfort``, ``social``);
+* ``log`` (B, 26): what evaluation needs per step, columns named by :data:`LOG_COLUMNS` (pose, velocity,
+  acceleration, torque, wheel speed, driving force, distances to the 4 nearest pedestrians, time, and the
+  outcome code 0 running, 1 goal, 2 collision, 3 time-out). :func:`unpack` turns either back into named
+  arrays.
+
+The terms and the log are packed into one tensor each on purpose: a collector copies every key of every
+step, and 18 small keys cost more than the whole simulation step (measured in ``bench/bench_env.py``).
+
+:func:`make_sim` and :func:`make_env` build everything from a :class:`idc.config.Config`; this is the one
+place where env code reads the config, once, at construction.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import torch
+from tensordict import TensorDict
+from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from idc.envs import fmwr, pedestrians, point_mass, rewards
+from idc.envs import scene as scene_mod
+from idc.envs.nav_core import LOG_KEYS, TERMS, NavSettings, NavSim
+
+#: column names of the packed ``log`` tensor, in order
+LOG_COLUMNS: tuple[str, ...] = tuple(
+    f"{k}{'' if w == 1 else f'_{j}'}" for k, w in LOG_KEYS.items() for j in range(w)) + ("outcome",)
+_LOG_SLICES: dict[str, slice] = {}
+_i = 0
+for _k, _w in LOG_KEYS.items():
+    _LOG_SLICES[_k] = slice(_i, _i + _w)
+    _i += _w
+_LOG_SLICES["outcome"] = slice(_i, _i + 1)
+
+
+def unpack(packed, kind: str = "log") -> dict:
+    """Named views of a packed ``log`` (..., 26) or ``terms`` (..., 8) array or tensor."""
+    if kind == "terms":
+        return {name: packed[..., j] for j, name in enumerate(TERMS)}
+    return {name: packed[..., sl] for name, sl in _LOG_SLICES.items()}
+
+
+def fmwr_params(cfg) -> fmwr.FMWRParams:
+    r = cfg.robot
+    return fmwr.FMWRParams(m_b=r.m_b, m_w=r.m_w, r=r.r, a=r.a, b=r.b, I_w=r.I_w, I_b=r.I_b, b_v=r.b_v,
+                           tau_c=r.tau_c, eps=r.eps, dtau_max=r.dtau_max, tau_max=r.tau_max, radius=r.radius)
+
+
+def make_scene(cfg):
+    sc = cfg.scene
+    return scene_mod.Scene(name=sc.name, polygon=sc.polygon, waypoints=sc.waypoints)
+
+
+def make_crowd(cfg, scene, batch_size: int):
+    params = dataclasses.asdict(cfg.crowd)
+    params["kind"] = cfg.crowd.kind.value
+    return pedestrians.make_crowd(cfg.crowd.kind.value, scene, cfg.scene.n_pedestrians, batch_size,
+                                  radius=cfg.env.r_ped, dt=cfg.env.ped_dt, **params)
+
+
+def settings(cfg, batch_size: int | None = None, mode: str | None = None) -> NavSettings:
+    e, rw = cfg.env, cfg.reward
+    weights = rewards.RewardWeights(
+        c_s=rw.c_s if rw.social else 0.0, c_f=rw.c_f if rw.force else 0.0, c_o=rw.c_o, c_psi=rw.c_psi,
+        c_sq=rw.c_sq, c_coll=rw.c_coll, c_com=rw.c_com, c_disc=rw.c_disc)
+    return NavSettings(
+        mode=mode or ("adm" if cfg.robot.kind.value == "point_mass" else "idc"),
+        batch_size=batch_size or e.batch_size, control_dt=e.control_dt, decision_steps=e.decision_steps,
+        adm_decision_dt=e.adm_decision_dt, ped_dt=e.ped_dt, rk4_substeps=e.rk4_substeps,
+        yaw_mode=e.yaw_mode.value, goal_eps=e.goal_eps, r_ped=e.r_ped, task=e.task.value,
+        start=tuple(cfg.scene.start), goal=tuple(cfg.scene.goal), min_task_distance=e.min_task_distance,
+        t_max=e.t_max if e.t_max is not None else cfg.scene.t_max, force_variant=rw.force_variant.value,
+        F_eps=rw.F_eps, v_pref=rw.v_pref, d_act=rw.d_act, weights=weights)
+
+
+def make_sim(cfg, batch_size: int | None = None, mode: str | None = None, social_fn=None,
+             seed: int | None = None) -> NavSim:
+    st = settings(cfg, batch_size, mode)
+    scene = make_scene(cfg)
+    robot = fmwr_params(cfg)
+    pm = point_mass.PointMassParams(v_max=cfg.robot.v_max, radius=cfg.robot.radius)
+    crowd = make_crowd(cfg, scene, st.batch_size)
+    return NavSim(st, scene, crowd, robot, pm, social_fn=social_fn, seed=cfg.seed if seed is None else seed)
+
+
+def make_env(cfg, batch_size: int | None = None, mode: str | None = None, social_fn=None,
+             seed: int | None = None) -> NavEnv:
+    return NavEnv(make_sim(cfg, batch_size, mode, social_fn, seed))
+
+
+class NavEnv(EnvBase):
+    """Batched torchrl env over a :class:`NavSim` (CPU, float32 tensors)."""
+
+    _batch_locked = True
+
+    def __init__(self, sim: NavSim, device: str = "cpu"):
+        B = sim.B
+        super().__init__(device=device, batch_size=torch.Size([B]))
+        self.sim = sim
+        f32 = torch.float32
+        self.observation_spec = Composite(
+            observation=Unbounded((B, sim.obs_dim), dtype=f32),
+            log=Unbounded((B, len(LOG_COLUMNS)), dtype=f32),
+            terms=Unbounded((B, len(TERMS)), dtype=f32),
+            shape=(B,),
+        )
+        self.action_spec = Bounded(low=-1.0, high=1.0, shape=(B, sim.act_dim), dtype=f32)
+        self.reward_spec = Unbounded((B, 1), dtype=f32)
+        flag = Categorical(n=2, shape=(B, 1), dtype=torch.bool)
+        self.done_spec = Composite(done=flag, terminated=flag.clone(), truncated=flag.clone(), shape=(B,))
+
+    # -------------------------------------------------------------------------------------------------
+    def _set_seed(self, seed: int | None) -> None:
+        self.sim.seed(0 if seed is None else int(seed))
+
+    @staticmethod
+    def _t(a: np.ndarray) -> torch.Tensor:
+        return torch.from_numpy(np.ascontiguousarray(a, dtype=np.float32))
+
+    def _log_t(self, log: dict, outcome: np.ndarray) -> torch.Tensor:
+        return self._t(np.concatenate([*(log[k] for k in LOG_KEYS), outcome[:, None]], axis=1))
+
+    def _terms_t(self, terms: dict | None) -> torch.Tensor:
+        if terms is None:
+            return torch.zeros(self.sim.B, len(TERMS))
+        return self._t(np.stack([terms[k] for k in TERMS], axis=1))
+
+    def _reset(self, tensordict=None, **kwargs) -> TensorDict:
+        ids = None
+        if tensordict is not None and "_reset" in tensordict.keys():  # noqa: SIM118 (TensorDict)
+            mask = tensordict.get("_reset").reshape(self.sim.B).numpy()
+            ids = np.flatnonzero(mask)
+        self.sim.reset(ids)
+        done = torch.from_numpy(self.sim.done.copy()).unsqueeze(-1)
+        return TensorDict(
+            {
+                "observation": self._t(self.sim.observe()),
+                "log": self._log_t(self.sim.log(), self.sim.outcome),
+                "terms": self._terms_t(None),
+                "done": done,
+                "terminated": done.clone(),
+                "truncated": torch.zeros_like(done),
+            },
+            batch_size=self.batch_size,
+        )
+
+    def _step(self, tensordict) -> TensorDict:
+        out = self.sim.step(tensordict.get("action").detach().numpy())
+        term = torch.from_numpy(out["terminated"]).unsqueeze(-1)
+        trunc = torch.from_numpy(out["truncated"]).unsqueeze(-1)
+        return TensorDict(
+            {
+                "observation": self._t(out["obs"]),
+                "reward": self._t(out["reward"]).unsqueeze(-1),
+                "terms": self._terms_t(out["terms"]),
+                "log": self._log_t(out["log"], out["outcome"]),
+                "done": term | trunc,
+                "terminated": term,
+                "truncated": trunc,
+            },
+            batch_size=self.batch_size,
+        )
