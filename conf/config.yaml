@@ -7,8 +7,11 @@ defaults:
   - robot: fmwr
   - env: default
   - reward: default
+  - algo: a2c
+  - irl: default
   - goed: default
   - data: default
+  - eval: default
   - tracking: default
   - profile: default   # quick | default | paper: budgets only; applied last
 

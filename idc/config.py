@@ -35,6 +35,12 @@ class YawMode(str, enum.Enum):
 class CrowdKind(str, enum.Enum):
     random_walk = "random_walk"
     social_force = "social_force"
+    zara_replay = "zara_replay"
+
+
+class AlgoName(str, enum.Enum):
+    a2c = "a2c"
+    ppo = "ppo"
 
 
 class RobotKind(str, enum.Enum):
@@ -85,6 +91,7 @@ class SceneConfig:
     goal: List[float] = field(default_factory=lambda: [0.0, 0.0])
     n_pedestrians: int = 15
     t_max: float = 90.0
+    data_scene: Optional[str] = None  # replay scenes: the ETH/UCY scene whose tracks are replayed
 
 
 @dataclass
@@ -158,6 +165,47 @@ class RewardConfig:
 
 
 @dataclass
+class AlgoConfig:
+    name: AlgoName = AlgoName.a2c
+    lr: float = 1.0e-4
+    weight_decay: float = 1.0e-4
+    gamma: float = 0.99
+    lmbda: float = 1.0
+    frames_per_batch: int = 3000
+    num_envs: int = 6
+    minibatches: int = 1
+    epochs: int = 1
+    entropy_coef: float = 0.0
+    clip_epsilon: float = 0.2
+    grad_clip: float = 0.5
+    normalize_advantage: bool = False
+    max_iterations: int = 2000
+    convergence_window: int = 10
+    convergence_threshold: float = 1.0
+    eval_episodes: int = 5
+    hidden: List[int] = field(default_factory=lambda: [128, 128, 128])
+    init_log_std: float = -1.2039728043259361
+    checkpoint_every: int = 10
+
+
+@dataclass
+class IrlConfig:
+    rounds: int = 480
+    lr: float = 5.0e-5
+    weight_decay: float = 1.0e-4
+    hidden: List[int] = field(default_factory=lambda: [128, 128, 128])
+    reward_steps: int = 10
+    batch: int = 512
+
+
+@dataclass
+class EvalConfig:
+    repeats: int = 100
+    scenes: List[str] = field(default_factory=lambda: ["eth", "corridor"])
+    seed: int = 1000
+
+
+@dataclass
 class GoedConfig:
     scenes: List[str] = field(default_factory=lambda: ["zara01", "zara02"])
     min_frames: int = 8
@@ -191,6 +239,9 @@ class Config:
     robot: RobotConfig = field(default_factory=RobotConfig)
     env: EnvConfig = field(default_factory=EnvConfig)
     reward: RewardConfig = field(default_factory=RewardConfig)
+    algo: AlgoConfig = field(default_factory=AlgoConfig)
+    irl: IrlConfig = field(default_factory=IrlConfig)
+    eval: EvalConfig = field(default_factory=EvalConfig)
     goed: GoedConfig = field(default_factory=GoedConfig)
     data: DataConfig = field(default_factory=DataConfig)
     tracking: TrackingConfig = field(default_factory=TrackingConfig)

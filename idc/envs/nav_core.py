@@ -122,6 +122,7 @@ class NavSim:
         self.start = np.zeros((B, 2))
         self.goal = np.zeros((B, 2))
         self.t = np.zeros(B)
+        self.t_max = np.full(B, settings.t_max)  # per-env time-out [s] (replay episodes set their own)
         self.steps = np.zeros(B, dtype=np.int64)
         self.ped_t = np.zeros(B)  # the crowd's state refers to this time (one update ahead of t)
         self.ped_prev = np.zeros_like(crowd.pos)  # crowd positions one update earlier (for interpolation)
@@ -143,31 +144,45 @@ class NavSim:
         if seeds is not None:
             for i, sd in zip(ids, seeds):
                 self.rngs[i] = np.random.default_rng(int(sd))
-        margin = self.robot.radius + 0.15
-        for i in ids:
-            rng = self.rngs[i]
-            if self.s.task == "fixed":
-                self.start[i], self.goal[i] = self.s.start, self.s.goal
-            else:
-                for _ in range(1000):
-                    a, b = self.scene.sample_free(rng, 2, margin)
-                    if np.hypot(*(a - b)) >= self.s.min_task_distance:
-                        break
-                else:
-                    raise RuntimeError("could not sample a start/goal pair; lower env.min_task_distance")
-                self.start[i], self.goal[i] = a, b
         self.q[ids] = 0.0
-        self.q[ids, :2] = self.start[ids]
         self.qd[ids] = 0.0
         self.tau[ids] = 0.0
         self.t[ids] = 0.0
         self.steps[ids] = 0
         self.done[ids] = False
         self.outcome[ids] = 0
-        avoid = np.stack([self.start[ids], self.goal[ids]], axis=1)
-        self.crowd.reset(ids, self.rngs, avoid)
+        self.t_max[ids] = self.s.t_max
+        if hasattr(self.crowd, "episode_tasks"):
+            # data-driven crowds (ZARA replay) choose the episode: the learner takes the removed target
+            # agent's start state and goal (MODEL.md §8.7)
+            self.crowd.reset(ids, self.rngs, None)
+            task = self.crowd.episode_tasks(ids)
+            self.start[ids], self.goal[ids] = task["start"], task["goal"]
+            self.qd[ids, :2] = task.get("start_vel", 0.0)
+            if "t_max" in task:
+                self.t_max[ids] = task["t_max"]
+        else:
+            self._sample_tasks(ids)
+            avoid = np.stack([self.start[ids], self.goal[ids]], axis=1)
+            self.crowd.reset(ids, self.rngs, avoid)
+        self.q[ids, :2] = self.start[ids]
         self.ped_t[ids] = 0.0
         self._advance_crowd(ids)  # keep the crowd one update ahead of the robot clock
+
+    def _sample_tasks(self, ids: np.ndarray) -> None:
+        margin = self.robot.radius + 0.15
+        for i in ids:
+            rng = self.rngs[i]
+            if self.s.task == "fixed":
+                self.start[i], self.goal[i] = self.s.start, self.s.goal
+                continue
+            for _ in range(1000):
+                a, b = self.scene.sample_free(rng, 2, margin)
+                if np.hypot(*(a - b)) >= self.s.min_task_distance:
+                    break
+            else:
+                raise RuntimeError("could not sample a start/goal pair; lower env.min_task_distance")
+            self.start[i], self.goal[i] = a, b
 
     def _advance_crowd(self, ids: np.ndarray) -> None:
         self.ped_prev[ids] = self.crowd.pos[ids]
@@ -245,7 +260,7 @@ class NavSim:
         boundary = self.scene.ray_distances(pos)
         goal_vec = self.goal - pos
         reached = (np.hypot(goal_vec[:, 0], goal_vec[:, 1]) <= s.goal_eps) & ~collided
-        timeout = (self.t >= s.t_max - 1e-9) & ~collided & ~reached
+        timeout = (self.t >= self.t_max - 1e-9) & ~collided & ~reached
 
         raw = {name: np.zeros(self.B) for name in TERMS}
         if s.mode == "idc":

@@ -87,10 +87,15 @@ def settings(cfg, batch_size: int | None = None, mode: str | None = None) -> Nav
 def make_sim(cfg, batch_size: int | None = None, mode: str | None = None, social_fn=None,
              seed: int | None = None) -> NavSim:
     st = settings(cfg, batch_size, mode)
-    scene = make_scene(cfg)
     robot = fmwr_params(cfg)
     pm = point_mass.PointMassParams(v_max=cfg.robot.v_max, radius=cfg.robot.radius)
-    crowd = make_crowd(cfg, scene, st.batch_size)
+    if cfg.crowd.kind.value == "zara_replay":
+        from idc.envs import replay  # recorded ZARA tracks in a box fitted to the data (MODEL.md §8.7)
+
+        scene, crowd = replay.make_replay(cfg, st.batch_size)
+    else:
+        scene = make_scene(cfg)
+        crowd = make_crowd(cfg, scene, st.batch_size)
     return NavSim(st, scene, crowd, robot, pm, social_fn=social_fn, seed=cfg.seed if seed is None else seed)
 
 
