@@ -228,6 +228,7 @@ class NavSim:
         else:
             v_cmd = point_mass.velocity_from_action(self.pm, act)
         alive = run.copy()
+        peds = None  # pedestrians at the robot clock, refreshed after every control step
         for _ in range(s.substeps):
             if not alive.any():
                 break
@@ -245,8 +246,12 @@ class NavSim:
             if due.size:
                 self._advance_crowd(due)
             # contacts at this control instant
-            hit_wall, _ = self.scene.sweep_hits(p_old, self.q[a_ids, :2], self.robot.radius)
-            ped_pos, _, mask = self.pedestrians()
+            hit_wall, frac = self.scene.sweep_hits(p_old, self.q[a_ids, :2], self.robot.radius)
+            if hit_wall.any():  # stop at the contact point: the disc touches the wall, never passes it
+                w = a_ids[hit_wall]
+                self.q[w, :2] = p_old[hit_wall] + frac[hit_wall, None] * (self.q[w, :2] - p_old[hit_wall])
+            peds = self.pedestrians()
+            ped_pos, _, mask = peds
             d = np.hypot(ped_pos[a_ids, :, 0] - self.q[a_ids, None, 0], ped_pos[a_ids, :, 1] - self.q[a_ids, None, 1])
             hit_ped = np.any(mask[a_ids] & (d <= self.robot.radius + s.r_ped), axis=1)
             hit = hit_wall | hit_ped
@@ -256,7 +261,8 @@ class NavSim:
         self.steps[run] += 1
 
         pos, vel = self.q[:, :2], self.qd[:, :2]
-        ped_pos, ped_vel, ped_mask = self.pedestrians()
+        ped_pos, ped_vel, ped_mask = self.pedestrians() if peds is None else peds
+        near_idx, near_dist = observation.nearest_k(pos, ped_pos, ped_mask, 4)
         boundary = self.scene.ray_distances(pos)
         goal_vec = self.goal - pos
         reached = (np.hypot(goal_vec[:, 0], goal_vec[:, 1]) <= s.goal_eps) & ~collided
@@ -267,7 +273,7 @@ class NavSim:
             wrench = fmwr.world_force(self.robot, self.q[:, 2], self.tau)
             F = wrench[:, :2]
             raw["force"] = rewards.force_reward(F, goal_vec, s.F_eps, s.force_variant, vel, s.v_pref)
-            near_pos, near_vel, near_mask = _nearest4(pos, ped_pos, ped_vel, ped_mask)
+            near_pos, near_vel, near_mask = _gather4(near_idx, ped_pos, ped_vel)
             raw["avoidance"] = rewards.avoidance_reward(
                 pos, vel, F, near_pos, near_vel, near_mask, boundary, d_act=s.d_act,
                 d_coll_ped=self.robot.radius + s.r_ped, d_coll_wall=self.robot.radius, F_eps=s.F_eps)
@@ -283,7 +289,7 @@ class NavSim:
         social_feats = None
         if self.social_fn is not None:
             social_feats = observation.normalise_social(observation.social_features(
-                pos, vel, self.goal, boundary, ped_pos, ped_vel, ped_mask))
+                pos, vel, self.goal, boundary, ped_pos, ped_vel, ped_mask, neighbours=near_idx))
             raw["social"] = np.asarray(self.social_fn(social_feats), dtype=np.float64)
         total, weighted = rewards.combine(
             raw, s.weights, {"social": rewards.social_scale(s.decision_dt, EXPERT_DT)})
@@ -299,8 +305,8 @@ class NavSim:
         self.done |= terminated | truncated
 
         accel = (vel - vel_before) / s.decision_dt
-        obs = self._observe(pos, vel, boundary, ped_pos, ped_vel, ped_mask)
-        log = self._log(ped_pos, ped_mask, wrench, accel)
+        obs = self._observe(pos, vel, boundary, ped_pos, ped_vel, ped_mask, near_idx)
+        log = self._log(near_dist, wrench, accel)
         return {"obs": obs, "reward": total, "terms": weighted, "raw_terms": raw, "terminated": terminated,
                 "truncated": truncated, "outcome": self.outcome.copy(), "log": log}
 
@@ -311,24 +317,24 @@ class NavSim:
         ped_pos, ped_vel, ped_mask = self.pedestrians()
         return self._observe(pos, vel, self.scene.ray_distances(pos), ped_pos, ped_vel, ped_mask)
 
-    def _observe(self, pos, vel, boundary, ped_pos, ped_vel, ped_mask) -> np.ndarray:
+    def _observe(self, pos, vel, boundary, ped_pos, ped_vel, ped_mask, near_idx=None) -> np.ndarray:
         if self.s.mode == "adm":
-            return observation.adm_state(pos, self.goal, boundary, ped_pos, ped_vel, ped_mask, self.scene_size)
+            return observation.adm_state(pos, self.goal, boundary, ped_pos, ped_vel, ped_mask, self.scene_size,
+                                         neighbours=near_idx)
         heading = {}
         if self.s.yaw_mode == "observe":
             heading = {"phi": self.q[:, 2], "omega": self.qd[:, 2]}
         return observation.robot_state(pos, vel, self.goal, boundary, ped_pos, ped_vel, ped_mask, self.tau,
-                                       self.scene_size, self.robot.tau_max, **heading)
+                                       self.scene_size, self.robot.tau_max, neighbours=near_idx, **heading)
 
     def log(self) -> dict[str, np.ndarray]:
         ped_pos, _, ped_mask = self.pedestrians()
+        _, dist = observation.nearest_k(self.q[:, :2], ped_pos, ped_mask, 4)
         wrench = (fmwr.world_force(self.robot, self.q[:, 2], self.tau) if self.s.mode == "idc"
                   else np.zeros((self.B, 3)))
-        return self._log(ped_pos, ped_mask, wrench, np.zeros((self.B, 2)))
+        return self._log(dist, wrench, np.zeros((self.B, 2)))
 
-    def _log(self, ped_pos, ped_mask, wrench, accel) -> dict[str, np.ndarray]:
-        pos = self.q[:, :2]
-        _, dist = observation.nearest_k(pos, ped_pos, ped_mask, 4)
+    def _log(self, dist, wrench, accel) -> dict[str, np.ndarray]:
         if self.s.mode == "idc":
             wheel = fmwr.inverse_kinematics(self.robot, _body_twist(self.q[:, 2], self.qd))
         else:
@@ -345,14 +351,14 @@ class NavSim:
         }
 
 
-def _nearest4(pos, ped_pos, ped_vel, ped_mask):
-    """Positions, velocities (B, 4, 2) and mask (B, 4) of the 4 nearest pedestrians (padded slots masked)."""
-    idx, _ = observation.nearest_k(pos, ped_pos, ped_mask, 4)
+def _gather4(idx, ped_pos, ped_vel):
+    """Positions, velocities (B, 4, 2) and mask (B, 4) of the 4 nearest pedestrians (``idx`` from
+    ``observation.nearest_k``; padded slots masked)."""
     valid = idx >= 0
     if ped_pos.shape[1] == 0:
-        z = np.zeros((pos.shape[0], 4, 2))
+        z = np.zeros((idx.shape[0], 4, 2))
         return z, z.copy(), valid
-    rows = np.arange(pos.shape[0])[:, None]
+    rows = np.arange(idx.shape[0])[:, None]
     safe = np.where(valid, idx, 0)
     return ped_pos[rows, safe], ped_vel[rows, safe], valid
 

@@ -63,7 +63,7 @@ def make_scene(cfg):
 
 
 def make_crowd(cfg, scene, batch_size: int):
-    params = dataclasses.asdict(cfg.crowd)
+    params = {k: v for k, v in dataclasses.asdict(cfg.crowd).items() if not k.startswith("replay_")}
     params["kind"] = cfg.crowd.kind.value
     return pedestrians.make_crowd(cfg.crowd.kind.value, scene, cfg.scene.n_pedestrians, batch_size,
                                   radius=cfg.env.r_ped, dt=cfg.env.ped_dt, **params)

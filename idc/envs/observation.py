@@ -7,6 +7,8 @@ no global state. References are to ``shared/design/MODEL.md``.
   for ZARA pedestrians (GOED, §8.6) and for the robot (reward R_θ, §8.7) by the same code.
 * :func:`robot_state` is the normalised IDC-SRAN state of §5.1 (30-D), or the labelled 33-D deviation of
   A8 with (cos φ, sin φ, ω) appended; :func:`adm_state` is the ADM-RL state s_{1:24} of §5.2.
+* Every state function takes an optional ``neighbours`` (M, 4) index array from :func:`nearest_k`, so a
+  caller that already sorted the neighbours (the env does, once per step) does not sort them again.
 * The block "4 nearest others, sorted by centre distance, relative position + absolute velocity" is built by
   one private function, :func:`_neighbour_block`, for both σ and the policy states, so the robot and the
   pedestrians are described identically.
@@ -190,14 +192,14 @@ def nearest_k(pos, others_pos, others_mask, k: int = N_NEIGHBOURS) -> tuple[np.n
 
 
 def _neighbour_block(pos: np.ndarray, others_pos: np.ndarray, others_vel: np.ndarray,
-                     others_mask: np.ndarray) -> np.ndarray:
+                     others_mask: np.ndarray, neighbours: np.ndarray | None = None) -> np.ndarray:
     """(M, 16) raw block: for the 4 nearest others, (x_i − x, y_i − y, ẋ_i, ẏ_i) in m and m/s, padded.
 
     The one implementation shared by :func:`social_features` and :func:`robot_state` (MODEL.md §5.1
     rows 9–24 and §5.3). Inputs are already validated arrays.
     """
     m = pos.shape[0]
-    idx, _ = nearest_k(pos, others_pos, others_mask, N_NEIGHBOURS)
+    idx = nearest_k(pos, others_pos, others_mask, N_NEIGHBOURS)[0] if neighbours is None else neighbours
     valid = idx >= 0
     safe = np.where(valid, idx, 0)
     rows = np.arange(m)[:, None]
@@ -211,7 +213,8 @@ def _neighbour_block(pos: np.ndarray, others_pos: np.ndarray, others_vel: np.nda
 
 
 # ------------------------------------------------------------------------------------ social features
-def social_features(pos, vel, goal, boundary, others_pos, others_vel, others_mask) -> np.ndarray:
+def social_features(pos, vel, goal, boundary, others_pos, others_vel, others_mask,
+                    neighbours: np.ndarray | None = None) -> np.ndarray:
     """Raw social feature map σ of MODEL.md §5.3, (M, 24), columns as :data:`SOCIAL_LAYOUT`.
 
     Args:
@@ -229,7 +232,7 @@ def social_features(pos, vel, goal, boundary, others_pos, others_vel, others_mas
     goal = _arr("goal", goal, (2,), m)
     boundary = _arr("boundary", boundary, (4,), m)
     op, ov, mask = _others(others_pos, others_vel, others_mask, m)
-    return np.concatenate([goal - pos, boundary, _neighbour_block(pos, op, ov, mask), vel], axis=1)
+    return np.concatenate([goal - pos, boundary, _neighbour_block(pos, op, ov, mask, neighbours), vel], axis=1)
 
 
 def _normalise(raw: np.ndarray, layout: FeatureLayout,
@@ -259,7 +262,7 @@ def _scene_scale(scene_size, m: int) -> np.ndarray:
 
 
 def robot_state(pos, vel, goal, boundary, ped_pos, ped_vel, ped_mask, torques, scene_size, tau_max,
-                phi=None, omega=None) -> np.ndarray:
+                phi=None, omega=None, neighbours: np.ndarray | None = None) -> np.ndarray:
     """Normalised IDC-SRAN state of MODEL.md §5.1, (M, 30); with ``phi`` and ``omega`` the 33-D A8 variant.
 
     Args:
@@ -285,7 +288,7 @@ def robot_state(pos, vel, goal, boundary, ped_pos, ped_vel, ped_mask, torques, s
         raise ValueError(f"tau_max must be positive, got {tau_max}")
     if (phi is None) != (omega is None):
         raise ValueError("phi and omega must be given together (33-D heading extension) or not at all")
-    cols = [pos, goal - pos, boundary, _neighbour_block(pos, op, ov, mask), torques, vel]
+    cols = [pos, goal - pos, boundary, _neighbour_block(pos, op, ov, mask, neighbours), torques, vel]
     layout = IDC_LAYOUT
     if phi is not None:
         phi = np.asarray(phi, dtype=np.float64).reshape(m)
@@ -297,7 +300,8 @@ def robot_state(pos, vel, goal, boundary, ped_pos, ped_vel, ped_mask, torques, s
     return _normalise(raw, layout, runtime)
 
 
-def adm_state(pos, goal, boundary, ped_pos, ped_vel, ped_mask, scene_size) -> np.ndarray:
+def adm_state(pos, goal, boundary, ped_pos, ped_vel, ped_mask, scene_size,
+              neighbours: np.ndarray | None = None) -> np.ndarray:
     """Normalised ADM-RL state of MODEL.md §5.2, (M, 24) = the first 24 entries of :func:`robot_state`.
 
     Same arguments as :func:`robot_state`; the ADM point mass has no torques and its velocity is not in
@@ -308,7 +312,7 @@ def adm_state(pos, goal, boundary, ped_pos, ped_vel, ped_mask, scene_size) -> np
     goal = _arr("goal", goal, (2,), m)
     boundary = _arr("boundary", boundary, (4,), m)
     op, ov, mask = _others(ped_pos, ped_vel, ped_mask, m)
-    raw = np.concatenate([pos, goal - pos, boundary, _neighbour_block(pos, op, ov, mask)], axis=1)
+    raw = np.concatenate([pos, goal - pos, boundary, _neighbour_block(pos, op, ov, mask, neighbours)], axis=1)
     return _normalise(raw, ADM_LAYOUT, _scene_scale(scene_size, m))
 
 
