@@ -1,0 +1,93 @@
+"""Env throughput: scene 1 with 15 social-force pedestrians, random policy, B in {1, 8, 32}.
+
+Run: ``.venv/bin/python bench/bench_env.py [--frames 20000]``
+
+For each batch size B it prints, in one process:
+
+* ``sim``       — the bare numpy simulator (``NavSim.step``, random actions, auto-reset): the baseline;
+* ``collector`` — the torchrl env through ``torchrl.collectors.Collector`` with a random policy (the
+  action spec's ``rand``), as training uses it; and its ratio to the baseline;
+* ``multisync`` — ``MultiSyncCollector`` with 2 worker processes, each holding an env of B/2 (B >= 8),
+  to show whether a second process pays on this 2-core machine.
+
+Frames are decisions of one env (0.02 s of simulated time each at the default decision period), so
+"sim s / wall s" = frames/s x 0.02. Each figure is the best of ``--repeats`` runs after a warm-up batch.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+import torch
+
+from idc.config import load_config
+from idc.envs.nav_env import make_env, make_sim
+
+OVERRIDES = ["crowd=social_force", "scene=eth", "tracking.enabled=false"]
+
+
+def bench_sim(B: int, frames: int) -> float:
+    sim = make_sim(load_config(OVERRIDES), batch_size=B)
+    sim.reset()
+    rng = np.random.default_rng(0)
+    steps = max(1, frames // B)
+    acts = rng.uniform(-1, 1, (steps, B, 4))
+    for k in range(min(20, steps)):
+        sim.step(acts[k])
+    t0 = time.perf_counter()
+    for k in range(steps):
+        sim.step(acts[k])
+        if sim.done.any():
+            sim.reset(np.flatnonzero(sim.done))
+    return steps * B / (time.perf_counter() - t0)
+
+
+def _make(B):
+    return make_env(load_config(OVERRIDES), batch_size=B)
+
+
+def bench_collector(B: int, frames: int, multi: bool = False) -> float:
+    from torchrl.collectors import Collector, MultiSyncCollector
+
+    fpb = max(B, (min(frames // 4, 4000) // B) * B)
+    total = fpb * (1 + max(1, frames // fpb))
+    if multi:
+        coll = MultiSyncCollector([lambda: _make(B // 2)] * 2, policy=None, frames_per_batch=fpb,
+                                  total_frames=total)
+    else:
+        coll = Collector(_make(B), policy=None, frames_per_batch=fpb, total_frames=total)
+    n, t0 = 0, None
+    for i, batch in enumerate(coll):
+        if i == 0:  # warm-up batch (worker start, first resets)
+            t0 = time.perf_counter()
+            continue
+        n += batch.numel()
+    dt = time.perf_counter() - t0
+    coll.shutdown()
+    return n / dt
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=20000)
+    ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--batch", type=int, nargs="*", default=[1, 8, 32])
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    torch.set_flush_denormal(True)
+    print("scene 1 (eth), 15 social-force pedestrians, random policy; frames = env decisions (0.02 s each)")
+    print(f"{'B':>3} {'variant':<10} {'frames/s':>10} {'sim s/wall s':>13} {'vs bare sim':>12}")
+    for B in args.batch:
+        base = max(bench_sim(B, args.frames) for _ in range(args.repeats))
+        print(f"{B:>3} {'sim':<10} {base:>10,.0f} {base * 0.02:>13.1f} {1.0:>11.2f}x")
+        coll = max(bench_collector(B, args.frames) for _ in range(args.repeats))
+        print(f"{B:>3} {'collector':<10} {coll:>10,.0f} {coll * 0.02:>13.1f} {coll / base:>11.2f}x")
+        if B >= 8:
+            multi = max(bench_collector(B, args.frames, multi=True) for _ in range(args.repeats))
+            print(f"{B:>3} {'multisync':<10} {multi:>10,.0f} {multi * 0.02:>13.1f} {multi / base:>11.2f}x")
+
+
+if __name__ == "__main__":
+    main()
