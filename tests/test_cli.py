@@ -110,3 +110,31 @@ def test_goed_without_fetched_data_says_what_to_do(cli):
     assert proc.returncode == 1
     assert "idc data fetch" in _one_line_error(proc)
     assert not (cli.root / "data" / "goed").exists()
+
+
+def test_sim_logs_its_run_to_the_local_mlflow_store(cli):
+    proc = cli("sim", "scene=corridor", "scene.n_pedestrians=0", "env.task=fixed", "--episodes", "1",
+               tracking=True)
+    assert proc.returncode == 0, proc.stderr
+    db = cli.root / "mlflow.db"
+    assert db.exists()
+    from mlflow.tracking import MlflowClient
+
+    client = MlflowClient(tracking_uri=f"sqlite:///{db}")
+    exp = client.get_experiment_by_name("idc")
+    runs = client.search_runs([exp.experiment_id])
+    assert len(runs) == 1
+    run = runs[0]
+    assert run.data.metrics["sim/completion_rate"] == 1.0
+    assert run.data.params["scene.name"] == "corridor"
+    assert run.data.tags["idc.stage"] == "sim"
+    arts = {a.path for a in client.list_artifacts(run.info.run_id)}
+    assert "summary.json" in arts and "fig_trajectory_0.png" in arts
+
+
+def test_tracking_failure_does_not_lose_results(cli):
+    proc = cli("sim", "scene=corridor", "scene.n_pedestrians=0", "env.task=fixed", "--episodes", "1",
+               "tracking.uri=http://127.0.0.1:9", tracking=True, env={"MLFLOW_HTTP_REQUEST_MAX_RETRIES": "0"})
+    assert proc.returncode == 0, proc.stderr
+    assert "tracking failed" in proc.stderr
+    assert (cli.root / "outputs/sim/corridor-fmwr-random_walk-goal_pd/summary.json").exists()
