@@ -242,7 +242,7 @@ class NavSim:
                 self.qd[a_ids, :2] = v_cmd[a_ids]
                 self.q[a_ids, :2] += v_cmd[a_ids] * s.control_dt
             self.t[a_ids] += s.control_dt
-            due = a_ids[self.t[a_ids] >= self.ped_t[a_ids] - 1e-9]
+            due = a_ids[self.t[a_ids] > self.ped_t[a_ids] + 1e-9]  # at an update instant: backward velocity
             if due.size:
                 self._advance_crowd(due)
             # contacts at this control instant
