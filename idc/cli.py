@@ -106,6 +106,29 @@ def goed_build(overrides: Optional[List[str]] = OVERRIDES) -> None:
     _report(stage.run(cfg))
 
 
+@app.command("eval")
+def eval_(
+    overrides: Optional[List[str]] = OVERRIDES,
+    repeats: Optional[int] = typer.Option(None, help="Seeded episodes per policy and scene (eval.repeats)."),
+    policies: Optional[str] = typer.Option(
+        None, help="Comma-separated subset, e.g. goal_pd,social_force (eval.policies)."),
+    scenes: Optional[str] = typer.Option(None, help="Comma-separated scenes, e.g. eth,corridor (eval.scenes)."),
+    workers: Optional[int] = typer.Option(None, help="Worker processes, 0 = all cores (eval.workers)."),
+) -> None:
+    """Evaluate policies on paired seeded episodes: Table 1 with 95% CIs, every metric, Figs. 10-16, GIFs."""
+
+    def as_list(value: Optional[str]) -> Optional[str]:
+        if value is None:
+            return None
+        return "[" + ",".join(v.strip() for v in value.split(",") if v.strip()) + "]"
+
+    cfg = _load(_overrides(overrides, **{"eval.repeats": repeats, "eval.policies": as_list(policies),
+                                         "eval.scenes": as_list(scenes), "eval.workers": workers}))
+    from idc.stages import evaluate as stage
+
+    _report(stage.run(cfg))
+
+
 def main() -> None:
     """Console entry point: user errors become one line on stderr and a non-zero exit, no traceback."""
     try:

@@ -108,6 +108,9 @@ class CrowdConfig:
     sfm_v0: float = 1.3
     sfm_v0_random: bool = False
     sfm_lambda: float = 0.5
+    replay_split: str = "all"  # zara_replay: target pedestrians of the GOED split: all | train | val
+    replay_order: str = "uniform"  # zara_replay: episode choice at reset: uniform | cycle
+    replay_time_slack: float = 4.0  # zara_replay: time-out T_j + slack [s] (MODEL.md §8.7)
 
 
 @dataclass
@@ -165,6 +168,22 @@ class RewardConfig:
 
 
 @dataclass
+class RlConfig:
+    """Run-level keys of ``idc rl train`` (idc/stages/rl.py); budgets live in conf/profile/*.yaml."""
+
+    resume: bool = False  # continue the run in outputs/rl/<run name>/ from its checkpoint.pt
+    run_name: Optional[str] = None  # null: derived from the config (idc/stages/rl.py: run_name)
+    tag: Optional[str] = None  # appended to the derived run name (labelled deviations, e.g. "fast")
+    target_completion: Optional[float] = None  # also stop once the eval completion rate reaches this
+    constant_social: Optional[float] = None  # stand-in R_theta (in [-1, 0]) while no IRL reward is trained
+    bc_frames: int = 0  # > 0: warm start by behaviour cloning of the goal-PD controller on this many decisions
+    bc_epochs: int = 20
+    init_policy: Optional[str] = None  # warm start (curriculum): actor+critic weights from this policy.pt
+    collector: str = "single"  # single (torchrl Collector) | multisync (MultiSyncCollector, 2 workers)
+    eval_seed: int = 4242  # base seed of the TAR evaluation episodes (the same episodes every iteration)
+
+
+@dataclass
 class AlgoConfig:
     name: AlgoName = AlgoName.a2c
     lr: float = 1.0e-4
@@ -183,6 +202,8 @@ class AlgoConfig:
     convergence_window: int = 10
     convergence_threshold: float = 1.0
     eval_episodes: int = 5
+    eval_every: int = 1  # TAR evaluation every N iterations (the paper: every iteration)
+    stop_at_convergence: bool = True  # stop at the §9 loss criterion (else run to max_iterations)
     hidden: List[int] = field(default_factory=lambda: [128, 128, 128])
     init_log_std: float = -1.2039728043259361
     checkpoint_every: int = 10
@@ -196,13 +217,58 @@ class IrlConfig:
     hidden: List[int] = field(default_factory=lambda: [128, 128, 128])
     reward_steps: int = 10
     batch: int = 512
+    rl_iterations: int = 5  # A2C updates per IRL round (MODEL.md §8.7 step 1)
+    rl_steps: int = 50  # decisions per env per A2C update
+    goed_envs: int = 21  # E_G envs per GOED scene: 2 x 21 x 50 = 2100 decisions (70 %)
+    te_envs: int = 18  # TE envs: 18 x 50 = 900 decisions (30 %)
+    sample_goed: int = 16  # sampled E_G episodes per GOED scene (2 x 16 = 32 start states)
+    sample_te: int = 8
+    te_t_max: float = 40.0  # s, TE episode time-out for the IRL learner
+    collision_penalty: float = 10.0
+    learner_radius: float = 0.15  # m, the point-mass learner's body radius (contact at 0.15 + r_ped)
+    sample_max_steps: int = 150  # cap on a sampled episode's length (decisions)
+    rl_lr: float = 3.0e-4
+    rl_weight_decay: float = 1.0e-4
+    rl_gamma: float = 0.9
+    rl_lmbda: float = 0.95
+    entropy_coef: float = 1.0e-3
+    rl_minibatches: int = 6
+    rl_grad_clip: float = 0.5
+    policy_hidden: List[int] = field(default_factory=lambda: [128, 128, 128])
+    init_log_std: float = -1.2039728043259361
+    checkpoint_every: int = 10
+    resume: bool = False
+    auc_max_rows: int = 0  # held-out AUC: 0 = every validation step
+    reward_init_bias: float = 1.0  # initial bias of g_theta's output: R_theta starts near -0.12 everywhere
+    torch_threads: int = 1  # intra-op threads during training (small MLPs; 0 = leave torch's default)
+    reward_path: Optional[str] = None  # idc irl score: reward file (default outputs/irl/<scene>/reward.pt)
+    score_dt: Optional[float] = None  # idc irl score: sampling interval [s] (default: from data.dt by name)
 
 
 @dataclass
 class EvalConfig:
+    """``idc eval`` (MODEL.md §11.1): paired seeded episodes of every policy in every scene."""
+
     repeats: int = 100
     scenes: List[str] = field(default_factory=lambda: ["eth", "corridor"])
     seed: int = 1000
+    policies: List[str] = field(
+        default_factory=lambda: ["idc_sran", "idc", "adm_rl", "goal_pd", "social_force"])
+    policy_paths: Dict[str, str] = field(default_factory=dict)  # learned policy name -> policy.pt
+    crowd: CrowdKind = CrowdKind.social_force  # evaluation crowd in every scene (A34)
+    task: TaskMode = TaskMode.fixed  # fixed: the scene's start and goal (MODEL.md §10.3) | random
+    workers: int = 0  # worker processes; 0 = all available cores
+    batch_size: int = 25  # episodes stepped together in one simulator (one work unit)
+    timing_period: float = 0.2  # time one single-robot decision per this many simulated seconds; 0 = off
+    dt_log: float = 0.4  # common acceleration sampling period [s] (A38)
+    n_boot: int = 2000  # bootstrap resamples for the CIs of means
+    figures: bool = True
+    figure_episode: int = 0  # the episode shown in the per-episode figures and the GIF
+    closeups: int = 4  # episodes shown in the interaction close-ups (Fig. 16)
+    gif: bool = True
+    gif_dt: float = 0.2  # simulated seconds per GIF frame
+    gif_fps: int = 10
+    sf_robot: Dict[str, float] = field(default_factory=dict)  # SFRobotParams overrides (idc/envs/sf_robot.py)
 
 
 @dataclass
@@ -245,6 +311,7 @@ class Config:
     goed: GoedConfig = field(default_factory=GoedConfig)
     data: DataConfig = field(default_factory=DataConfig)
     tracking: TrackingConfig = field(default_factory=TrackingConfig)
+    rl: RlConfig = field(default_factory=RlConfig)
 
 
 def group_choices(group: str) -> list[str]:

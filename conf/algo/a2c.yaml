@@ -16,6 +16,8 @@ max_iterations: 2000
 convergence_window: 10
 convergence_threshold: 1.0
 eval_episodes: 5            # TAR: deterministic evaluation episodes per iteration
+eval_every: 1               # evaluate every N iterations (curves.csv has NaN TAR in between)
+stop_at_convergence: true   # stop when the §9 loss criterion is met
 hidden: [128, 128, 128]
 init_log_std: -1.2039728043259361   # log 0.3
 checkpoint_every: 10

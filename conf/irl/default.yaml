@@ -1,7 +1,42 @@
-# MEDIRL / CIIRL (MODEL.md §8).
-rounds: 480
-lr: 5.0e-5
-weight_decay: 1.0e-4
-hidden: [128, 128, 128]
-reward_steps: 10
-batch: 512
+# MEDIRL / CIIRL (MODEL.md §8): reward net, forward-RL learner, sampling, monitor.
+rounds: 480               # outer IRL rounds (A23)
+lr: 5.0e-5                # reward net Adam [Q]
+weight_decay: 1.0e-4      # L2 inside Adam (A29) [Q]
+hidden: [128, 128, 128]   # g_theta hidden layers (A28)
+reward_steps: 10          # reward updates per round
+batch: 512                # expert and policy states per reward update
+reward_init_bias: 1.0     # initial output bias of g_theta [P]: R starts at 0.5(tanh(1)-1) = -0.12, so that an
+                          # expert-length walk to the goal costs less than the -10 of a collision
+torch_threads: 1          # intra-op threads while training (the nets are small; 0 = torch's default)
+# step 1, forward RL: warm-started A2C of the ADM point mass on the current reward
+rl_iterations: 5          # A2C updates per round
+rl_steps: 50              # decisions per env per update
+goed_envs: 21             # GOED-replay envs per goed.scenes entry: 2 x 21 x 50 = 2100 decisions (70 %)
+te_envs: 18               # TE envs (scene/crowd groups): 18 x 50 = 900 decisions (30 %)
+collision_penalty: 10.0   # -10 on collision; the goal is absorbing with zero reward
+learner_radius: 0.15      # m [P]: a pedestrian-sized learner; contact at 0.15 + env.r_ped = 0.40 m centre distance
+                          # (2 % of GOED steps are closer; with the robot's 0.36 m, 24 % would be "collisions")
+rl_lr: 3.0e-4             # [P] deviation from 1e-4: at 1e-4 the learner had not moved after 25 rounds; at 1e-3
+                          # its mean saturated (tanh -> +-1) within 5 rounds and it rushed into collisions
+rl_weight_decay: 1.0e-4
+rl_gamma: 0.9             # [P] per 0.4 s decision (4 s horizon): the discounted cost of living, at most
+                          # 1/(1 - gamma) = 10 with R in [-1, 0], never exceeds the -10 of a collision, so crashing
+                          # is never the better way out (with 0.99 the learner learned to crash within rounds, with
+                          # 0.95 once the learned R drifted below -0.5, around round 45)
+rl_lmbda: 0.95
+entropy_coef: 1.0e-3      # small entropy bonus (soft-optimal policy) [P]
+rl_minibatches: 6         # minibatch steps per update (MODEL.md §14: one full-batch step is too slow)
+rl_grad_clip: 0.5
+policy_hidden: [128, 128, 128]
+init_log_std: -1.2039728043259361   # log 0.3
+# step 2, sampling for B_pi and the reward-loss monitor
+sample_goed: 16           # stochastic episodes per GOED scene from GOED start states (2 x 16 = 32)
+sample_te: 8              # TE episodes
+te_t_max: 40.0            # s, TE time-out for the learner
+sample_max_steps: 150     # sampled episodes are cut after this many decisions (60 s; a few GOED tracks are longer)
+# bookkeeping
+checkpoint_every: 10      # rounds between atomic checkpoints (resume)
+resume: false             # continue from outputs/irl/<scene>/checkpoint.pt
+auc_max_rows: 0           # held-out AUC on at most this many validation steps (0 = all)
+reward_path: null         # idc irl score: reward checkpoint (null: outputs/irl/<scene>/reward.pt)
+score_dt: null            # idc irl score: seconds per frame step (null: data.dt of the scene named in the file path)

@@ -3,3 +3,41 @@
 profile_name: quick
 sim:
   episodes: 1
+algo:                  # RL (idc rl train): each variant trains in a few seconds
+  frames_per_batch: 600
+  num_envs: 6
+  max_iterations: 3
+  eval_episodes: 2
+  checkpoint_every: 2
+rl:
+  resume: false
+  run_name: null
+  target_completion: null
+  init_policy: null
+  bc_frames: 0
+  bc_epochs: 20
+  constant_social: null
+  collector: single
+  eval_seed: 4242
+irl:                   # IRL (idc irl train): the whole stage in a few seconds
+  rounds: 3
+  rl_iterations: 1
+  rl_steps: 10
+  goed_envs: 2
+  te_envs: 2
+  rl_minibatches: 2
+  sample_goed: 2
+  sample_te: 2
+  te_t_max: 12.0
+  reward_steps: 2
+  batch: 64
+  checkpoint_every: 2
+  auc_max_rows: 200
+eval:                  # evaluation (idc eval): a few episodes, one process, coarse GIFs
+  repeats: 3
+  batch_size: 3
+  workers: 1
+  closeups: 2
+  n_boot: 200
+  gif_dt: 1.0
+  gif_fps: 4

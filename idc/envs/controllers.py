@@ -38,10 +38,9 @@ def goal_pd_torque(sim, kp: float = 2.0, kv: float = 2.0, v_pref: float = 1.2, k
     F = p.m_bar * kv * (v_des - qd[:, :2])
     Mz = -k_omega * p.I_bar * qd[:, 2]
     wrench = np.concatenate([F, Mz[:, None]], axis=1)
-    Bm = fmwr.input_matrix(p, q[:, 2])  # (B, 3, 4)
-    tau_des = np.einsum("bij,bj->bi", np.linalg.pinv(Bm), wrench)
-    wheel = np.einsum("bji,bj->bi", Bm, qd)  # theta_dot = B^T q_dot
-    tau_des = tau_des + fmwr.wheel_friction(p, wheel)
+    # least-norm torques for the wrench: B(phi)^+ w = (J_b^+)^T R(phi)^T w (Eq. 7, §2.4), no per-env SVD
+    tau_des = fmwr.world_to_body(q[:, 2], wrench) @ p.J_b_pinv
+    tau_des = tau_des + fmwr.wheel_friction(p, fmwr.wheel_speeds(p, q[:, 2], qd))
     step = p.dtau_max * sim.s.decision_steps
     return np.clip((tau_des - sim.tau) / step, -1.0, 1.0)
 

@@ -15,13 +15,11 @@ tensors and declares the specs. Keys of a step's output (all with batch shape ``
 The terms and the log are packed into one tensor each on purpose: a collector copies every key of every
 step, and 18 small keys cost more than the whole simulation step (measured in ``bench/bench_env.py``).
 
-:func:`make_sim` and :func:`make_env` build everything from a :class:`idc.config.Config`; this is the one
-place where env code reads the config, once, at construction.
+:func:`make_env` builds everything from a :class:`idc.config.Config` through the torch-free
+:mod:`idc.envs.factory` (``make_sim`` is re-exported here).
 """
 
 from __future__ import annotations
-
-import dataclasses
 
 import numpy as np
 import torch
@@ -29,9 +27,8 @@ from tensordict import TensorDict
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from idc.envs import fmwr, pedestrians, point_mass, rewards
-from idc.envs import scene as scene_mod
-from idc.envs.nav_core import LOG_KEYS, TERMS, NavSettings, NavSim
+from idc.envs.factory import fmwr_params, make_crowd, make_scene, make_sim, settings  # noqa: F401 (re-exported)
+from idc.envs.nav_core import LOG_KEYS, TERMS, NavSim
 
 #: column names of the packed ``log`` tensor, in order
 LOG_COLUMNS: tuple[str, ...] = tuple(
@@ -49,54 +46,6 @@ def unpack(packed, kind: str = "log") -> dict:
     if kind == "terms":
         return {name: packed[..., j] for j, name in enumerate(TERMS)}
     return {name: packed[..., sl] for name, sl in _LOG_SLICES.items()}
-
-
-def fmwr_params(cfg) -> fmwr.FMWRParams:
-    r = cfg.robot
-    return fmwr.FMWRParams(m_b=r.m_b, m_w=r.m_w, r=r.r, a=r.a, b=r.b, I_w=r.I_w, I_b=r.I_b, b_v=r.b_v,
-                           tau_c=r.tau_c, eps=r.eps, dtau_max=r.dtau_max, tau_max=r.tau_max, radius=r.radius)
-
-
-def make_scene(cfg):
-    sc = cfg.scene
-    return scene_mod.Scene(name=sc.name, polygon=sc.polygon, waypoints=sc.waypoints)
-
-
-def make_crowd(cfg, scene, batch_size: int):
-    params = {k: v for k, v in dataclasses.asdict(cfg.crowd).items() if not k.startswith("replay_")}
-    params["kind"] = cfg.crowd.kind.value
-    return pedestrians.make_crowd(cfg.crowd.kind.value, scene, cfg.scene.n_pedestrians, batch_size,
-                                  radius=cfg.env.r_ped, dt=cfg.env.ped_dt, **params)
-
-
-def settings(cfg, batch_size: int | None = None, mode: str | None = None) -> NavSettings:
-    e, rw = cfg.env, cfg.reward
-    weights = rewards.RewardWeights(
-        c_s=rw.c_s if rw.social else 0.0, c_f=rw.c_f if rw.force else 0.0, c_o=rw.c_o, c_psi=rw.c_psi,
-        c_sq=rw.c_sq, c_coll=rw.c_coll, c_com=rw.c_com, c_disc=rw.c_disc)
-    return NavSettings(
-        mode=mode or ("adm" if cfg.robot.kind.value == "point_mass" else "idc"),
-        batch_size=batch_size or e.batch_size, control_dt=e.control_dt, decision_steps=e.decision_steps,
-        adm_decision_dt=e.adm_decision_dt, ped_dt=e.ped_dt, rk4_substeps=e.rk4_substeps,
-        yaw_mode=e.yaw_mode.value, goal_eps=e.goal_eps, r_ped=e.r_ped, task=e.task.value,
-        start=tuple(cfg.scene.start), goal=tuple(cfg.scene.goal), min_task_distance=e.min_task_distance,
-        t_max=e.t_max if e.t_max is not None else cfg.scene.t_max, force_variant=rw.force_variant.value,
-        F_eps=rw.F_eps, v_pref=rw.v_pref, d_act=rw.d_act, weights=weights)
-
-
-def make_sim(cfg, batch_size: int | None = None, mode: str | None = None, social_fn=None,
-             seed: int | None = None) -> NavSim:
-    st = settings(cfg, batch_size, mode)
-    robot = fmwr_params(cfg)
-    pm = point_mass.PointMassParams(v_max=cfg.robot.v_max, radius=cfg.robot.radius)
-    if cfg.crowd.kind.value == "zara_replay":
-        from idc.envs import replay  # recorded ZARA tracks in a box fitted to the data (MODEL.md §8.7)
-
-        scene, crowd = replay.make_replay(cfg, st.batch_size)
-    else:
-        scene = make_scene(cfg)
-        crowd = make_crowd(cfg, scene, st.batch_size)
-    return NavSim(st, scene, crowd, robot, pm, social_fn=social_fn, seed=cfg.seed if seed is None else seed)
 
 
 def make_env(cfg, batch_size: int | None = None, mode: str | None = None, social_fn=None,

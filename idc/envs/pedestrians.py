@@ -323,7 +323,7 @@ class SocialForceCrowd(Crowd):
         # (A/m) w(φ_ij), cos φ_ij = −n_ij·e_i:  (A/m)[(1+λ)/2 − (1−λ)/2 · n_ij·e_i]; walls: A/m
         w = cols["w0"] - cols["w1"] * ((dz * e_conj).real * inv_d)
         mag = w * np.exp(s * c["inv_B"])
-        overlap = s.max()
+        overlap = s.max(initial=-np.inf)
         if overlap > 0:  # body force k g and sliding friction κ g Δv^t_ji t_ij, t_ij = i n_ij
             g = np.maximum(s, 0.0)
             ou = np.concatenate([u if ru is None else np.concatenate([u, ru[:, None]], 1),
