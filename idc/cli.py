@@ -29,6 +29,8 @@ goed_app = typer.Typer(help="Goal-oriented expert demonstrations (GOED) from ZAR
 app.add_typer(config_app, name="config")
 app.add_typer(data_app, name="data")
 app.add_typer(goed_app, name="goed")
+rl_app = typer.Typer(help="Train and compare navigation policies (A2C / PPO on torchrl).", no_args_is_help=True)
+app.add_typer(rl_app, name="rl")
 
 out = Console(soft_wrap=True)
 err = Console(stderr=True, soft_wrap=True)
@@ -104,6 +106,31 @@ def goed_build(overrides: Optional[List[str]] = OVERRIDES) -> None:
     from idc.stages import goed as stage
 
     _report(stage.run(cfg))
+
+
+@rl_app.command("train")
+def rl_train(
+    overrides: Optional[List[str]] = OVERRIDES,
+    resume: bool = typer.Option(False, "--resume", help="Continue the stopped run from its checkpoint (rl.resume)."),
+) -> None:
+    """Train IDC-SRAN (default), the no-R_f ablation (reward.force=false), ADM-RL (algo=adm) or PPO (algo=ppo);
+    writes outputs/rl/<run name>/ (policy.pt, curves.csv, metrics.json, Fig. 8/9 plots)."""
+    cfg = _load(_overrides(overrides, **{"rl.resume": "true" if resume else None}))
+    from idc.stages import rl as stage
+
+    _report(stage.run(cfg))
+
+
+@rl_app.command("compare")
+def rl_compare(
+    args: List[str] = typer.Argument(..., help="RUN names under outputs/rl/ (or run folders), then key=value."),
+) -> None:
+    """Overlay the loss and TAR curves of several runs (e.g. with and without R_f)."""
+    runs = [a for a in args if "=" not in a]
+    cfg = _load([a for a in args if "=" in a])
+    from idc.stages import rl as stage
+
+    _report(stage.compare(cfg, runs))
 
 
 @app.command("eval")

@@ -222,19 +222,25 @@ class NavSim:
         vel_before = self.qd[:, :2].copy()
         collided = np.zeros(self.B, dtype=bool)
         if s.mode == "idc":
-            new_tau = fmwr.update_torque(self.robot, self.tau, act, increment_scale=float(s.decision_steps),
-                                         yaw_mode=s.yaw_mode)
-            self.tau[run] = new_tau[run]
+            # a decision of k control steps sets a target k increments away; the torque ramps to it linearly,
+            # so the rate limit dtau_max per control step (50 N m/s) holds at every control step, and the
+            # ramp (a convex combination of two yaw-free torques) stays yaw-free in project mode
+            tau_from = self.tau.copy()
+            tau_to = fmwr.update_torque(self.robot, self.tau, act, increment_scale=float(s.decision_steps),
+                                        yaw_mode=s.yaw_mode)
+            tau_to[~run] = tau_from[~run]
         else:
             v_cmd = point_mass.velocity_from_action(self.pm, act)
         alive = run.copy()
         peds = None  # pedestrians at the robot clock, refreshed after every control step
-        for _ in range(s.substeps):
+        for j in range(s.substeps):
             if not alive.any():
                 break
             a_ids = np.flatnonzero(alive)
             p_old = self.q[a_ids, :2].copy()
             if s.mode == "idc":
+                w = (j + 1) / s.substeps
+                self.tau[a_ids] = tau_from[a_ids] + w * (tau_to[a_ids] - tau_from[a_ids])
                 q, qd = fmwr.step(self.robot, self.q[a_ids], self.qd[a_ids], self.tau[a_ids],
                                   dt=s.control_dt, substeps=s.rk4_substeps)
                 self.q[a_ids], self.qd[a_ids] = q, qd

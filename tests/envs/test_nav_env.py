@@ -231,3 +231,27 @@ def test_driving_force_logged_is_B_tau():
     sim.reset()
     out = sim.step(np.array([[1, 0.5, -0.2, 0.3], [0.1, 1, 1, 0.1]]))
     assert np.allclose(out["log"]["driving_force"], fmwr.world_force(sim.robot, sim.q[:, 2], sim.tau))
+
+
+def test_torque_ramps_over_a_multi_step_decision(monkeypatch):
+    """With 5 control steps per decision the torque moves at most dtau_max per 0.02 s control step."""
+    from idc.envs import nav_core
+
+    seen = []
+    real_step = nav_core.fmwr.step
+
+    def recording_step(params, q, qd, tau, **kw):
+        seen.append(sim.tau.copy())  # every env's torque during this control step
+        return real_step(params, q, qd, tau, **kw)
+
+    monkeypatch.setattr(nav_core.fmwr, "step", recording_step)
+    sim = make_sim(cfg("env.decision_steps=5", "scene.n_pedestrians=0", "env.task=fixed"), batch_size=4)
+    sim.reset()
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        sim.step(np.sign(rng.uniform(-1, 1, (4, 4))))
+    taus = np.stack([np.zeros((4, 4)), *seen])
+    assert len(seen) >= 50
+    steps = np.abs(np.diff(taus, axis=0))
+    assert steps.max() <= sim.robot.dtau_max + 1e-9
+    assert steps.max() > 0.5 * sim.robot.dtau_max  # the limit is actually approached

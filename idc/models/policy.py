@@ -1,0 +1,281 @@
+"""The actor and critic of MODEL.md §9 and the policy checkpoint format.
+
+Actor (torchrl ``ProbabilisticActor``)::
+
+    observation (B, obs_dim) -> MLP obs_dim->128->128->128->act_dim (ReLU) -> tanh -> loc (B, act_dim)
+                             -> state-independent learnable log sigma (act_dim,), init log 0.3 -> scale
+    action ~ IndependentNormal(loc, scale)
+
+Which distribution, and why: a plain **Normal** (torchrl ``IndependentNormal``, i.e. a diagonal Gaussian whose
+log-prob sums over the action axis), *not* ``TanhNormal``. MODEL.md §9 specifies a tanh-squashed *mean* with
+Gaussian noise, the executed action ``clip(a, -1, 1)`` and log-probabilities of the unclipped sample. The
+clipping happens in the simulator (:meth:`idc.envs.nav_core.NavSim.step` clips every action), so the sample
+stored by the collector, and scored by the losses, is the unclipped one. ``TanhNormal`` would squash the
+samples instead; its log-prob needs ``atanh`` of stored actions, which is ill-conditioned at the bounds where
+torque policies spend much of their time, and its mode is not ``tanh(mu)``.
+
+The deterministic action (evaluation, TAR) is the mean ``tanh(MLP(s))``, already inside [-1, 1].
+
+Critic (torchrl ``ValueOperator``): MLP obs_dim->128->128->128->1, ReLU, writing ``state_value`` (B, 1).
+
+Checkpoint (:func:`save_policy` / :func:`load_policy`): a plain dict readable by
+``torch.load(weights_only=True)`` with ``kind = "idc.policy"``: actor and critic state dicts, the optimizer
+state (for resume), the observation layout (:meth:`idc.envs.observation.FeatureLayout.to_dict`), the action
+mode ("idc" | "adm"), the env settings the policy was trained with (``yaw_mode``, ``decision_steps``,
+``control_dt``, ``adm_decision_dt``), the resolved config dict and the git commit. Any problem with a file
+(missing, unreadable, of another kind, another layout) raises :class:`CheckpointError` (one line, naming the
+file); it is the same class as :mod:`idc.models.reward_net`'s.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tensordict.nn import AddStateIndependentNormalScale, TensorDictModule
+from torch import nn
+from torchrl.modules import IndependentNormal, ProbabilisticActor, ValueOperator
+
+from idc.envs.observation import FeatureLayout
+from idc.io import atomic_path
+from idc.models.reward_net import CHECKPOINT_KIND as REWARD_KIND
+from idc.models.reward_net import CheckpointError, _check_plain, _first_line, _to_plain
+
+__all__ = [
+    "CHECKPOINT_FORMAT",
+    "CHECKPOINT_KIND",
+    "CheckpointError",
+    "LoadedPolicy",
+    "PolicyNets",
+    "load_policy",
+    "make_actor",
+    "make_critic",
+    "make_policy",
+    "save_policy",
+]
+
+CHECKPOINT_KIND = "idc.policy"
+CHECKPOINT_FORMAT = 1
+SETTING_KEYS = ("yaw_mode", "decision_steps", "control_dt", "adm_decision_dt")
+DEFAULT_HIDDEN: tuple[int, ...] = (128, 128, 128)
+DEFAULT_INIT_LOG_STD = math.log(0.3)
+
+
+def mlp(in_dim: int, hidden: Sequence[int], out_dim: int) -> nn.Sequential:
+    """ReLU MLP ``in_dim -> hidden... -> out_dim`` (linear output)."""
+    layers: list[nn.Module] = []
+    d = in_dim
+    for h in hidden:
+        layers += [nn.Linear(d, int(h)), nn.ReLU()]
+        d = int(h)
+    layers.append(nn.Linear(d, out_dim))
+    return nn.Sequential(*layers)
+
+
+class MeanNet(nn.Module):
+    """``tanh(MLP(s))``: the policy mean in [-1, 1]^act_dim, (B, obs_dim) -> (B, act_dim)."""
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden: Sequence[int]):
+        super().__init__()
+        self.body = mlp(obs_dim, hidden, act_dim)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return torch.tanh(self.body(obs))
+
+
+def make_actor(obs_dim: int, act_dim: int, hidden: Sequence[int] = DEFAULT_HIDDEN,
+               init_log_std: float = DEFAULT_INIT_LOG_STD) -> ProbabilisticActor:
+    """The §9 policy head as a ``ProbabilisticActor`` reading ``observation`` and writing ``action`` (and
+    ``action_log_prob``). ``actor.module[0].module[0]`` is the :class:`MeanNet`, ``[1]`` the log-σ module."""
+    net = nn.Sequential(MeanNet(obs_dim, act_dim, hidden),
+                        AddStateIndependentNormalScale(act_dim, scale_mapping="exp", init_value=init_log_std))
+    module = TensorDictModule(net, in_keys=["observation"], out_keys=["loc", "scale"])
+    return ProbabilisticActor(module, in_keys=["loc", "scale"], out_keys=["action"],
+                              distribution_class=IndependentNormal, return_log_prob=True)
+
+
+def make_critic(obs_dim: int, hidden: Sequence[int] = DEFAULT_HIDDEN) -> ValueOperator:
+    """V_ψ(s): ``observation`` (B, obs_dim) -> ``state_value`` (B, 1)."""
+    return ValueOperator(mlp(obs_dim, hidden, 1), in_keys=["observation"])
+
+
+def mean_net(actor: ProbabilisticActor) -> MeanNet:
+    return actor.module[0].module[0]
+
+
+def log_std(actor: ProbabilisticActor) -> torch.Tensor:
+    """The learnable log σ (act_dim,)."""
+    return actor.module[0].module[1].state_independent_scale
+
+
+@dataclass
+class PolicyNets:
+    actor: ProbabilisticActor
+    critic: ValueOperator
+    obs_dim: int
+    act_dim: int
+    hidden: tuple[int, ...]
+
+
+def make_policy(cfg, obs_dim: int, act_dim: int, seed: int | None = None) -> PolicyNets:
+    """Actor and critic from ``cfg.algo`` (``hidden``, ``init_log_std``). With ``seed`` the initial weights
+    are drawn from that seed inside ``torch.random.fork_rng`` (the global RNG is left untouched)."""
+    hidden = tuple(int(h) for h in cfg.algo.hidden)
+    with torch.random.fork_rng(enabled=seed is not None):
+        if seed is not None:
+            torch.manual_seed(seed)
+        actor = make_actor(obs_dim, act_dim, hidden, cfg.algo.init_log_std)
+        critic = make_critic(obs_dim, hidden)
+    return PolicyNets(actor, critic, obs_dim, act_dim, hidden)
+
+
+# ---------------------------------------------------------------------------------------------- save / load
+def save_policy(path: str | os.PathLike[str], actor: ProbabilisticActor, critic: ValueOperator, *,
+                layout: FeatureLayout, mode: str, settings: Mapping[str, Any],
+                config: Mapping[str, Any] | None = None, optimizer: torch.optim.Optimizer | None = None,
+                git_commit: str = "unknown", extra: Mapping[str, Any] | None = None) -> Path:
+    """Write a policy checkpoint atomically (temp file beside it, fsync, rename). Returns the path.
+
+    ``settings`` must hold :data:`SETTING_KEYS`; ``config`` and ``extra`` must be plain
+    dict/list/str/int/float/bool/None/Tensor (TypeError before anything is written).
+    """
+    if mode not in ("idc", "adm"):
+        raise ValueError(f"mode must be 'idc' or 'adm', got {mode!r}")
+    missing = [k for k in SETTING_KEYS if k not in settings]
+    if missing:
+        raise ValueError(f"settings lack {missing}")
+    net = mean_net(actor)
+    first = net.body[0]
+    payload = {
+        "kind": CHECKPOINT_KIND,
+        "format": CHECKPOINT_FORMAT,
+        "actor": {k: v.detach().cpu().clone() for k, v in actor.state_dict().items()},
+        "critic": {k: v.detach().cpu().clone() for k, v in critic.state_dict().items()},
+        "optimizer": optimizer.state_dict() if optimizer is not None else None,
+        "obs_dim": int(first.in_features),
+        "act_dim": int(net.body[-1].out_features),
+        "hidden": [int(m.out_features) for m in net.body if isinstance(m, nn.Linear)][:-1],
+        "layout": layout.to_dict(),
+        "mode": mode,
+        "settings": _to_plain({k: settings[k] for k in SETTING_KEYS}),
+        "config": _to_plain(dict(config or {})),
+        "git_commit": str(git_commit),
+        "extra": _to_plain(dict(extra or {})),
+    }
+    for key in ("settings", "config", "extra"):
+        _check_plain(payload[key], key)
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        torch.save(payload, fh)
+        fh.flush()
+        os.fsync(fh.fileno())
+    return Path(path)
+
+
+def read_checkpoint(path: str | os.PathLike[str]) -> dict:
+    """The raw payload of a policy checkpoint, with the kind/format checks of :func:`load_policy`."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"{path}: no such policy checkpoint")
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:
+        raise CheckpointError(f"{path}: corrupt or unreadable checkpoint ({_first_line(exc)})") from exc
+    kind = payload.get("kind") if isinstance(payload, dict) else type(payload).__name__
+    if kind == REWARD_KIND:
+        raise CheckpointError(f"{path}: this is a reward checkpoint (idc irl), not a policy checkpoint")
+    if kind != CHECKPOINT_KIND:
+        raise CheckpointError(f"{path}: not a policy checkpoint (kind {kind!r}, expected {CHECKPOINT_KIND!r})")
+    if payload.get("format") != CHECKPOINT_FORMAT:
+        raise CheckpointError(f"{path}: unsupported policy checkpoint format {payload.get('format')!r} "
+                              f"(this code reads format {CHECKPOINT_FORMAT})")
+    need = ("actor", "critic", "obs_dim", "act_dim", "hidden", "layout", "mode", "settings")
+    absent = [k for k in need if k not in payload]
+    if absent:
+        raise CheckpointError(f"{path}: policy checkpoint lacks {absent}")
+    return payload
+
+
+@dataclass
+class LoadedPolicy:
+    """A trained policy ready to act. ``act(obs)`` is the deterministic mean action."""
+
+    actor: ProbabilisticActor
+    critic: ValueOperator
+    mode: str
+    layout: FeatureLayout
+    settings: dict[str, Any]
+    config: dict[str, Any] = field(default_factory=dict)
+    git_commit: str = "unknown"
+    optimizer_state: dict | None = None
+    path: Path | None = None
+
+    @property
+    def obs_dim(self) -> int:
+        return self.layout.dim
+
+    @property
+    def act_dim(self) -> int:
+        return int(mean_net(self.actor).body[-1].out_features)
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """Deterministic action ``tanh(MLP(obs))``: obs (B, obs_dim) -> (B, act_dim) float64 in [-1, 1].
+
+        The forward pass runs on the CPU with one intra-op thread (the thread count is restored after)."""
+        obs = np.asarray(obs)
+        if obs.ndim != 2 or obs.shape[1] != self.obs_dim:
+            raise ValueError(f"act expects observations of shape (B, {self.obs_dim}), got {obs.shape}")
+        threads = torch.get_num_threads()
+        try:
+            if threads != 1:
+                torch.set_num_threads(1)
+            with torch.inference_mode():
+                a = mean_net(self.actor)(torch.as_tensor(obs, dtype=torch.float32))
+        finally:
+            if threads != 1:
+                torch.set_num_threads(threads)
+        return np.clip(a.numpy().astype(np.float64), -1.0, 1.0)
+
+
+def load_policy(path: str | os.PathLike[str], expected_layout: FeatureLayout | dict | None = None) -> LoadedPolicy:
+    """Load a checkpoint written by :func:`save_policy` (``torch.load(weights_only=True)``).
+
+    Raises :class:`CheckpointError` (one line, naming the file) for a missing or corrupt file, a reward
+    checkpoint, weights that do not fit their recorded shapes, or — with ``expected_layout`` — an observation
+    layout other than the caller's (the message says which column differs).
+    """
+    path = Path(path)
+    p = read_checkpoint(path)
+    try:
+        layout = FeatureLayout.from_dict(p["layout"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise CheckpointError(f"{path}: bad observation layout record ({_first_line(exc)})") from exc
+    if expected_layout is not None:
+        try:
+            (expected_layout if isinstance(expected_layout, FeatureLayout)
+             else FeatureLayout.from_dict(expected_layout)).check_compatible(layout)
+        except ValueError as exc:
+            raise CheckpointError(f"{path}: {_first_line(exc).removeprefix('ValueError: ')}") from None
+    if layout.dim != int(p["obs_dim"]):
+        raise CheckpointError(f"{path}: layout has {layout.dim} columns but the actor takes {p['obs_dim']}")
+    try:
+        actor = make_actor(int(p["obs_dim"]), int(p["act_dim"]), tuple(p["hidden"]))
+        critic = make_critic(int(p["obs_dim"]), tuple(p["hidden"]))
+        actor.load_state_dict(p["actor"])
+        critic.load_state_dict(p["critic"])
+    except (RuntimeError, ValueError, TypeError, KeyError) as exc:
+        raise CheckpointError(f"{path}: weights do not fit the recorded shapes ({_first_line(exc)})") from exc
+    params = list(actor.parameters()) + list(critic.parameters())
+    if not all(bool(torch.isfinite(t).all()) for t in params):
+        raise CheckpointError(f"{path}: checkpoint holds non-finite weights")
+    actor.eval()
+    critic.eval()
+    return LoadedPolicy(actor=actor, critic=critic, mode=str(p["mode"]), layout=layout,
+                        settings=dict(p["settings"]), config=dict(p.get("config") or {}),
+                        git_commit=str(p.get("git_commit", "unknown")), optimizer_state=p.get("optimizer"),
+                        path=path)

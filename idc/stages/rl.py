@@ -1,0 +1,255 @@
+"""``idc rl train``: train IDC-SRAN, its no-R_f ablation or the ADM-RL baseline (MODEL.md §9);
+``idc rl compare RUN...``: overlay the curves of several runs.
+
+Run name (``outputs/rl/<run name>/``), unless ``rl.run_name`` is set:
+``<variant>-<scene>-<crowd>[-ppo][-<rl.tag>]`` with variant ``adm_rl`` for the point mass (``algo=adm``),
+``idc_sran`` for the torque policy with R_f (``reward.force=true``) and ``idc`` without R_f; ``-ppo`` when
+``algo.name=ppo``. E.g. ``idc_sran-eth-random_walk``, ``idc-eth-random_walk``, ``adm_rl-eth-random_walk``,
+``idc_sran-eth-random_walk-ppo-fast``.
+
+Outputs:
+
+* ``policy.pt`` — :func:`idc.models.policy.save_policy` (actor, critic, optimiser, layout, mode, env
+  settings, config, git commit); ``idc.models.policy.load_policy(path).act(obs)`` uses it;
+* ``checkpoint.pt`` — the resume checkpoint (every ``algo.checkpoint_every`` iterations and at the end);
+* ``curves.csv`` — one row per iteration: ``loss_policy``, ``loss_value``, ``entropy``, ``tar``,
+  ``eval_completion``, ``eval_collision``, ``eval_timeout``, ``eval_peak_acc`` (NaN on iterations without an
+  evaluation, see ``algo.eval_every``), ``fps`` (whole iteration incl. evaluation), ``train_fps``,
+  ``collect_fps``, ``r_<term>`` (each weighted reward term's mean per step), training-episode rates;
+* ``metrics.json``, ``config.yaml``, ``fig_losses.png`` (Fig. 8 style), ``fig_tar.png`` (Fig. 9 style).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+from idc import io
+from idc.config import Config, to_dict, to_yaml
+from idc.errors import IdcError
+from idc.stages import StageResult
+
+
+def run_name(cfg: Config) -> str:
+    if cfg.rl.run_name:
+        return cfg.rl.run_name
+    if cfg.robot.kind.value == "point_mass":
+        variant = "adm_rl"
+    else:
+        variant = "idc_sran" if cfg.reward.force else "idc"
+    parts = [variant, cfg.scene.name, cfg.crowd.kind.value]
+    if cfg.algo.name.value == "ppo":
+        parts.append("ppo")
+    if cfg.rl.tag:
+        parts.append(cfg.rl.tag)
+    return "-".join(parts)
+
+
+def out_dir(cfg: Config, name: str | None = None) -> Path:
+    return Path(cfg.paths.outputs) / "rl" / (name or run_name(cfg))
+
+
+def _clean(v):
+    return None if isinstance(v, float) and not math.isfinite(v) else v
+
+
+def _summary(tr, stop: str, wall: float) -> dict:
+    import pandas as pd
+
+    df = pd.DataFrame(tr.curves)
+    ev = df.dropna(subset=["tar"])
+    last = ev.iloc[-1] if len(ev) else None
+    tail = ev.tail(10)
+    m = {
+        "iterations": int(tr.iteration), "frames": int(tr.frames), "stop_reason": stop,
+        "converged_iteration": tr.converged_at, "wall_time_s": wall,
+        "fps_mean": float(df["fps"].mean()), "train_fps_mean": float(df["train_fps"].mean()),
+        "collect_fps_mean": float(df["collect_fps"].mean()),
+        "final_tar": _clean(float(last["tar"])) if last is not None else None,
+        "final_completion": _clean(float(last["eval_completion"])) if last is not None else None,
+        "final_collision": _clean(float(last["eval_collision"])) if last is not None else None,
+        "final_timeout": _clean(float(last["eval_timeout"])) if last is not None else None,
+        "final_peak_acc": _clean(float(last["eval_peak_acc"])) if last is not None else None,
+        "best_completion": _clean(float(ev["eval_completion"].max())) if len(ev) else None,
+        "tar_std_last10": _clean(float(tail["tar"].std())) if len(tail) > 1 else None,
+        "final_loss_policy": float(df["loss_policy"].iloc[-1]),
+        "final_loss_value": float(df["loss_value"].iloc[-1]),
+    }
+    return m
+
+
+def _figures(dest: Path, curves: list[dict], label: str) -> dict[str, Path]:
+    return {"fig_losses": losses_figure(dest / "fig_losses.png", {label: curves}),
+            "fig_tar": tar_figure(dest / "fig_tar.png", {label: curves})}
+
+
+def losses_figure(path: Path, runs: dict[str, list[dict]]) -> Path:
+    """Fig. 8 style: policy loss and value loss per iteration (one line per run)."""
+    from idc.io import save_figure
+    from idc.plots import _plt
+
+    plt = _plt()
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    for name, rows in runs.items():
+        it = [r["iteration"] for r in rows]
+        axes[0].plot(it, [r["loss_policy"] for r in rows], lw=1.2, label=name)
+        axes[1].plot(it, [r["loss_value"] for r in rows], lw=1.2, label=name)
+    axes[0].set_title("policy loss $L_\\pi$")
+    axes[1].set_title("value loss $L_V$")
+    axes[1].set_yscale("symlog", linthresh=1.0)
+    for ax in axes:
+        ax.set_xlabel("iteration")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.tight_layout()
+    save_figure(fig, path)
+    plt.close(fig)
+    return path
+
+
+def tar_figure(path: Path, runs: dict[str, list[dict]]) -> Path:
+    """Fig. 9 style: total average reward (TAR) of the deterministic evaluation episodes per iteration."""
+    from idc.io import save_figure
+    from idc.plots import _plt
+
+    plt = _plt()
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    for name, rows in runs.items():
+        ev = [r for r in rows if r.get("tar") is not None and math.isfinite(float(r["tar"]))]
+        it = [r["iteration"] for r in ev]
+        axes[0].plot(it, [r["tar"] for r in ev], lw=1.2, label=name)
+        axes[1].plot(it, [r["eval_completion"] for r in ev], lw=1.2, label=name)
+    axes[0].set_title("TAR (mean return, mean action)")
+    axes[1].set_title("evaluation completion rate")
+    axes[1].set_ylim(-0.02, 1.02)
+    for ax in axes:
+        ax.set_xlabel("iteration")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.tight_layout()
+    save_figure(fig, path)
+    plt.close(fig)
+    return path
+
+
+def _write_outputs(cfg: Config, tr, dest: Path, stop: str, wall: float, commit: str) -> tuple[dict, dict]:
+    import pandas as pd
+
+    io.write_csv(dest / "curves.csv", pd.DataFrame(tr.curves))
+    metrics = _summary(tr, stop, wall)
+    if tr.bc_stats:
+        metrics.update(tr.bc_stats)
+    metrics.update({"run": dest.name, "mode": tr.mode, "algo": cfg.algo.name.value,
+                    "reward_force": cfg.reward.force, "reward_social": cfg.reward.social, "git_commit": commit})
+    io.write_json(dest / "metrics.json", metrics)
+    io.write_text(dest / "config.yaml", to_yaml(cfg))
+    tr.save_policy(dest / "policy.pt", config=to_dict(cfg), git_commit=commit)
+    outputs = {"policy": dest / "policy.pt", "curves": dest / "curves.csv", "metrics": dest / "metrics.json",
+               "checkpoint": dest / "checkpoint.pt", **_figures(dest, tr.curves, dest.name)}
+    return metrics, outputs
+
+
+def run(cfg: Config) -> StageResult:
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+    from idc import tracking
+    from idc.algos import rl
+
+    dest = out_dir(cfg)
+    ckpt = dest / "checkpoint.pt"
+    social_fn = rl.make_social_fn(cfg)
+    tr = rl.make_trainer(cfg, social_fn)
+    if cfg.rl.resume:
+        if not ckpt.is_file():
+            raise IdcError(f"{ckpt}: rl.resume=true but there is no checkpoint to resume from")
+        tr.load_checkpoint(ckpt)
+    commit = tracking.git_commit()
+    a = cfg.algo
+    t_start = time.perf_counter()
+    stop = None
+    with tracking.start_run(cfg, "rl", run_name=dest.name) as mlrun, Progress(
+            TextColumn("[bold]rl[/bold] {task.description}"), BarColumn(),
+            TextColumn("{task.completed}/{task.total} it"), TextColumn("{task.fields[stats]}"),
+            TimeElapsedColumn(), TimeRemainingColumn(), transient=True) as progress:
+        task = progress.add_task(dest.name, total=a.max_iterations, completed=tr.iteration, stats="")
+        stop = tr.should_stop()
+        try:
+            while stop is None:
+                row = tr.iterate()
+                if tr.iteration % max(1, a.checkpoint_every) == 0:
+                    tr.checkpoint(ckpt)
+                last_tar = next((r["tar"] for r in reversed(tr.curves) if math.isfinite(r["tar"])), float("nan"))
+                last_c = next((r["eval_completion"] for r in reversed(tr.curves)
+                               if math.isfinite(r["eval_completion"])), float("nan"))
+                progress.update(task, completed=tr.iteration,
+                                stats=f"{row['fps']:,.0f} frames/s  TAR {last_tar:8.2f}  success {last_c:4.0%}")
+                mlrun.log_metrics({k: v for k, v in row.items() if isinstance(v, (int, float)) and
+                                   math.isfinite(float(v)) and k != "iteration"}, step=tr.iteration)
+                stop = tr.should_stop()
+        except rl.NonFiniteLossError:
+            import pandas as pd
+
+            io.write_csv(dest / "curves.csv", pd.DataFrame(tr.curves))
+            tr.close()
+            raise
+        finally:
+            tr.close()
+        tr.checkpoint(ckpt)
+        wall = time.perf_counter() - t_start
+        metrics, outputs = _write_outputs(cfg, tr, dest, stop, wall, commit)
+        mlrun.log_metrics({f"rl/{k}": v for k, v in metrics.items()
+                           if isinstance(v, (int, float)) and not isinstance(v, bool)})
+        mlrun.log_artifacts(dest)
+    fmt = lambda v, f: "n/a" if v is None else format(v, f)
+    msg = (f"idc rl train: {dest.name}: {tr.iteration} iterations, {tr.frames:,} frames in {wall:.1f} s "
+           f"({metrics['fps_mean']:,.0f} frames/s), stopped: {stop}"
+           f"{'' if tr.converged_at is None else f' (criterion met at iteration {tr.converged_at})'}\n"
+           f"  final evaluation ({a.eval_episodes} episodes, mean action): TAR {fmt(metrics['final_tar'], '.2f')}, "
+           f"completion {fmt(metrics['final_completion'], '.0%')}, collision {fmt(metrics['final_collision'], '.0%')}, "
+           f"time-out {fmt(metrics['final_timeout'], '.0%')}")
+    return StageResult("rl", outputs, {f"rl/{k}": v for k, v in metrics.items()
+                                       if isinstance(v, (int, float)) and not isinstance(v, bool)}, msg)
+
+
+def compare(cfg: Config, runs: list[str]) -> StageResult:
+    """Overlay the loss and TAR curves of ``runs`` (names under ``outputs/rl/`` or paths to run folders) in
+    ``outputs/rl/compare-<run1>+<run2>.../``; print one line of final metrics per run."""
+    import pandas as pd
+
+    if not runs:
+        raise IdcError("idc rl compare needs at least one run name")
+    curves, lines, table = {}, [], []
+    for r in runs:
+        d = Path(r) if Path(r).is_dir() else out_dir(cfg, r)
+        f = d / "curves.csv"
+        if not f.is_file():
+            raise IdcError(f"{f}: no such run (train it with `idc rl train`, or pass its folder)")
+        try:
+            df = pd.read_csv(f)
+        except Exception as exc:  # noqa: BLE001 - pandas raises many types for a bad file
+            raise IdcError(f"{f}: unreadable curves file ({' '.join(str(exc).split())[:200]})") from None
+        need = {"iteration", "loss_policy", "loss_value", "tar", "eval_completion"}
+        if not need <= set(df.columns):
+            raise IdcError(f"{f}: not an idc rl curves file (missing {sorted(need - set(df.columns))})")
+        curves[d.name] = df.to_dict("records")
+        ev = df.dropna(subset=["tar"])
+        crit = 0.5 * (df["loss_policy"].abs() + df["loss_value"])
+        bar = crit.rolling(cfg.algo.convergence_window).mean()
+        conv = df["iteration"][bar < cfg.algo.convergence_threshold]
+        row = {"run": d.name, "iterations": int(df["iteration"].iloc[-1]),
+               "converged_iteration": int(conv.iloc[0]) if len(conv) else None,
+               "final_tar": float(ev["tar"].iloc[-1]) if len(ev) else None,
+               "tar_std_last10": float(ev["tar"].tail(10).std()) if len(ev) > 1 else None,
+               "final_completion": float(ev["eval_completion"].iloc[-1]) if len(ev) else None}
+        table.append(row)
+        lines.append(f"  {row['run']:<40} it {row['iterations']:>5}  converged@ {row['converged_iteration']!s:>5}  "
+                     f"TAR {row['final_tar'] if row['final_tar'] is None else round(row['final_tar'], 2)!s:>8}  "
+                     f"TAR std(last 10) {row['tar_std_last10'] if row['tar_std_last10'] is None else round(row['tar_std_last10'], 2)!s:>7}  "
+                     f"completion {row['final_completion']!s:>5}")
+    dest = Path(cfg.paths.outputs) / "rl" / ("compare-" + "+".join(curves))
+    outputs = {"fig_losses": losses_figure(dest / "fig_losses.png", curves),
+               "fig_tar": tar_figure(dest / "fig_tar.png", curves),
+               "table": io.write_csv(dest / "compare.csv", pd.DataFrame(table))}
+    msg = "\n".join([f"idc rl compare: {len(curves)} run(s)", *lines])
+    return StageResult("rl_compare", outputs, {}, msg)
