@@ -47,3 +47,15 @@ def cli(tmp_path):
 
     _run.root = tmp_path
     return _run
+
+
+@pytest.fixture(autouse=True)
+def _restore_torch_runtime():
+    """Training stages set process-wide torch state (flush-denormal, one thread); undo it after each test so
+    that hypothesis, which checks that subnormal floats work, and timing-sensitive code see the defaults."""
+    import torch
+
+    threads = torch.get_num_threads()
+    yield
+    torch.set_flush_denormal(False)
+    torch.set_num_threads(threads)
