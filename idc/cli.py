@@ -29,6 +29,9 @@ goed_app = typer.Typer(help="Goal-oriented expert demonstrations (GOED) from ZAR
 app.add_typer(config_app, name="config")
 app.add_typer(data_app, name="data")
 app.add_typer(goed_app, name="goed")
+irl_app = typer.Typer(help="Learn the social reward R_theta (MaxEnt deep IRL / CIIRL) from GOED.",
+                      no_args_is_help=True)
+app.add_typer(irl_app, name="irl")
 rl_app = typer.Typer(help="Train and compare navigation policies (A2C / PPO on torchrl).", no_args_is_help=True)
 app.add_typer(rl_app, name="rl")
 
@@ -106,6 +109,37 @@ def goed_build(overrides: Optional[List[str]] = OVERRIDES) -> None:
     from idc.stages import goed as stage
 
     _report(stage.run(cfg))
+
+
+@irl_app.command("train")
+def irl_train(
+    overrides: Optional[List[str]] = OVERRIDES,
+    rounds: Optional[int] = typer.Option(None, help="IRL rounds (irl.rounds)."),
+    resume: Optional[bool] = typer.Option(None, "--resume/--no-resume",
+                                          help="Continue from outputs/irl/<scene>/checkpoint.pt (irl.resume)."),
+) -> None:
+    """Learn R_theta: outputs/irl/<scene>/reward.pt, curves.csv, metrics.json, fig_reward_loss.png."""
+    cfg = _load(_overrides(overrides, **{"irl.rounds": rounds,
+                                         "irl.resume": None if resume is None else str(resume).lower()}))
+    from idc.stages import irl as stage
+
+    _report(stage.run(cfg))
+
+
+@irl_app.command("score")
+def irl_score(
+    path: str = typer.Argument(..., help="Trajectory file in the ETH/UCY format (frame, ped, x, y)."),
+    overrides: Optional[List[str]] = OVERRIDES,
+    reward: Optional[str] = typer.Option(None, help="Reward checkpoint (irl.reward_path; "
+                                                    "default outputs/irl/<scene>/reward.pt)."),
+    dt: Optional[float] = typer.Option(None, help="Seconds per frame step (irl.score_dt; default: data.dt of "
+                                                  "the scene named in the path)."),
+) -> None:
+    """Score every pedestrian of a trajectory file with a saved reward (per-pedestrian mean R_theta)."""
+    cfg = _load(_overrides(overrides, **{"irl.reward_path": reward, "irl.score_dt": dt}))
+    from idc.stages import irl as stage
+
+    _report(stage.score(cfg, path))
 
 
 @rl_app.command("train")

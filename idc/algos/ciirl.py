@@ -1,0 +1,478 @@
+"""The CIIRL loop of MODEL.md §8.7: MaxEnt deep IRL with interactive exploration, all batched.
+
+One IRL round k ≥ 1 (A23: 480 outer rounds, each with a warm-started forward-RL phase):
+
+1. **Forward RL** (:func:`forward_rl`): warm-started A2C (torchrl ``A2CLoss`` + ``GAE(vectorized=True)``,
+   one torchrl ``Collector`` per environment over its batched :class:`TaskNavEnv`) on the current reward.
+   The learner is the ADM point mass (mode ``adm``: 24-D state of §5.2, velocity actions every 0.4 s).
+   Per-step reward R_θ(σ(s_{t+1})) (NavSim's ``social`` term with c_s = 1; the scale Δt/0.4 is 1 at 0.4 s),
+   −10 on collision (terminal), the goal absorbing with zero reward (terminal, c_com = 0, no bootstrap),
+   time-outs bootstrapped. Decisions split 70/30 between GOED-replay E_G (one env per ZARA scene) and the
+   random-walk TE: the split is in the batch sizes (``irl.goed_envs`` per scene vs ``irl.te_envs``, same
+   ``irl.rl_steps``). Entropy bonus β = ``irl.entropy_coef`` (10⁻³, [P]) keeps π near the soft-optimal
+   MaxEnt policy. Two measured deviations from §8.7/§9 [P] (see conf/irl/default.yaml): γ = 0.9 per 0.4 s
+   decision, so that the discounted cost of living, ≤ 1/(1 − γ) = 10 with R_θ ∈ [−1, 0], never exceeds the
+   −10 of a collision (with 0.99 the learner learned to crash within rounds; with 0.95 once R_θ drifted below
+   −0.5), and lr 3·10⁻⁴ with 6 minibatch steps per update (at 10⁻⁴ the policy had not moved after 25
+   rounds; at 10⁻³ its tanh mean saturated within 5 rounds). R_θ's output bias starts at
+   ``irl.reward_init_bias`` = 1 (R ≈ −0.12 everywhere) for the same reason.
+2. **Sampling** (:func:`sample_episodes`): stochastic rollouts of π_k from ``irl.sample_goed`` GOED start
+   states per E_G batch and ``irl.sample_te`` TE episodes (one batched ``env.rollout`` each; only the first
+   episode of every env is kept). Their states σ_0 … σ_{T−1} (the decision states, like the GOED rows,
+   which drop the terminal frame) form B_π, normalised exactly as RewardNet expects
+   (:data:`idc.envs.observation.SOCIAL_LAYOUT`).
+3. **Reward update**: ``irl.reward_steps`` Adam steps of :func:`idc.algos.maxent.reward_update`
+   (batches of ``irl.batch`` expert and policy states).
+4. **Monitor**: the §8.5 reward loss of the E_G and TE visitation against the expert histogram,
+   normalised to 1 at the first report (:class:`idc.algos.reward_loss.RewardLossMonitor`), and the learner's
+   success rates. The visitation pools the sampled episodes and the round's forward-RL decision states of
+   the same environment (:func:`sample_stats` says why); round 0 collects the same amount with the
+   untrained policy (no update) and is the baseline.
+
+The 24-D normalised σ of a learner state is read off the env output without recomputation: the ADM state's
+columns 2–23 are σ's columns 0–21 (goal vector, boundary distances, 4 neighbours, same normalisation) and σ's
+own velocity is the ``velocity`` column of the step log ÷ 1.5 m/s. The descriptor ψ of §8.5 needs the raw
+goal distance and the episode's initial distance; :class:`TaskNavEnv` adds the episode's (start, goal) as a
+``task`` key for that. Nothing here loops over single envs; the only Python loops are over iterations,
+minibatches and environments.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from tensordict import TensorDict
+from torch import nn
+from torchrl.collectors import Collector
+from torchrl.data import Unbounded
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from idc.algos import reward_loss
+from idc.algos.maxent import NonFiniteError
+from idc.envs.nav_env import NavEnv, make_sim, unpack
+from idc.envs.observation import VEL_SCALE
+
+__all__ = [
+    "ForwardRL",
+    "Sample",
+    "TaskNavEnv",
+    "forward_rl",
+    "learner_algo_config",
+    "learner_config",
+    "make_forward_rl",
+    "reward_fn",
+    "sample_episodes",
+    "sample_stats",
+]
+
+OUTCOME_GOAL, OUTCOME_COLLISION, OUTCOME_TIMEOUT = 1, 2, 3
+
+
+# --------------------------------------------------------------------------------------------- envs
+class TaskNavEnv(NavEnv):
+    """:class:`NavEnv` plus a ``task`` key (B, 4) = (start_x, start_y, goal_x, goal_y) [m] of each env's
+    current episode, in every reset and step output (needed for ψ's progress ratio ρ = ‖d‖/‖d_0‖)."""
+
+    def __init__(self, sim, device: str = "cpu"):
+        super().__init__(sim, device)
+        self.observation_spec["task"] = Unbounded((sim.B, 4), dtype=torch.float32)
+
+    def _task(self) -> torch.Tensor:
+        return self._t(np.concatenate([self.sim.start, self.sim.goal], axis=1))
+
+    def _reset(self, tensordict=None, seeds=None, **kwargs) -> TensorDict:
+        if seeds is not None:  # ``env.reset(seeds=[...])``: env i starts from default_rng(seeds[i])
+            self.sim.rngs = [np.random.default_rng(int(sd)) for sd in seeds]
+        out = super()._reset(tensordict, **kwargs)
+        out.set("task", self._task())
+        return out
+
+    def _step(self, tensordict) -> TensorDict:
+        out = super()._step(tensordict)
+        out.set("task", self._task())
+        return out
+
+
+def learner_config(cfg, t_max: float | None = None):
+    """Copy of ``cfg`` with the IRL learner's reward: R_θ (c_s = 1), −``irl.collision_penalty`` on collision,
+    no completion bonus (the goal is absorbing with zero reward), no other terms; a point-mass robot of
+    radius ``irl.learner_radius`` (§8.7)."""
+    rw = dataclasses.replace(cfg.reward, social=True, c_s=1.0, c_com=0.0, c_disc=0.0, force=False,
+                             c_coll=float(cfg.irl.collision_penalty))
+    robot = dataclasses.replace(cfg.robot, kind=type(cfg.robot.kind)("point_mass"),
+                                radius=float(cfg.irl.learner_radius))
+    env = cfg.env if t_max is None else dataclasses.replace(cfg.env, t_max=float(t_max))
+    return dataclasses.replace(cfg, reward=rw, robot=robot, env=env)
+
+
+def make_task_env(cfg, batch_size: int, social_fn, seed: int) -> TaskNavEnv:
+    """A batched :class:`TaskNavEnv` in mode ``adm`` for ``cfg`` (already passed through
+    :func:`learner_config`)."""
+    return TaskNavEnv(make_sim(cfg, batch_size=batch_size, mode="adm", social_fn=social_fn, seed=seed))
+
+
+def reward_fn(net: nn.Module) -> Callable[[np.ndarray], np.ndarray]:
+    """NavSim ``social_fn`` for a reward net: normalised σ (B, 24) → R_θ (B,), no grad. It calls the net
+    object itself, so reward updates in place are seen by every env at once."""
+
+    def fn(feats: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            x = torch.as_tensor(np.asarray(feats), dtype=torch.float32)
+            return net(x).double().numpy()
+
+    return fn
+
+
+# ------------------------------------------------------------------------------------------- learner
+def learner_algo_config(cfg):
+    """Copy of ``cfg`` whose ``algo`` section is the IRL learner's A2C (``irl.rl_*`` keys), so the actor,
+    critic, loss and GAE come from the same factories as ``idc rl train`` (:mod:`idc.models.policy`,
+    :mod:`idc.algos.rl`)."""
+    irl = cfg.irl
+    algo = dataclasses.replace(
+        cfg.algo, name=type(cfg.algo.name)("a2c"), lr=irl.rl_lr, weight_decay=irl.rl_weight_decay,
+        gamma=irl.rl_gamma, lmbda=irl.rl_lmbda, entropy_coef=irl.entropy_coef, grad_clip=irl.rl_grad_clip,
+        minibatches=irl.rl_minibatches, epochs=1, normalize_advantage=False, hidden=list(irl.policy_hidden),
+        init_log_std=irl.init_log_std)
+    return dataclasses.replace(cfg, algo=algo)
+
+
+@dataclass
+class ForwardRL:
+    """The warm-started A2C learner of step 1 (its modules and optimizer persist across rounds)."""
+
+    actor: nn.Module  # torchrl ProbabilisticActor
+    critic: nn.Module  # torchrl ValueOperator
+    loss: nn.Module  # torchrl A2CLoss
+    gae: nn.Module  # torchrl GAE(vectorized=True)
+    optim: torch.optim.Optimizer
+    minibatches: int
+    grad_clip: float
+
+    def state_dict(self) -> dict:
+        return {"actor": self.actor.state_dict(), "critic": self.critic.state_dict(),
+                "optim": self.optim.state_dict()}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.actor.load_state_dict(state["actor"])
+        self.critic.load_state_dict(state["critic"])
+        self.optim.load_state_dict(state["optim"])
+
+
+def make_forward_rl(cfg, obs_dim: int = 24, act_dim: int = 2, seed: int = 0) -> ForwardRL:
+    """The learner of step 1 from ``cfg.irl`` (ADM-RL-type nets 24 → 3×128 → 2 and → 1, §8.7), seeded."""
+    from idc.algos.rl import make_gae, make_loss
+    from idc.models.policy import make_policy
+
+    c = learner_algo_config(cfg)
+    nets = make_policy(c, obs_dim, act_dim, seed=seed)
+    loss = make_loss(c, nets.actor, nets.critic)
+    gae = make_gae(c, nets.critic)
+    optim = torch.optim.Adam(list(nets.actor.parameters()) + list(nets.critic.parameters()), lr=c.algo.lr,
+                             weight_decay=c.algo.weight_decay)
+    return ForwardRL(nets.actor, nets.critic, loss, gae, optim, int(c.algo.minibatches),
+                     float(c.algo.grad_clip))
+
+
+def forward_rl(frl: ForwardRL, envs: Sequence[TaskNavEnv], steps: int, iterations: int,
+               generator: torch.Generator, visits: list[list[np.ndarray]] | None = None,
+               learn: bool = True) -> dict[str, float]:
+    """Step 1: ``iterations`` A2C updates, each on ``steps`` decisions of every env of ``envs`` at once.
+
+    One torchrl ``Collector`` per batched env (B_i × ``steps`` frames per batch; collectors are made here,
+    so every round starts fresh episodes and a resumed run repeats an uninterrupted one). GAE runs on each
+    (B_i, steps) batch along time; the batches are flattened, concatenated, shuffled with ``generator`` and
+    split into ``frl.minibatches`` gradient steps (clip-norm ``frl.grad_clip``). Returns mean losses and
+    the mean per-decision reward. Raises :class:`NonFiniteError` on a NaN/inf loss or gradient.
+
+    ``visits``: if given (one list per env), the §8.5 descriptors ψ (M, 4) of every collected decision state
+    of env i are appended to ``visits[i]`` (the visitation of the policy being trained, for the monitor).
+    ``learn=False`` only collects (round 0: the untrained policy's visitation, same sample size).
+    """
+    collectors = [Collector(env, frl.actor, frames_per_batch=env.batch_size[0] * steps,
+                            total_frames=env.batch_size[0] * steps * iterations, split_trajs=False,
+                            exploration_type=ExplorationType.RANDOM, auto_register_policy_transforms=False)
+                  for env in envs]
+    params = [p for g in frl.optim.param_groups for p in g["params"]]
+    sums = {"policy_loss": 0.0, "value_loss": 0.0, "entropy": 0.0, "reward": 0.0}
+    n = 0
+    try:
+        for batches in zip(*collectors, strict=True):
+            flat = []
+            for i, b in enumerate(batches):
+                with torch.no_grad():
+                    frl.gae(b)
+                flat.append(b.reshape(-1))
+                if visits is not None:
+                    visits[i].append(psi_from_td(flat[-1]))
+            data = torch.cat(flat, 0)
+            sums["reward"] += float(data["next", "reward"].mean())
+            if not learn:
+                continue
+            perm = torch.randperm(data.shape[0], generator=generator)
+            for idx in perm.chunk(frl.minibatches):
+                out = frl.loss(data[idx])
+                total = out["loss_objective"] + out["loss_critic"] + out.get("loss_entropy", 0.0)
+                if not bool(torch.isfinite(total)):
+                    raise NonFiniteError(f"forward RL: non-finite A2C loss ({float(total.detach())})")
+                frl.optim.zero_grad(set_to_none=True)
+                total.backward()
+                gnorm = torch.nn.utils.clip_grad_norm_(params, frl.grad_clip)
+                if not bool(torch.isfinite(gnorm)):
+                    raise NonFiniteError("forward RL: non-finite A2C gradient")
+                frl.optim.step()
+                sums["policy_loss"] += float(out["loss_objective"].detach())
+                sums["value_loss"] += float(out["loss_critic"].detach())
+                sums["entropy"] += float(out["entropy"].detach()) if "entropy" in out.keys() else 0.0  # noqa: SIM118 (TensorDict)
+                n += 1
+    finally:
+        for c in collectors:
+            c.shutdown(close_env=False)
+    k = n if n else math.nan
+    return {"policy_loss": sums["policy_loss"] / k, "value_loss": sums["value_loss"] / k,
+            "entropy": sums["entropy"] / k, "reward": sums["reward"] / max(iterations, 1)}
+
+
+# ------------------------------------------------------------------------------------------ sampling
+@dataclass
+class Sample:
+    """States of sampled first episodes, flattened over (env, time) for valid steps only.
+
+    features (M, 24) normalised σ (RewardNet input); psi (M, 4) §8.5 descriptor; episode (M,) env index;
+    outcomes (B,) int (1 goal, 2 collision, 3 time-out, 0 still running at the horizon); lengths (B,).
+    """
+
+    features: np.ndarray
+    psi: np.ndarray
+    episode: np.ndarray
+    outcomes: np.ndarray
+    lengths: np.ndarray
+
+    @property
+    def success_rate(self) -> float:
+        return float(np.mean(self.outcomes == OUTCOME_GOAL)) if self.outcomes.size else math.nan
+
+    @property
+    def collision_rate(self) -> float:
+        return float(np.mean(self.outcomes == OUTCOME_COLLISION)) if self.outcomes.size else math.nan
+
+
+def social_from_td(td) -> torch.Tensor:
+    """Normalised σ (..., 24) of the states in ``td`` (ADM observation + logged own velocity)."""
+    obs = td["observation"]
+    vel = unpack(td["log"])["velocity"][..., :2] / VEL_SCALE
+    return torch.cat([obs[..., 2:24], vel], dim=-1)
+
+
+def psi_from_td(td) -> np.ndarray:
+    """§8.5 descriptor ψ (M, 4) of flat states ``td`` [M] from the log and the ``task`` key."""
+    log = unpack(td["log"])
+    pos = log["pose"][:, :2].double().numpy()
+    vel = log["velocity"][:, :2].double().numpy()
+    task = td["task"].double().numpy()
+    d = task[:, 2:] - pos
+    dist = np.hypot(d[:, 0], d[:, 1])
+    d0 = np.maximum(np.hypot(*(task[:, 2:] - task[:, :2]).T), 1e-6)
+    speed = np.hypot(vel[:, 0], vel[:, 1])
+    denom = speed * dist
+    cos = np.divide((vel * d).sum(1), denom, out=np.zeros_like(denom), where=denom > 0)
+    cmin = log["ped_dist"].double().numpy().min(axis=1)
+    return reward_loss.descriptor(dist / d0, cmin, speed, cos)
+
+
+def sample_episodes(env: TaskNavEnv, actor, seed: int, chunk: int = 25, max_steps: int | None = None
+                    ) -> Sample:
+    """Step 2: one stochastic episode per env of the batched ``env`` (reset with seeds ``seed·1000 + i``).
+
+    Batched ``env.rollout`` calls of ``chunk`` steps (no early break inside a call: envs that finish are
+    reset by torchrl and their later steps are discarded), repeated until every env has finished its first
+    episode or the longest time-out ``ceil(max t_max / Δt)`` (at most ``max_steps``) is reached; keeps each
+    env's first episode (outcome 0 if it was still running when cut).
+    """
+    from torchrl.envs.utils import step_mdp
+
+    B = env.batch_size[0]
+    td = env.reset(seeds=[int(seed) * 1000 + i for i in range(B)])
+    horizon = math.ceil(float(np.max(env.sim.t_max)) / env.sim.s.decision_dt - 1e-9) + 1
+    if max_steps is not None:
+        horizon = min(horizon, int(max_steps))
+    parts, ended, t = [], torch.zeros(B, dtype=torch.bool), 0
+    with set_exploration_type(ExplorationType.RANDOM), torch.no_grad():
+        while t < horizon and not bool(ended.all()):
+            n = min(chunk, horizon - t)
+            roll = env.rollout(n, actor, auto_reset=False, tensordict=td, break_when_any_done=False)
+            parts.append(roll)
+            ended |= roll["next", "done"].squeeze(-1).any(1)
+            td = step_mdp(roll[:, -1], exclude_action=True)
+            t += roll.shape[1]
+    roll = torch.cat(parts, dim=1)
+    done = roll["next", "done"].squeeze(-1)  # (B, T)
+    valid = (done.long().cumsum(1) - done.long()) == 0  # up to and including the first done
+    first = torch.argmax(done.long(), dim=1)
+    outcome_col = unpack(roll["next", "log"])["outcome"][..., 0]
+    outcomes = torch.where(ended, outcome_col[torch.arange(B), first], torch.zeros(B)).long().numpy()
+    flat = roll[valid]
+    ep = torch.arange(B)[:, None].expand_as(valid)[valid].numpy()
+    return Sample(features=social_from_td(flat).double().numpy(), psi=psi_from_td(flat), episode=ep,
+                  outcomes=outcomes, lengths=valid.sum(1).numpy())
+
+
+def merge(samples: Sequence[Sample]) -> Sample:
+    """Concatenate samples (episode ids offset so they stay distinct)."""
+    off, eps = 0, []
+    for s in samples:
+        eps.append(s.episode + off)
+        off += s.outcomes.size
+    return Sample(np.concatenate([s.features for s in samples]), np.concatenate([s.psi for s in samples]),
+                  np.concatenate(eps), np.concatenate([s.outcomes for s in samples]),
+                  np.concatenate([s.lengths for s in samples]))
+
+
+def sample_stats(sample: Sample, expert_hist: np.ndarray, net: nn.Module,
+                 extra_psi: Sequence[np.ndarray] = ()) -> dict[str, float]:
+    """L_sq against the expert histogram, mean R_θ of the sampled states, success and collision rates.
+
+    The policy histogram pools the sampled states and ``extra_psi`` (the same round's forward-RL decision
+    states of the same environment): 32 episodes alone are too few, since even 32 *real* GOED episodes
+    drawn at random score L̃ ≈ 0.47 against the full expert histogram (128 episodes: 0.08).
+    """
+    psi = np.concatenate([sample.psi, *extra_psi]) if len(extra_psi) else sample.psi
+    hist = reward_loss.visitation_histogram(reward_loss.cell_index(psi))
+    with torch.no_grad():
+        r = float(net(torch.as_tensor(sample.features, dtype=torch.float32)).mean())
+    return {"l_sq": reward_loss.squared_error(expert_hist, hist), "reward": r,
+            "success_rate": sample.success_rate, "collision_rate": sample.collision_rate,
+            "episode_steps": float(np.mean(sample.lengths)), "monitor_states": int(psi.shape[0])}
+
+
+# ------------------------------------------------------------------------------------------ expert
+def expert_arrays(goed) -> tuple[np.ndarray, np.ndarray]:
+    """From GOED rows (a DataFrame with raw σ columns ``f00``–``f23``, ``episode``, ``step``): the
+    normalised σ (N, 24) (B_E) and the expert's 750-cell visitation histogram (ρ uses each episode's
+    first-row goal distance as ‖d_0‖)."""
+    from idc.envs.observation import normalise_social
+
+    cols = [f"f{i:02d}" for i in range(24)]
+    df = goed.sort_values(["episode", "step"], kind="stable")
+    raw = df[cols].to_numpy(np.float64)
+    d = np.hypot(raw[:, 0], raw[:, 1])
+    d0 = df.assign(_d=d).groupby("episode")["_d"].transform("first").to_numpy(np.float64)
+    hist = reward_loss.features_histogram(raw, np.maximum(d0, 1e-6))
+    return normalise_social(raw), hist
+
+
+# ------------------------------------------------------------------------------------------ round
+@dataclass
+class IrlEnvs:
+    """Batched envs of the loop: training (forward RL) and sampling, E_G per GOED scene and the TE."""
+
+    train_goed: list[TaskNavEnv]
+    train_te: TaskNavEnv
+    sample_goed: list[TaskNavEnv]
+    sample_te: TaskNavEnv
+
+    @property
+    def train(self) -> list[TaskNavEnv]:
+        return [*self.train_goed, self.train_te]
+
+
+def goed_replay_config(cfg, scene: str):
+    """``cfg`` with the GOED-replay env E_G of ``scene``: ``scene=<scene> crowd=zara_replay``, targets from
+    the GOED train split (validation pedestrians stay held out for :mod:`idc.algos.irl_eval`)."""
+    from idc.config import load_config
+
+    sub = load_config([f"scene={scene}", "crowd=zara_replay"])
+    crowd = dataclasses.replace(sub.crowd, replay_split="train")
+    return dataclasses.replace(cfg, scene=sub.scene, crowd=crowd)
+
+
+def make_irl_envs(cfg, social_fn) -> IrlEnvs:
+    """All envs of the loop for ``cfg`` (the TE is ``cfg``'s own scene and crowd, E_G one per
+    ``goed.scenes`` entry), with seeds derived from ``cfg.seed``."""
+    irl, s = cfg.irl, int(cfg.seed)
+    te_cfg = learner_config(cfg, t_max=irl.te_t_max)
+    g_cfgs = [learner_config(goed_replay_config(cfg, sc)) for sc in cfg.goed.scenes]
+    return IrlEnvs(
+        train_goed=[make_task_env(c, irl.goed_envs, social_fn, s + 11 + j) for j, c in enumerate(g_cfgs)],
+        train_te=make_task_env(te_cfg, irl.te_envs, social_fn, s + 7),
+        sample_goed=[make_task_env(c, irl.sample_goed, social_fn, s + 31 + j) for j, c in enumerate(g_cfgs)],
+        sample_te=make_task_env(te_cfg, irl.sample_te, social_fn, s + 29))
+
+
+@dataclass
+class IrlState:
+    """Everything a round changes (and a checkpoint stores)."""
+
+    net: nn.Module  # RewardNet
+    opt: torch.optim.Optimizer
+    frl: ForwardRL
+    monitor: reward_loss.RewardLossMonitor
+    generator: torch.Generator
+    round: int = 0  # rounds completed (0: nothing done yet)
+
+    def state_dict(self) -> dict:
+        return {"net": self.net.state_dict(), "opt": self.opt.state_dict(), "frl": self.frl.state_dict(),
+                "monitor": self.monitor.state_dict(), "generator": self.generator.get_state(),
+                "torch_rng": torch.get_rng_state(), "round": int(self.round)}
+
+    def load_state_dict(self, st: dict) -> None:
+        self.net.load_state_dict(st["net"])
+        self.opt.load_state_dict(st["opt"])
+        self.frl.load_state_dict(st["frl"])
+        self.monitor.load_state_dict(st["monitor"])
+        self.generator.set_state(st["generator"])
+        torch.set_rng_state(st["torch_rng"])
+        self.round = int(st["round"])
+
+
+def irl_round(state: IrlState, envs: IrlEnvs, expert_feats: torch.Tensor, expert_hist: np.ndarray, irl,
+              seed: int) -> dict[str, float]:
+    """One CIIRL round (module docstring); round 0 collects without learning (the untrained policy sets the
+    monitor's baseline). Seeds of every env are functions of (``seed``, round), so a resumed run repeats an
+    uninterrupted one. Returns the curve row; raises :class:`NonFiniteError` (state of the reward net
+    restored by :func:`idc.algos.maxent.reward_update`)."""
+    import time
+
+    from idc.algos.maxent import reward_update
+
+    k = state.round
+    row: dict[str, float] = {"round": k}
+    visits: list[list[np.ndarray]] = [[] for _ in envs.train]
+    t0 = time.perf_counter()
+    for j, env in enumerate(envs.train):
+        env.set_seed(int(seed) * 7919 + k * 101 + j)
+    rl = forward_rl(state.frl, envs.train, irl.rl_steps, irl.rl_iterations, state.generator, visits,
+                    learn=k > 0)
+    row.update({f"rl_{n}": v for n, v in rl.items()})
+    t1 = time.perf_counter()
+    base = (int(seed) * 1_000_003 + k) * 100
+    cap = int(irl.sample_max_steps)
+    goed = merge([sample_episodes(e, state.frl.actor, base + j, max_steps=cap)
+                  for j, e in enumerate(envs.sample_goed)])
+    te = sample_episodes(envs.sample_te, state.frl.actor, base + 99, max_steps=cap)
+    t2 = time.perf_counter()
+    n_g = len(envs.train_goed)
+    sg = sample_stats(goed, expert_hist, state.net, [p for v in visits[:n_g] for p in v])
+    st = sample_stats(te, expert_hist, state.net, [p for v in visits[n_g:] for p in v])
+    row["loss_goed"] = state.monitor.record(reward_loss.RewardLossMonitor.GOED, sg["l_sq"])
+    row["loss_te"] = state.monitor.record(reward_loss.RewardLossMonitor.TE, st["l_sq"])
+    row.update({"l_sq_goed": sg["l_sq"], "l_sq_te": st["l_sq"],
+                "success_goed": sg["success_rate"], "success_te": st["success_rate"],
+                "collision_goed": sg["collision_rate"], "collision_te": st["collision_rate"],
+                "steps_goed": sg["episode_steps"], "steps_te": st["episode_steps"],
+                "monitor_states_goed": sg["monitor_states"], "monitor_states_te": st["monitor_states"]})
+    policy = torch.as_tensor(np.concatenate([goed.features, te.features]), dtype=torch.float32)
+    row["maxent_loss"] = reward_update(state.net, state.opt, expert_feats, policy, generator=state.generator,
+                                       steps=irl.reward_steps, batch=irl.batch)
+    with torch.no_grad():
+        row["reward_expert"] = float(state.net(expert_feats).mean())
+        row["reward_policy"] = float(state.net(policy).mean())
+    t3 = time.perf_counter()
+    row.update({"time_rl": t1 - t0, "time_sample": t2 - t1, "time_reward": t3 - t2})
+    state.round = k + 1
+    return row

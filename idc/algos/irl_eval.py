@@ -1,0 +1,149 @@
+"""Held-out check of a learned reward: does R_θ rank real next steps above perturbed ones? (issue 4)
+
+For every GOED step t of a validation pedestrian whose next row t+1 exists (same episode) and whose expert
+action a_t = (p_{t+1} − p_t)/Δt_E has a speed of at least ``min_speed``, the *real* next state is the GOED
+row σ_{t+1}. Each *perturbation* replaces a_t by a' (rotated by ±45°, ±90°, 180°, or its speed scaled by
+0.5 or 1.5) from the same state, so the pedestrian would be at p' = p_{t+1} + Δ with Δ = (a' − a_t)·Δt_E,
+moving at a'. Its next features σ' (:func:`shift_next_features`) are σ_{t+1} with
+
+* goal vector g − p' = (g − p_{t+1}) − Δ;
+* boundary distances of the axis-aligned walkable box moved by Δ (d₊X − Δx, d₋X + Δx, d₊Y − Δy, d₋Y + Δy,
+  clipped at 0), which is exact for the GOED box scenes;
+* the neighbours of σ_{t+1} re-expressed relative to p' (Δp − Δ, velocities unchanged) and re-sorted by
+  distance, padding slots kept last. This is the one approximation: a pedestrian outside the 4 nearest of
+  p_{t+1} cannot enter the 4 nearest of p' (the slots carry only the 4 nearest);
+* own velocity a' (σ's velocity is the backward difference, which at t+1 is the action taken at t).
+
+The ranking accuracy is the paired AUC (:func:`paired_auc`): the fraction of (state, perturbation) pairs
+with R_θ(σ_{t+1}) > R_θ(σ'), ties counting ½, overall and per perturbation. 0.5 is chance, 1 perfect.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+import pandas as pd
+import torch
+
+from idc.envs.observation import N_NEIGHBOURS, PAD_REL_POS, normalise_social
+
+__all__ = ["PERTURBATIONS", "heldout_auc", "next_step_pairs", "paired_auc", "perturbed_actions",
+           "shift_next_features"]
+
+#: name -> (rotation [deg], speed factor)
+PERTURBATIONS: dict[str, tuple[float, float]] = {
+    "rot_p45": (45.0, 1.0), "rot_m45": (-45.0, 1.0), "rot_p90": (90.0, 1.0), "rot_m90": (-90.0, 1.0),
+    "rot180": (180.0, 1.0), "speed_x0.5": (0.0, 0.5), "speed_x1.5": (0.0, 1.5),
+}
+_FEATURES = tuple(f"f{i:02d}" for i in range(24))
+
+
+def paired_auc(real, perturbed) -> float:
+    """Mean over pairs of 1[real_i > perturbed_ik] + ½·1[real_i = perturbed_ik].
+
+    ``real`` (N,), ``perturbed`` (N, K) (or (N,)). NaN pairs are an error; N·K = 0 gives NaN.
+    """
+    r = np.asarray(real, dtype=np.float64)
+    p = np.asarray(perturbed, dtype=np.float64)
+    if p.ndim == 1:
+        p = p[:, None]
+    if r.ndim != 1 or p.ndim != 2 or p.shape[0] != r.shape[0]:
+        raise ValueError(f"real must be (N,) and perturbed (N, K), got {r.shape} and {p.shape}")
+    if np.isnan(r).any() or np.isnan(p).any():
+        raise ValueError("paired_auc: NaN scores")
+    if p.size == 0:
+        return float("nan")
+    diff = r[:, None] - p
+    return float(np.mean((diff > 0) + 0.5 * (diff == 0)))
+
+
+def perturbed_actions(action, names=tuple(PERTURBATIONS)) -> np.ndarray:
+    """(N, 2) actions [m/s] → (N, K, 2) perturbed actions, one per name of :data:`PERTURBATIONS`."""
+    a = np.asarray(action, dtype=np.float64)
+    out = []
+    for name in names:
+        deg, scale = PERTURBATIONS[name]
+        c, s = np.cos(np.radians(deg)), np.sin(np.radians(deg))
+        out.append(scale * np.stack([c * a[:, 0] - s * a[:, 1], s * a[:, 0] + c * a[:, 1]], axis=1))
+    return np.stack(out, axis=1)
+
+
+def shift_next_features(raw_next, delta, new_vel) -> np.ndarray:
+    """σ' of a displaced next state (module docstring), raw units.
+
+    Args:
+        raw_next: (N, 24) raw σ_{t+1} (SOCIAL_LAYOUT order, metres and m/s).
+        delta: (N, K, 2) displacement Δ = p' − p_{t+1} [m]; new_vel: (N, K, 2) own velocity at p' [m/s].
+    Returns:
+        (N, K, 24) raw σ'.
+    """
+    x = np.asarray(raw_next, dtype=np.float64)
+    d = np.asarray(delta, dtype=np.float64)
+    v = np.asarray(new_vel, dtype=np.float64)
+    n, k = d.shape[:2]
+    out = np.repeat(x[:, None, :], k, axis=1)
+    out[..., 0:2] -= d
+    bnd = out[..., 2:6]
+    bnd[..., 0] -= d[..., 0]
+    bnd[..., 1] += d[..., 0]
+    bnd[..., 2] -= d[..., 1]
+    bnd[..., 3] += d[..., 1]
+    np.maximum(bnd, 0.0, out=bnd)
+    peds = out[..., 6:22].reshape(n, k, N_NEIGHBOURS, 4)  # view into out
+    pad = np.all(np.isclose(peds, [PAD_REL_POS[0], PAD_REL_POS[1], 0.0, 0.0], atol=1e-9), axis=-1)
+    peds[..., 0:2] = np.where(pad[..., None], peds[..., 0:2], peds[..., 0:2] - d[:, :, None, :])
+    dist = np.where(pad, np.inf, np.hypot(peds[..., 0], peds[..., 1]))
+    order = np.argsort(dist, axis=-1, kind="stable")
+    out[..., 6:22] = np.take_along_axis(peds, order[..., None], axis=2).reshape(n, k, 16)
+    out[..., 22:24] = v
+    return out
+
+
+def next_step_pairs(df: pd.DataFrame, dt: float | Mapping[str, float], min_speed: float = 0.2,
+                    names=tuple(PERTURBATIONS)) -> tuple[np.ndarray, np.ndarray]:
+    """Real and perturbed next raw features of the GOED rows ``df`` (normally one split).
+
+    ``dt``: the sampling interval [s], one float or per ``scene``. Returns ``real`` (N, 24) and
+    ``perturbed`` (N, K, 24) raw σ, one row per step t with a successor row and ‖a_t‖ ≥ ``min_speed``.
+    """
+    df = df.sort_values(["episode", "step"], kind="stable")
+    ep, st = df["episode"].to_numpy(), df["step"].to_numpy()
+    has_next = np.r_[(ep[1:] == ep[:-1]) & (st[1:] == st[:-1] + 1), False]
+    a = df[["action_vx", "action_vy"]].to_numpy(np.float64)
+    keep = has_next & (np.hypot(a[:, 0], a[:, 1]) >= min_speed)
+    rows = np.flatnonzero(keep)
+    feats = df[list(_FEATURES)].to_numpy(np.float64)
+    if isinstance(dt, Mapping):
+        dts = df["scene"].map(lambda s: float(dt[s])).to_numpy(np.float64)
+    else:
+        dts = np.full(len(df), float(dt))
+    real = feats[rows + 1]
+    act = a[rows]
+    new_a = perturbed_actions(act, names)
+    delta = (new_a - act[:, None, :]) * dts[rows, None, None]
+    return real, shift_next_features(real, delta, new_a)
+
+
+def heldout_auc(net: torch.nn.Module, df: pd.DataFrame, dt: float | Mapping[str, float],
+                min_speed: float = 0.2, max_rows: int = 0, seed: int = 0) -> dict[str, float]:
+    """Paired AUC of ``net`` on the rows ``df``: ``{"auc": overall, "auc/<perturbation>": ..., "pairs": N·K}``.
+
+    ``max_rows`` > 0 evaluates a seeded subset of that many steps (``np.random.default_rng(seed)``).
+    """
+    names = tuple(PERTURBATIONS)
+    real, pert = next_step_pairs(df, dt, min_speed, names)
+    if max_rows and real.shape[0] > max_rows:
+        idx = np.sort(np.random.default_rng(seed).choice(real.shape[0], max_rows, replace=False))
+        real, pert = real[idx], pert[idx]
+    n, k = pert.shape[:2]
+    if n == 0:
+        return {"auc": float("nan"), **{f"auc/{m}": float("nan") for m in names}, "pairs": 0}
+    with torch.no_grad():
+        r = net(torch.as_tensor(normalise_social(real), dtype=torch.float32)).double().numpy()
+        p = net(torch.as_tensor(normalise_social(pert.reshape(n * k, 24)), dtype=torch.float32))
+        p = p.double().numpy().reshape(n, k)
+    out = {"auc": paired_auc(r, p)}
+    out.update({f"auc/{m}": paired_auc(r, p[:, j]) for j, m in enumerate(names)})
+    out["pairs"] = int(n * k)
+    return out

@@ -1,0 +1,329 @@
+"""``idc irl train``: learn the social reward R_θ by CIIRL (MODEL.md §8), and ``idc irl score PATH``.
+
+Inputs: ``data/goed/goed.parquet`` (``idc goed build``) and the fetched ZARA tracks (GOED-replay envs).
+Outputs under ``outputs/irl/<scene>/`` (``<scene>`` = the TE scene, ``scene=eth`` by default):
+
+* ``reward.pt`` — :func:`idc.models.reward_net.save_reward` with the resolved config and, in ``extra``, the
+  feature layout (:data:`idc.envs.observation.SOCIAL_LAYOUT`), rounds done and headline metrics;
+* ``curves.csv`` — one row per round (0 = the untrained policy, the monitor's baseline; 1 … ``irl.rounds``):
+  both normalised reward losses, raw L_sq, mean expert and policy reward, learner success/collision rates,
+  A2C losses, the MaxEnt surrogate loss, held-out AUC, seconds spent in forward RL / sampling / reward update;
+* ``metrics.json`` — final and best losses, held-out AUC (overall and per perturbation), timings;
+* ``fig_reward_loss.png`` — the paper's Fig. 5: L̃ on GOED-replay and on the TE per round;
+* ``config.yaml``; ``checkpoint.pt`` — everything a resume needs, written atomically every
+  ``irl.checkpoint_every`` rounds and at the end.
+
+``irl.resume=true`` continues from ``checkpoint.pt`` (it must come from the same IRL settings; ``irl.rounds``
+may grow). A non-finite loss stops the run with one line naming the round; the last good checkpoint stays.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from idc import io
+from idc.config import Config, to_dict, to_yaml
+from idc.errors import IdcError
+from idc.stages import StageResult
+
+CHECKPOINT_KIND = "idc.irl_checkpoint"
+CHECKPOINT_FORMAT = 1
+#: IRL keys that may differ between a checkpoint and the run resuming it
+_RESUME_FREE = {"rounds", "resume", "checkpoint_every", "auc_max_rows", "reward_path", "score_dt"}
+
+
+class IrlDivergedError(IdcError):
+    """A loss or gradient became NaN/inf; the run stopped and the last good checkpoint was kept."""
+
+
+def irl_dir(cfg: Config) -> Path:
+    return Path(cfg.paths.outputs) / "irl" / cfg.scene.name
+
+
+def load_goed(cfg: Config):
+    import pandas as pd
+
+    from idc.stages.goed import goed_dir
+
+    path = goed_dir(cfg) / "goed.parquet"
+    if not path.is_file():
+        raise IdcError(f"{path}: no GOED; run `idc goed build` first")
+    df = pd.read_parquet(path)
+    missing = {"episode", "step", "split", "scene", "action_vx", "action_vy",
+               *(f"f{i:02d}" for i in range(24))} - set(df.columns)
+    if missing:
+        raise IdcError(f"{path}: GOED lacks columns {sorted(missing)}; rebuild it with `idc goed build`")
+    if not (df["split"] == "train").any():
+        raise IdcError(f"{path}: GOED has no training rows")
+    return df
+
+
+# --------------------------------------------------------------------------------------------- checkpoint
+def _irl_settings(cfg: Config) -> dict:
+    d = to_dict(cfg)
+    return {"seed": d["seed"], "scene": d["scene"]["name"], "goed": d["goed"],
+            "irl": {k: v for k, v in d["irl"].items() if k not in _RESUME_FREE}}
+
+
+def _save_checkpoint(path: Path, state, rows: list[dict], cfg: Config) -> None:
+    import torch
+
+    payload = {"kind": CHECKPOINT_KIND, "format": CHECKPOINT_FORMAT, "state": state.state_dict(),
+               "rows": rows, "settings": _irl_settings(cfg)}
+    with io.atomic_path(path) as tmp:
+        torch.save(payload, tmp)
+
+
+def _load_checkpoint(path: Path, state, cfg: Config) -> list[dict]:
+    import torch
+
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # noqa: BLE001 - any unreadable file is the same user error
+        raise IdcError(f"{path}: unreadable IRL checkpoint ({type(exc).__name__})") from None
+    if not isinstance(payload, dict) or payload.get("kind") != CHECKPOINT_KIND:
+        raise IdcError(f"{path}: not an IRL checkpoint")
+    saved, now = payload["settings"], _irl_settings(cfg)
+    if saved != now:
+        diff = sorted(k for k in set(saved) | set(now) if saved.get(k) != now.get(k))
+        if "irl" in diff:
+            diff = [f"irl.{k}" for k in sorted(set(saved["irl"]) | set(now["irl"]))
+                    if saved["irl"].get(k) != now["irl"].get(k)] + [d for d in diff if d != "irl"]
+        raise IdcError(f"{path}: checkpoint was made with other settings ({', '.join(diff)}); "
+                       "resume with the same config or start afresh (irl.resume=false)")
+    state.load_state_dict(payload["state"])
+    return list(payload["rows"])[: state.round]
+
+
+# --------------------------------------------------------------------------------------------- figure
+def plot_reward_loss(path: Path, rows: list[dict]) -> Path:
+    """Fig. 5 style: normalised reward loss on GOED-replay and on the TE against the IRL round."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    k = np.array([r["round"] for r in rows])
+    fig, ax = plt.subplots(figsize=(6.4, 3.8))
+    ax.plot(k, [r["loss_goed"] for r in rows], lw=1.6, label="interaction with the GOED (E_G)")
+    ax.plot(k, [r["loss_te"] for r in rows], lw=1.6, label="training environment (TE)")
+    ax.axhline(0.1, ls="--", lw=0.9, color="0.4")
+    ax.text(k[0], 0.1, " acceptance 0.1", va="bottom", fontsize=8, color="0.3")
+    ax.set_xlabel("IRL round")
+    ax.xaxis.get_major_locator().set_params(integer=True)
+    ax.set_ylabel("normalised reward loss  L_sq(k) / L_sq(0)")
+    ax.set_ylim(bottom=0)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    out = io.save_figure(fig, path)
+    plt.close(fig)
+    return out
+
+
+# --------------------------------------------------------------------------------------------- train
+def _finite(d: dict) -> dict:
+    return {k: float(v) for k, v in d.items() if isinstance(v, (int, float)) and not isinstance(v, bool)
+            and math.isfinite(float(v))}
+
+
+def _metrics(rows: list[dict], auc: dict, wall: float, rounds_run: int) -> dict:
+    last = rows[-1]
+    trained = [r for r in rows if r["round"] > 0]
+    per_round = np.mean([r["time_rl"] + r["time_sample"] + r["time_reward"] for r in trained]) if trained else 0.0
+    m = {
+        "rounds": int(last["round"]),
+        "loss_goed": last["loss_goed"], "loss_te": last["loss_te"],
+        "loss_goed_min": float(min(r["loss_goed"] for r in rows)),
+        "loss_te_min": float(min(r["loss_te"] for r in rows)),
+        "l_sq_goed_0": rows[0]["l_sq_goed"], "l_sq_te_0": rows[0]["l_sq_te"],
+        "reward_expert": last["reward_expert"], "reward_policy": last["reward_policy"],
+        "success_goed": last["success_goed"], "success_te": last["success_te"],
+        "collision_goed": last["collision_goed"], "collision_te": last["collision_te"],
+        **{f"heldout_{k.replace('/', '_')}": v for k, v in auc.items()},
+        "wall_seconds": wall, "rounds_this_call": rounds_run,
+        "seconds_per_round": float(per_round),
+    }
+    for part in ("rl", "sample", "reward"):
+        m[f"seconds_per_round_{part}"] = float(np.mean([r[f"time_{part}"] for r in trained])) if trained else 0.0
+    return m
+
+
+def _train(cfg: Config, state, envs, expert_feats, expert_hist, val, rows: list[dict], ckpt: Path,
+           mlrun) -> list[dict]:
+    """The round loop with its progress bar, per-round MLflow metrics and atomic checkpoints."""
+    import pandas as pd
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+    from idc.algos import ciirl, irl_eval
+    from idc.algos.maxent import NonFiniteError
+
+    irl, net, dest = cfg.irl, state.net, ckpt.parent
+    last_good = rows[-1]["round"] if rows else None
+    with Progress(TextColumn("[bold]irl[/bold] {task.description}"), BarColumn(),
+                  TextColumn("{task.completed}/{task.total} rounds"), TextColumn("{task.fields[stats]}"),
+                  TimeElapsedColumn(), TimeRemainingColumn(), transient=True) as progress:
+        task = progress.add_task(cfg.scene.name, total=irl.rounds + 1, completed=state.round, stats="")
+        while state.round <= irl.rounds:
+            k = state.round
+            try:
+                row = ciirl.irl_round(state, envs, expert_feats, expert_hist, irl, cfg.seed)
+            except NonFiniteError as exc:
+                kept = f"last good checkpoint {ckpt} (round {last_good})" if last_good is not None else \
+                    "no checkpoint was written yet"
+                raise IrlDivergedError(f"irl: non-finite loss at round {k} ({exc}); stopped; {kept}") from None
+            row["heldout_auc"] = irl_eval.heldout_auc(net, val, cfg.data.dt, max_rows=irl.auc_max_rows,
+                                                      seed=cfg.seed)["auc"] if len(val) else math.nan
+            rows.append(row)
+            mlrun.log_metrics({f"irl/{n}": v for n, v in _finite(row).items() if n != "round"}, step=k)
+            progress.update(task, completed=state.round, stats=(
+                f"GOED {row['loss_goed']:.3f}  TE {row['loss_te']:.3f}  AUC {row['heldout_auc']:.2f}  "
+                f"success {row['success_goed']:.0%}"))
+            if state.round % max(1, irl.checkpoint_every) == 0 or state.round > irl.rounds:
+                _save_checkpoint(ckpt, state, rows, cfg)
+                io.write_csv(dest / "curves.csv", pd.DataFrame(rows))
+                last_good = k
+    return rows
+
+
+def run(cfg: Config) -> StageResult:
+    import pandas as pd
+    import torch
+
+    from idc import tracking
+    from idc.algos import ciirl, irl_eval
+    from idc.algos.reward_loss import RewardLossMonitor
+    from idc.algos.rl import setup_runtime
+    from idc.envs.observation import SOCIAL_LAYOUT
+    from idc.models.reward_net import RewardNet, make_reward_optimizer, save_reward
+
+    irl = cfg.irl
+    if irl.rounds < 1:
+        raise IdcError(f"irl.rounds must be >= 1, got {irl.rounds}")
+    setup_runtime()
+    dest = irl_dir(cfg)
+    ckpt = dest / "checkpoint.pt"
+    goed = load_goed(cfg)
+    train, val = goed[goed["split"] == "train"], goed[goed["split"] == "val"]
+    expert_np, expert_hist = ciirl.expert_arrays(train)
+    expert_feats = torch.as_tensor(expert_np, dtype=torch.float32)
+
+    torch.manual_seed(cfg.seed)  # the collectors' action sampling draws from the global torch RNG
+    net = RewardNet(SOCIAL_LAYOUT.names, SOCIAL_LAYOUT.version, hidden_sizes=irl.hidden, seed=cfg.seed)
+    with torch.no_grad():
+        net.g[-1].bias.fill_(float(irl.reward_init_bias))
+    state = ciirl.IrlState(net=net, opt=make_reward_optimizer(net, irl.lr, irl.weight_decay),
+                           frl=ciirl.make_forward_rl(cfg, seed=cfg.seed + 1), monitor=RewardLossMonitor(),
+                           generator=torch.Generator().manual_seed(int(cfg.seed)))
+    rows: list[dict] = []
+    if irl.resume:
+        if not ckpt.is_file():
+            raise IdcError(f"{ckpt}: irl.resume=true but there is no checkpoint to resume from")
+        rows = _load_checkpoint(ckpt, state, cfg)
+    envs = ciirl.make_irl_envs(cfg, ciirl.reward_fn(net))
+    first_round = state.round
+    t_start = time.perf_counter()
+    threads = torch.get_num_threads()
+    with tracking.start_run(cfg, "irl", run_name=f"irl-{cfg.scene.name}") as mlrun:
+        try:
+            if irl.torch_threads > 0:
+                torch.set_num_threads(int(irl.torch_threads))
+            rows = _train(cfg, state, envs, expert_feats, expert_hist, val, rows, ckpt, mlrun)
+        finally:
+            torch.set_num_threads(threads)
+        wall = time.perf_counter() - t_start
+        auc = irl_eval.heldout_auc(net, val, cfg.data.dt, max_rows=irl.auc_max_rows, seed=cfg.seed) \
+            if len(val) else {"auc": math.nan}
+        metrics = _metrics(rows, auc, wall, state.round - first_round)
+        save_reward(dest / "reward.pt", net, config=to_dict(cfg), extra={
+            "layout": SOCIAL_LAYOUT.to_dict(), "rounds": metrics["rounds"], "stage": "irl",
+            "metrics": _finite(metrics)})
+        io.write_csv(dest / "curves.csv", pd.DataFrame(rows))
+        io.write_json(dest / "metrics.json", metrics)
+        io.write_text(dest / "config.yaml", to_yaml(cfg))
+        fig = plot_reward_loss(dest / "fig_reward_loss.png", rows)
+        mlrun.log_metrics({f"irl/final/{k}": v for k, v in _finite(metrics).items()})
+        mlrun.log_artifacts(dest)
+    msg = (f"idc irl train: {metrics['rounds']} rounds in {wall:.0f} s; reward loss GOED "
+           f"{metrics['loss_goed']:.3f}, TE {metrics['loss_te']:.3f}; held-out AUC "
+           f"{metrics.get('heldout_auc', math.nan):.3f}; learner success {metrics['success_goed']:.0%} (GOED) "
+           f"{metrics['success_te']:.0%} (TE) -> {dest / 'reward.pt'}")
+    outputs = {"reward": dest / "reward.pt", "curves": dest / "curves.csv", "metrics": dest / "metrics.json",
+               "figure": fig, "config": dest / "config.yaml", "checkpoint": ckpt}
+    return StageResult("irl", outputs, _finite(metrics), msg)
+
+
+# --------------------------------------------------------------------------------------------- score
+def _score_dt(cfg: Config, path: Path) -> float:
+    if cfg.irl.score_dt is not None:
+        if not cfg.irl.score_dt > 0:
+            raise IdcError(f"irl.score_dt must be > 0, got {cfg.irl.score_dt}")
+        return float(cfg.irl.score_dt)
+    text = str(path).lower()
+    hits = sorted((k for k in cfg.data.dt if k.lower() in text), key=len, reverse=True)
+    if not hits:
+        raise IdcError(f"{path}: cannot tell the sampling interval from the file name (known scenes: "
+                       f"{', '.join(sorted(cfg.data.dt))}); pass irl.score_dt=<seconds per frame step>")
+    return float(cfg.data.dt[hits[0]])
+
+
+def score(cfg: Config, path: str | Path) -> StageResult:
+    """Score an ETH/UCY-format trajectory file with a saved reward: per-pedestrian mean R_θ.
+
+    Every pedestrian with at least two rows becomes a goal-oriented episode (goal = its last position), with
+    the GOED builder (:func:`idc.data.goed.build_goed`, walkable box fitted to the file, ``goed.box_pad``).
+    Writes ``outputs/irl/<scene>/scores/<file stem>.csv`` (ped, steps, mean/min/max reward) and prints a
+    summary table.
+    """
+    import torch
+    from rich.console import Console
+    from rich.table import Table
+
+    from idc.data.ethucy import read_trajectories
+    from idc.data.goed import FEATURE_COLUMNS, build_goed, fit_walkable_box
+    from idc.envs.observation import SOCIAL_LAYOUT, normalise_social
+    from idc.envs.scene import make_box_scene
+    from idc.models.reward_net import load_reward
+
+    path = Path(path)
+    if not path.is_file():
+        raise IdcError(f"{path}: no such trajectory file")
+    reward_path = Path(cfg.irl.reward_path) if cfg.irl.reward_path else irl_dir(cfg) / "reward.pt"
+    net = load_reward(reward_path, expected_feature_names=SOCIAL_LAYOUT.names,
+                      expected_layout_version=SOCIAL_LAYOUT.version)
+    dt = _score_dt(cfg, path)
+    tracks = read_trajectories(path, dt)
+    box = fit_walkable_box(tracks, cfg.goed.box_pad)
+    scene = make_box_scene(*box, name=path.stem)
+    try:
+        df = build_goed(tracks, path.stem, dt, scene.ray_distances, min_frames=2, min_displacement=0.0,
+                        scene_code=0)
+    except ValueError as exc:
+        raise IdcError(f"{path}: {exc}") from None
+    if df.empty:
+        raise IdcError(f"{path}: no pedestrian with at least two rows to score")
+    with torch.no_grad():
+        feats = normalise_social(df[list(FEATURE_COLUMNS)].to_numpy(np.float64))
+        r = net(torch.as_tensor(feats, dtype=torch.float32)).double().numpy()
+    per = (df.assign(reward=r).groupby("ped")["reward"]
+           .agg(steps="size", mean_reward="mean", min_reward="min", max_reward="max").reset_index())
+    out = irl_dir(cfg) / "scores" / f"{path.stem}.csv"
+    io.write_csv(out, per)
+
+    table = Table(title=f"R_θ on {path.name} ({len(per)} pedestrians, {len(df)} steps)")
+    for c in ("ped", "steps", "mean reward", "min", "max"):
+        table.add_column(c, justify="right")
+    show = per if len(per) <= 20 else per.iloc[np.r_[0:10, len(per) - 10:len(per)]]
+    for row in show.itertuples():
+        table.add_row(str(row.ped), str(row.steps), f"{row.mean_reward:.4f}", f"{row.min_reward:.4f}",
+                      f"{row.max_reward:.4f}")
+    Console(stderr=True).print(table)
+    metrics = {"irl/score/pedestrians": float(len(per)), "irl/score/steps": float(len(df)),
+               "irl/score/mean_reward": float(r.mean()),
+               "irl/score/mean_of_pedestrian_means": float(per["mean_reward"].mean())}
+    msg = (f"idc irl score: {len(per)} pedestrians, {len(df)} steps of {path.name}; mean R_θ "
+           f"{r.mean():.4f} (per-pedestrian mean {per['mean_reward'].mean():.4f}) -> {out}")
+    return StageResult("irl-score", {"scores": out}, metrics, msg)

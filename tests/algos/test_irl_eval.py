@@ -1,0 +1,107 @@
+"""Held-out ranking check of a learned reward (idc/algos/irl_eval.py) on hand-made data with known answers."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+import torch
+
+from idc.algos import irl_eval
+from idc.data.goed import box_boundary
+from idc.envs.observation import DIST_SCALE, social_features
+
+
+def test_paired_auc_known_values():
+    # pairs: 1>0 -> 1, 1<3 -> 0, 2=2 -> 0.5, 2>1 -> 1  => 2.5 / 4
+    assert irl_eval.paired_auc([1.0, 2.0], [[0.0, 3.0], [2.0, 1.0]]) == pytest.approx(0.625)
+    assert irl_eval.paired_auc([1.0, 1.0], [0.0, 0.0]) == 1.0  # 1-D perturbed = one per state
+    assert irl_eval.paired_auc([0.0, 0.0], [[1.0], [1.0]]) == 0.0
+    assert np.isnan(irl_eval.paired_auc(np.zeros(0), np.zeros((0, 3))))
+    with pytest.raises(ValueError, match="NaN"):
+        irl_eval.paired_auc([np.nan], [[0.0]])
+    with pytest.raises(ValueError, match="must be"):
+        irl_eval.paired_auc([1.0, 2.0], [[0.0]])
+
+
+def test_perturbed_actions_rotate_and_scale():
+    a = np.array([[1.0, 0.0], [0.0, 2.0]])
+    p = irl_eval.perturbed_actions(a, ("rot_p90", "rot180", "speed_x0.5", "speed_x1.5"))
+    assert p.shape == (2, 4, 2)
+    np.testing.assert_allclose(p[0, 0], [0.0, 1.0], atol=1e-12)
+    np.testing.assert_allclose(p[1, 0], [-2.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(p[0, 1], [-1.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(p[1, 2], [0.0, 1.0])
+    np.testing.assert_allclose(p[1, 3], [0.0, 3.0])
+
+
+def test_shift_matches_recomputed_features_in_a_box():
+    """With at most 4 others the shifted σ' equals σ computed from scratch at the displaced position."""
+    rng = np.random.default_rng(3)
+    box = (0.0, 0.0, 12.0, 9.0)
+    bfn = box_boundary(box)
+    n = 50
+    pos = rng.uniform([3, 3], [9, 6], size=(n, 2))
+    vel = rng.normal(size=(n, 2))
+    goal = rng.uniform([0.5, 0.5], [11.5, 8.5], size=(n, 2))
+    k_others = rng.integers(0, 5, size=n)  # 0..4 real neighbours, the rest padding
+    others = rng.uniform([0.5, 0.5], [11.5, 8.5], size=(n, 4, 2))
+    ovel = rng.normal(size=(n, 4, 2))
+    mask = np.arange(4)[None, :] < k_others[:, None]
+    raw = social_features(pos, vel, goal, bfn(pos), others, ovel, mask)
+    delta = rng.uniform(-0.6, 0.6, size=(n, 3, 2))
+    new_vel = rng.normal(size=(n, 3, 2))
+    shifted = irl_eval.shift_next_features(raw, delta, new_vel)
+    for j in range(3):
+        p2 = pos + delta[:, j]
+        ref = social_features(p2, new_vel[:, j], goal, bfn(p2), others, ovel, mask)
+        np.testing.assert_allclose(shifted[:, j], ref, atol=1e-9)
+
+
+class _NegGoalDistance(torch.nn.Module):
+    """R = −‖normalised goal vector‖: higher when closer to the goal."""
+
+    def forward(self, x):
+        return -torch.linalg.vector_norm(x[..., 0:2].double(), dim=-1)
+
+
+class _Constant(torch.nn.Module):
+    def forward(self, x):
+        return torch.zeros(x.shape[:-1])
+
+
+def _straight_walk(n_steps=4, speed=1.0, dt=0.4, goal_x=6.0) -> pd.DataFrame:
+    """One pedestrian walking along +x straight at its goal, no neighbours (all slots padding)."""
+    x = np.arange(n_steps) * speed * dt + 1.0
+    pos = np.stack([x, np.full(n_steps, 4.0)], axis=1)
+    goal = np.tile([goal_x, 4.0], (n_steps, 1))
+    vel = np.tile([speed, 0.0], (n_steps, 1))
+    raw = social_features(pos, vel, goal, box_boundary((0.0, 0.0, 10.0, 8.0))(pos),
+                          np.zeros((n_steps, 0, 2)), np.zeros((n_steps, 0, 2)), np.zeros((n_steps, 0), bool))
+    df = pd.DataFrame({f"f{j:02d}": raw[:, j] for j in range(24)})
+    df["episode"], df["step"], df["scene"] = 7, np.arange(n_steps), "toy"
+    df["action_vx"], df["action_vy"] = speed, 0.0
+    return df
+
+
+def test_heldout_auc_known_answer_on_a_straight_walk():
+    df = _straight_walk()
+    assert (df["f00"] / DIST_SCALE < 1).all()  # no clipping of the goal vector
+    out = irl_eval.heldout_auc(_NegGoalDistance(), df, dt=0.4)
+    # every rotation and slowing down leaves the walker farther from the goal; 1.5x speed brings it closer
+    for name in ("rot_p45", "rot_m45", "rot_p90", "rot_m90", "rot180", "speed_x0.5"):
+        assert out[f"auc/{name}"] == 1.0, name
+    assert out["auc/speed_x1.5"] == 0.0
+    assert out["auc"] == pytest.approx(6 / 7)
+    assert out["pairs"] == 3 * 7  # 4 rows, the last has no successor
+    const = irl_eval.heldout_auc(_Constant(), df, dt={"toy": 0.4})
+    assert const["auc"] == 0.5
+
+
+def test_next_step_pairs_skip_slow_and_last_rows():
+    df = _straight_walk(n_steps=5)
+    df.loc[1, ["action_vx", "action_vy"]] = [0.05, 0.0]  # below min_speed: skipped
+    real, pert = irl_eval.next_step_pairs(df.sample(frac=1.0, random_state=0), dt=0.4, min_speed=0.2)
+    assert real.shape == (3, 24) and pert.shape == (3, len(irl_eval.PERTURBATIONS), 24)
+    # real next of the first kept row (step 0) is the row of step 1
+    np.testing.assert_allclose(real[0], df.loc[1, [f"f{j:02d}" for j in range(24)]].to_numpy(float))

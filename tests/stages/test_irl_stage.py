@@ -1,0 +1,163 @@
+"""``idc irl train`` / ``idc irl score`` end to end with profile=quick, in-process (idc/stages/irl.py)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+import torch
+
+from idc.config import load_config
+from idc.envs.observation import SOCIAL_LAYOUT, FeatureLayout
+from idc.errors import IdcError
+from idc.models.reward_net import CheckpointError, RewardNet, read_reward_checkpoint, save_reward
+
+pytestmark = pytest.mark.slow
+
+_TIMING = ("time_rl", "time_sample", "time_reward")
+
+
+def _cfg(root, *extra):
+    return load_config([f"paths.root={root}", "tracking.enabled=false", "profile=quick", *extra])
+
+
+@pytest.fixture(scope="module")
+def goed_root(tmp_path_factory, data_source):
+    from idc.stages import fetch, goed
+
+    root = tmp_path_factory.mktemp("irl")
+    cfg = _cfg(root, f"data.source={data_source}")
+    fetch.run(cfg)
+    goed.run(cfg)
+    return root
+
+
+def _fresh_root(goed_root, tmp_path):
+    """A project root sharing the fetched data and GOED (symlink), with its own outputs."""
+    (tmp_path / "data").symlink_to(goed_root / "data", target_is_directory=True)
+    return tmp_path
+
+
+@pytest.fixture(scope="module")
+def trained(goed_root):
+    from idc.stages import irl
+
+    cfg = _cfg(goed_root, "irl.rounds=3")
+    return cfg, irl.run(cfg)
+
+
+def test_quick_stage_outputs(trained):
+    _, res = trained
+    out = res.outputs
+    for key in ("reward", "curves", "metrics", "figure", "config", "checkpoint"):
+        assert out[key].is_file(), key
+    curves = pd.read_csv(out["curves"])
+    assert curves["round"].tolist() == [0, 1, 2, 3]
+    assert curves.loc[0, "loss_goed"] == 1.0 and curves.loc[0, "loss_te"] == 1.0
+    for col in ("loss_goed", "loss_te", "reward_expert", "reward_policy", "success_goed", "success_te",
+                "heldout_auc"):
+        assert np.isfinite(curves[col]).all(), col
+    assert ((curves["reward_expert"] <= 0) & (curves["reward_expert"] >= -1)).all()
+    m = json.loads(out["metrics"].read_text())
+    assert m["rounds"] == 3 and 0.0 <= m["heldout_auc"] <= 1.0 and m["heldout_pairs"] > 0
+    assert set(m) >= {"loss_goed", "loss_te", "success_goed", "seconds_per_round", "heldout_auc_rot180"}
+    assert "idc irl train" in res.message
+
+
+def test_reward_round_trip_and_layout_error(trained, tmp_path):
+    cfg, res = trained
+    ck = read_reward_checkpoint(res.outputs["reward"], expected_feature_names=SOCIAL_LAYOUT.names,
+                                expected_layout_version=SOCIAL_LAYOUT.version)
+    assert FeatureLayout.from_dict(ck.extra["layout"]) == SOCIAL_LAYOUT
+    assert ck.config["irl"]["rounds"] == 3 and ck.extra["rounds"] == 3
+    # the saved weights are the trained ones: same rewards as the net in the resume checkpoint
+    state = torch.load(res.outputs["checkpoint"], weights_only=True)["state"]
+    net = RewardNet(SOCIAL_LAYOUT.names, SOCIAL_LAYOUT.version)
+    net.load_state_dict(state["net"])
+    x = torch.rand(16, 24)
+    torch.testing.assert_close(ck.net(x), net(x))
+
+    with pytest.raises(CheckpointError, match="feature layout mismatch"):
+        read_reward_checkpoint(res.outputs["reward"], expected_feature_names=list(SOCIAL_LAYOUT.names)[::-1])
+    # a reward trained on another feature layout is refused by `idc irl score`, with a clear message
+    from idc.stages import irl
+
+    other = tmp_path / "other.pt"
+    save_reward(other, RewardNet([f"x{i}" for i in range(24)], "other-v0", seed=0))
+    track = cfg.paths.data + "/raw/eth_ucy/zara01/crowds_zara01.txt"
+    with pytest.raises(CheckpointError, match=r"other\.pt: feature layout mismatch"):
+        irl.score(load_config([f"paths.root={cfg.paths.root}", "tracking.enabled=false",
+                               f"irl.reward_path={other}"]), track)
+
+
+def test_score_a_trajectory_file(trained, tmp_path):
+    from idc.stages import irl
+
+    cfg, _ = trained
+    track = f"{cfg.paths.data}/raw/eth_ucy/eth/biwi_eth.txt"  # a scene the reward never saw
+    out = irl.score(cfg, track)
+    per = pd.read_csv(out.outputs["scores"])
+    assert len(per) == out.metrics["irl/score/pedestrians"] > 50
+    assert ((per["mean_reward"] <= 0) & (per["mean_reward"] >= -1)).all()
+    assert (per["min_reward"] <= per["mean_reward"]).all() and (per["steps"] >= 1).all()
+    walk = tmp_path / "walk.txt"  # two people, 3 frames; no scene name in the path
+    walk.write_text("".join(f"{10 * f}\t{p}\t{0.5 * f + p}\t{2.0 * p}\n" for f in range(3) for p in (1, 2)))
+    with pytest.raises(IdcError, match="sampling interval"):
+        irl.score(cfg, walk)
+    cfg_dt = load_config([f"paths.root={cfg.paths.root}", "tracking.enabled=false", "irl.score_dt=0.4"])
+    small = irl.score(cfg_dt, walk)
+    assert pd.read_csv(small.outputs["scores"])["steps"].tolist() == [2, 2]
+    bad = tmp_path / "bad_zara01.txt"
+    bad.write_text("1 2 3\n")
+    with pytest.raises(IdcError, match="bad_zara01.txt:1"):
+        irl.score(cfg, bad)
+    with pytest.raises(IdcError, match="no such trajectory file"):
+        irl.score(cfg, "/nonexistent/file.txt")
+
+
+def test_resume_repeats_the_uninterrupted_run_and_nan_keeps_checkpoint(trained, goed_root, tmp_path,
+                                                                       monkeypatch):
+    from idc.algos import maxent
+    from idc.stages import irl
+
+    _, full = trained
+    root = _fresh_root(goed_root, tmp_path)
+    irl.run(_cfg(root, "irl.rounds=1", "irl.checkpoint_every=1"))  # rows 0, 1; checkpoint after round 1
+    ckpt = root / "outputs" / "irl" / "eth" / "checkpoint.pt"
+    saved = ckpt.read_bytes()
+
+    real_update = maxent.reward_update
+
+    def boom(*a, **k):
+        raise maxent.NonFiniteError("reward_update: non-finite loss (test)")
+
+    monkeypatch.setattr(maxent, "reward_update", boom)
+    with pytest.raises(irl.IrlDivergedError, match=r"round 2 .*last good checkpoint .*checkpoint\.pt \(round 1\)"):
+        irl.run(_cfg(root, "irl.rounds=3", "irl.resume=true"))
+    assert ckpt.read_bytes() == saved  # the last good checkpoint is kept
+    monkeypatch.setattr(maxent, "reward_update", real_update)
+
+    with pytest.raises(IdcError, match=r"other settings \(irl\.batch\)"):
+        irl.run(_cfg(root, "irl.rounds=3", "irl.resume=true", "irl.batch=32"))
+
+    res = irl.run(_cfg(root, "irl.rounds=3", "irl.resume=true"))
+    a = pd.read_csv(res.outputs["curves"]).drop(columns=list(_TIMING))
+    b = pd.read_csv(full.outputs["curves"]).drop(columns=list(_TIMING))
+    pd.testing.assert_frame_equal(a, b)
+
+
+def test_resume_without_checkpoint_is_a_clear_error(goed_root, tmp_path):
+    from idc.stages import irl
+
+    root = _fresh_root(goed_root, tmp_path)
+    with pytest.raises(IdcError, match="no checkpoint to resume from"):
+        irl.run(_cfg(root, "irl.resume=true"))
+
+
+def test_missing_goed_is_a_clear_error(tmp_path):
+    from idc.stages import irl
+
+    with pytest.raises(IdcError, match="idc goed build"):
+        irl.run(_cfg(tmp_path))
