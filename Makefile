@@ -1,7 +1,8 @@
 # idc: the two commands a fresh clone needs.
-#   make demo   the whole pipeline on the small default profile, end to end
+#   make demo   the whole pipeline end to end (fetch, GOED, IRL, 3 RL variants, eval) on a small profile
 #   make test   the test suite (what CI runs)
 # Both create the virtual environment .venv on first use.
+# PROFILE=quick (default for the demo, ~2 min) | default (tens of minutes) | paper (the paper's budgets, hours).
 
 PYTHON ?= python3.11
 VENV   ?= .venv
@@ -9,7 +10,10 @@ BIN    := $(VENV)/bin
 # The ETH/UCY files are fetched from here (a local directory or an http(s) URL base).
 export IDC_DATA_SOURCE ?= $(abspath ../shared/data/eth_ucy)
 
-.PHONY: demo test venv lint bench clean
+PROFILE ?= quick
+IDC    := $(BIN)/idc
+
+.PHONY: demo pipeline test venv lint bench clean
 
 venv: $(VENV)/.installed
 
@@ -20,8 +24,17 @@ $(VENV)/.installed: pyproject.toml
 	$(BIN)/pip install --quiet -e '.[dev]' 2>&1 | grep -v "^WARNING: Location" || true
 	$(BIN)/python -c "import idc, torch, torchrl" && touch $@
 
-demo: venv
-	$(BIN)/idc sim
+demo: pipeline
+
+pipeline: venv
+	$(IDC) data fetch
+	$(IDC) goed build
+	$(IDC) irl train scene=eth profile=$(PROFILE)
+	$(IDC) rl train profile=$(PROFILE)
+	$(IDC) rl train profile=$(PROFILE) reward.force=false
+	$(IDC) rl train profile=$(PROFILE) algo=adm
+	$(IDC) eval profile=$(PROFILE)
+	@echo; cat outputs/eval/table.md
 
 test: venv
 	$(BIN)/pytest -q
@@ -32,6 +45,8 @@ lint: venv
 bench: venv
 	$(BIN)/python bench/bench_sfm.py
 	$(BIN)/python bench/bench_env.py
+	$(BIN)/python bench/bench_rl.py
+	$(BIN)/python bench/bench_eval.py
 
 clean:
 	rm -rf outputs mlflow.db mlartifacts .pytest_cache
