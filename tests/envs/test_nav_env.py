@@ -9,7 +9,7 @@ from torchrl.envs.utils import check_env_specs
 
 from idc.config import load_config
 from idc.envs import fmwr
-from idc.envs.controllers import goal_pd_torque, goal_p_velocity
+from idc.envs.controllers import goal_p_velocity, goal_pd_torque
 from idc.envs.nav_core import TERMS
 from idc.envs.nav_env import LOG_COLUMNS, make_env, make_sim, unpack
 from idc.envs.pedestrians import make_crowd
