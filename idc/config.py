@@ -105,6 +105,7 @@ class CrowdConfig:
     robot_clearance: float = 1.5
     ped_clearance: float = 0.6
     robot_visible: bool = False
+    respawn_avoid_robot: bool = False  # respawns keep robot_clearance from the robot's current position
     sfm_v0: float = 1.3
     sfm_v0_random: bool = False
     sfm_lambda: float = 0.5

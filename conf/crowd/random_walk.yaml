@@ -8,3 +8,6 @@ v_init_max: 1.7
 robot_clearance: 1.5
 ped_clearance: 0.6
 robot_visible: false
+# MODEL.md §10.1: a respawned walker appears >= robot_clearance from the robot. This makes the crowd depend on
+# the robot's path, so evaluation (which pairs crowds across policies) should keep the social-force crowd.
+respawn_avoid_robot: true

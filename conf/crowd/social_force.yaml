@@ -3,6 +3,7 @@ defaults:
   - random_walk
   - _self_
 kind: social_force
+respawn_avoid_robot: false   # SFM walkers never teleport; keep the crowd independent of the robot
 sfm_v0: 1.3            # desired speed [m/s]
 sfm_v0_random: false   # true: N(1.34, 0.26^2) clipped to [0.8, 1.8]
 sfm_lambda: 0.5        # anisotropy

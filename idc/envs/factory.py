@@ -22,7 +22,9 @@ def make_scene(cfg):
 
 
 def make_crowd(cfg, scene, batch_size: int):
-    params = {k: v for k, v in dataclasses.asdict(cfg.crowd).items() if not k.startswith("replay_")}
+    # keys that the simulator (not the crowd model) uses: replay options and the respawn rule
+    params = {k: v for k, v in dataclasses.asdict(cfg.crowd).items()
+              if not k.startswith("replay_") and k != "respawn_avoid_robot"}
     params["kind"] = cfg.crowd.kind.value
     return pedestrians.make_crowd(cfg.crowd.kind.value, scene, cfg.scene.n_pedestrians, batch_size,
                                   radius=cfg.env.r_ped, dt=cfg.env.ped_dt, **params)
@@ -40,7 +42,8 @@ def settings(cfg, batch_size: int | None = None, mode: str | None = None) -> Nav
         yaw_mode=e.yaw_mode.value, goal_eps=e.goal_eps, r_ped=e.r_ped, task=e.task.value,
         start=tuple(cfg.scene.start), goal=tuple(cfg.scene.goal), min_task_distance=e.min_task_distance,
         t_max=e.t_max if e.t_max is not None else cfg.scene.t_max, force_variant=rw.force_variant.value,
-        F_eps=rw.F_eps, v_pref=rw.v_pref, d_act=rw.d_act, weights=weights)
+        F_eps=rw.F_eps, v_pref=rw.v_pref, d_act=rw.d_act, weights=weights,
+        respawn_avoid_robot=cfg.crowd.respawn_avoid_robot)
 
 
 def make_sim(cfg, batch_size: int | None = None, mode: str | None = None, social_fn=None,

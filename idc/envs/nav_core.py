@@ -58,6 +58,7 @@ class NavSettings:
     F_eps: float = 1.0
     v_pref: float = 1.3
     d_act: float = 3.0
+    respawn_avoid_robot: bool = False  # respawned walkers keep clear of the robot (the crowd then depends on it)
     weights: rewards.RewardWeights = field(default_factory=rewards.RewardWeights)
 
     @property
@@ -186,9 +187,9 @@ class NavSim:
 
     def _advance_crowd(self, ids: np.ndarray) -> None:
         self.ped_prev[ids] = self.crowd.pos[ids]
-        if getattr(self.crowd.params, "robot_visible", False):
+        if getattr(self.crowd.params, "robot_visible", False) or self.s.respawn_avoid_robot:
             self.crowd.step(ids, self.rngs, robot_pos=self.q[:, :2], robot_vel=self.qd[:, :2])
-        else:  # the default: the crowd ignores the robot, so a seed fixes the crowd whatever the policy
+        else:  # the crowd ignores the robot, so a seed fixes the crowd whatever the policy
             self.crowd.step(ids, self.rngs)
         self.ped_t[ids] += self.s.ped_dt
 

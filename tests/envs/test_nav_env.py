@@ -255,3 +255,33 @@ def test_torque_ramps_over_a_multi_step_decision(monkeypatch):
     steps = np.abs(np.diff(taus, axis=0))
     assert steps.max() <= sim.robot.dtau_max + 1e-9
     assert steps.max() > 0.5 * sim.robot.dtau_max  # the limit is actually approached
+
+
+@pytest.mark.parametrize("avoid", [True, False])
+def test_random_walk_respawns_keep_clear_of_the_moving_robot(avoid):
+    """MODEL.md §10.1: a respawned walker appears at least 1.5 m from the robot (the training crowd). The
+    robot drives away from its start, so only its current position can explain the clearance."""
+    sim = make_sim(cfg("crowd=random_walk", "scene=corridor", "scene.n_pedestrians=12",
+                       f"crowd.respawn_avoid_robot={str(avoid).lower()}"), batch_size=8)
+    assert sim.s.respawn_avoid_robot is avoid
+    sim.reset()
+    near = far = 0
+    for _ in range(3000):
+        before = sim.crowd.respawns.copy()
+        sim.step(goal_pd_torque(sim))
+        b, j = np.nonzero(sim.crowd.respawns > before)
+        if b.size:
+            d = np.hypot(*(sim.crowd.pos[b, j] - sim.q[b, :2]).T)
+            near += int((d < 1.5).sum())
+            far += int((d >= 1.5).sum())
+        if sim.done.any():
+            sim.reset(np.flatnonzero(sim.done))
+    assert far > 50
+    if avoid:
+        assert near == 0
+    else:  # without the rule, some respawns do land next to the robot (the check above can fail)
+        assert near > 0
+
+
+def test_social_force_crowd_stays_independent_of_the_robot():
+    assert not make_sim(cfg("crowd=social_force"), batch_size=1).s.respawn_avoid_robot
