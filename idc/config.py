@@ -456,8 +456,3 @@ def flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
         else:
             out[key] = v
     return out
-
-
-def resolve_path(cfg: Config, path: str) -> Path:
-    """Paths in the config are relative to the current directory unless absolute."""
-    return Path(path).expanduser()

@@ -84,21 +84,25 @@ def _figures(dest: Path, curves: list[dict], label: str) -> dict[str, Path]:
             "fig_tar": tar_figure(dest / "fig_tar.png", {label: curves})}
 
 
-def losses_figure(path: Path, runs: dict[str, list[dict]]) -> Path:
-    """Fig. 8 style: policy loss and value loss per iteration (one line per run)."""
+def _two_panels(path: Path, runs: dict[str, list[dict]], panels, keep=None, ylims=(None, None),
+                yscales=(None, None)) -> Path:
+    """One line per run in each of two panels; ``panels`` = ((column, title), (column, title))."""
     from idc.io import save_figure
     from idc.plots import _plt
 
     plt = _plt()
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
     for name, rows in runs.items():
+        rows = [r for r in rows if keep is None or keep(r)]
         it = [r["iteration"] for r in rows]
-        axes[0].plot(it, [r["loss_policy"] for r in rows], lw=1.2, label=name)
-        axes[1].plot(it, [r["loss_value"] for r in rows], lw=1.2, label=name)
-    axes[0].set_title("policy loss $L_\\pi$")
-    axes[1].set_title("value loss $L_V$")
-    axes[1].set_yscale("symlog", linthresh=1.0)
-    for ax in axes:
+        for ax, (col, _) in zip(axes, panels):
+            ax.plot(it, [r[col] for r in rows], lw=1.2, label=name)
+    for ax, (_, title), ylim, yscale in zip(axes, panels, ylims, yscales):
+        ax.set_title(title)
+        if ylim is not None:
+            ax.set_ylim(*ylim)
+        if yscale is not None:
+            ax.set_yscale(yscale, linthresh=1.0)
         ax.set_xlabel("iteration")
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8)
@@ -106,31 +110,20 @@ def losses_figure(path: Path, runs: dict[str, list[dict]]) -> Path:
     save_figure(fig, path)
     plt.close(fig)
     return path
+
+
+def losses_figure(path: Path, runs: dict[str, list[dict]]) -> Path:
+    """Fig. 8 style: policy loss and value loss per iteration (one line per run)."""
+    return _two_panels(path, runs, (("loss_policy", "policy loss $L_\\pi$"), ("loss_value", "value loss $L_V$")),
+                       yscales=(None, "symlog"))
 
 
 def tar_figure(path: Path, runs: dict[str, list[dict]]) -> Path:
     """Fig. 9 style: total average reward (TAR) of the deterministic evaluation episodes per iteration."""
-    from idc.io import save_figure
-    from idc.plots import _plt
-
-    plt = _plt()
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
-    for name, rows in runs.items():
-        ev = [r for r in rows if r.get("tar") is not None and math.isfinite(float(r["tar"]))]
-        it = [r["iteration"] for r in ev]
-        axes[0].plot(it, [r["tar"] for r in ev], lw=1.2, label=name)
-        axes[1].plot(it, [r["eval_completion"] for r in ev], lw=1.2, label=name)
-    axes[0].set_title("TAR (mean return, mean action)")
-    axes[1].set_title("evaluation completion rate")
-    axes[1].set_ylim(-0.02, 1.02)
-    for ax in axes:
-        ax.set_xlabel("iteration")
-        ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8)
-    fig.tight_layout()
-    save_figure(fig, path)
-    plt.close(fig)
-    return path
+    return _two_panels(path, runs, (("tar", "TAR (mean return, mean action)"),
+                                    ("eval_completion", "evaluation completion rate")),
+                       keep=lambda r: r.get("tar") is not None and math.isfinite(float(r["tar"])),
+                       ylims=(None, (-0.02, 1.02)))
 
 
 def _write_outputs(cfg: Config, tr, dest: Path, stop: str, wall: float, commit: str) -> tuple[dict, dict]:

@@ -214,12 +214,16 @@ def test_pedestrians_are_exact_linear_interpolations_of_the_crowd_updates():
 
 
 def test_log_columns_unpack_to_named_arrays():
-    env = make_env(cfg("crowd=social_force"), batch_size=2)
+    # no pedestrians and a fixed task in the middle of the corridor: no episode can end in 10 decisions
+    env = make_env(cfg("scene=corridor", "scene.n_pedestrians=0", "env.task=fixed", "scene.start=[6.0,4.25]"),
+                   batch_size=2)
     td = env.rollout(10, break_when_any_done=False)
+    assert not td["next", "done"].any()
     log = unpack(td["next", "log"])
     assert log["pose"].shape == (2, 10, 3) and log["ped_dist"].shape == (2, 10, 4)
-    assert torch.allclose(log["time"][:, -1, 0], torch.full((2,), 0.2), atol=1e-5) or \
-        (td["next", "done"].any())
+    assert torch.allclose(log["time"][..., 0], 0.02 * torch.arange(1, 11).expand(2, 10), atol=1e-5)
+    assert torch.allclose(log["pose"][..., :2], td["next", "observation"][..., :2] * torch.tensor([12.0, 8.5]),
+                          atol=1e-4)  # pose columns agree with the (normalised) state
     terms = unpack(td["next", "terms"], "terms")
     assert set(terms) == set(TERMS)
     total = sum(terms.values())
