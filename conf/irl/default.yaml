@@ -8,8 +8,8 @@ batch: 512                # expert and policy states per reward update
 reward_init_bias: 1.0     # initial output bias of g_theta [P]: R starts at 0.5(tanh(1)-1) = -0.12, so that an
                           # expert-length walk to the goal costs less than the -10 of a collision
 torch_threads: 1          # intra-op threads while training (the nets are small; 0 = torch's default)
-# step 1, forward RL: warm-started A2C of the ADM point mass on the current reward
-rl_iterations: 5          # A2C updates per round
+# step 1, forward RL: warm-started PPO (or A2C) of the ADM point mass on the current reward
+rl_iterations: 5          # learner updates (collect + optimise) per round
 rl_steps: 50              # decisions per env per update
 goed_envs: 21             # GOED-replay envs per goed.scenes entry: 2 x 21 x 50 = 2100 decisions (70 %)
 te_envs: 18               # TE envs (scene/crowd groups): 18 x 50 = 900 decisions (30 %)
@@ -29,11 +29,17 @@ rl_minibatches: 6         # minibatch steps per update (MODEL.md §14: one full-
 rl_grad_clip: 0.5
 policy_hidden: [128, 128, 128]
 init_log_std: -1.2039728043259361   # log 0.3
+rl_algo: ppo              # learner loss [P]: ppo (torchrl ClipPPOLoss) | a2c (torchrl A2CLoss, §8.7); equal reward
+                          # loss at 40 rounds (0.51 vs 0.52), 4x the gradient steps per round at ~the same cost
+rl_epochs: 4              # passes over each collected batch (ppo only; GAE recomputed before each)
+rl_clip_epsilon: 0.2      # ppo clip range
 # step 2, sampling for B_pi and the reward-loss monitor
 sample_goed: 16           # stochastic episodes per GOED scene from GOED start states (2 x 16 = 32)
 sample_te: 8              # TE episodes
 te_t_max: 40.0            # s, TE time-out for the learner
 sample_max_steps: 150     # sampled episodes are cut after this many decisions (60 s; a few GOED tracks are longer)
+monitor_estimator: unbiased # L_sq estimator: plugin (Eq. (10) on the pooled histogram) | unbiased (cross-cluster
+                          # terms only, no sampling floor: idc.algos.reward_loss.squared_error_unbiased)
 # bookkeeping
 checkpoint_every: 10      # rounds between atomic checkpoints (resume)
 resume: false             # continue from outputs/irl/<scene>/checkpoint.pt

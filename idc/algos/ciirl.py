@@ -2,8 +2,10 @@
 
 One IRL round k ≥ 1 (A23: 480 outer rounds, each with a warm-started forward-RL phase):
 
-1. **Forward RL** (:func:`forward_rl`): warm-started A2C (torchrl ``A2CLoss`` + ``GAE(vectorized=True)``,
-   one torchrl ``Collector`` per environment over its batched :class:`TaskNavEnv`) on the current reward.
+1. **Forward RL** (:func:`forward_rl`): a warm-started learner on the current reward, torchrl
+   ``ClipPPOLoss`` (``irl.rl_algo = ppo``, ``irl.rl_epochs`` passes per batch; [P]) or the §8.7 ``A2CLoss``
+   (``a2c``), with ``GAE(vectorized=True)`` and one torchrl ``Collector`` per environment over its batched
+   :class:`TaskNavEnv`.
    The learner is the ADM point mass (mode ``adm``: 24-D state of §5.2, velocity actions every 0.4 s).
    Per-step reward R_θ(σ(s_{t+1})) (NavSim's ``social`` term with c_s = 1; the scale Δt/0.4 is 1 at 0.4 s),
    −10 on collision (terminal), the goal absorbing with zero reward (terminal, c_com = 0, no bootstrap),
@@ -23,7 +25,9 @@ One IRL round k ≥ 1 (A23: 480 outer rounds, each with a warm-started forward-R
    (:data:`idc.envs.observation.SOCIAL_LAYOUT`).
 3. **Reward update**: ``irl.reward_steps`` Adam steps of :func:`idc.algos.maxent.reward_update`
    (batches of ``irl.batch`` expert and policy states).
-4. **Monitor**: the §8.5 reward loss of the E_G and TE visitation against the expert histogram,
+4. **Monitor**: the §8.5 reward loss (``irl.monitor_estimator``: the cross-cluster estimate without the
+   sampling floor, :func:`idc.algos.reward_loss.squared_error_unbiased`, or the plug-in Eq. (10)) of the E_G
+   and TE visitation against the expert histogram (each GOED episode's first ``irl.sample_max_steps`` rows),
    normalised to 1 at the first report (:class:`idc.algos.reward_loss.RewardLossMonitor`), and the learner's
    success rates. The visitation pools the sampled episodes and the round's forward-RL decision states of
    the same environment (:func:`sample_stats` says why); round 0 collects the same amount with the
@@ -133,26 +137,34 @@ def learner_algo_config(cfg):
     """Copy of ``cfg`` whose ``algo`` section is the IRL learner's A2C (``irl.rl_*`` keys), so the actor,
     critic, loss and GAE come from the same factories as ``idc rl train`` (:mod:`idc.models.policy`,
     :mod:`idc.algos.rl`)."""
+    from idc.errors import ConfigError
+
     irl = cfg.irl
+    if irl.rl_algo not in ("a2c", "ppo"):
+        raise ConfigError(f"irl.rl_algo must be a2c or ppo, got {irl.rl_algo!r}")
+    if irl.rl_epochs < 1:
+        raise ConfigError(f"irl.rl_epochs must be >= 1, got {irl.rl_epochs}")
     algo = dataclasses.replace(
-        cfg.algo, name=type(cfg.algo.name)("a2c"), lr=irl.rl_lr, weight_decay=irl.rl_weight_decay,
+        cfg.algo, name=type(cfg.algo.name)(irl.rl_algo), lr=irl.rl_lr, weight_decay=irl.rl_weight_decay,
         gamma=irl.rl_gamma, lmbda=irl.rl_lmbda, entropy_coef=irl.entropy_coef, grad_clip=irl.rl_grad_clip,
-        minibatches=irl.rl_minibatches, epochs=1, normalize_advantage=False, hidden=list(irl.policy_hidden),
+        minibatches=irl.rl_minibatches, epochs=int(irl.rl_epochs) if irl.rl_algo == "ppo" else 1,
+        clip_epsilon=float(irl.rl_clip_epsilon), normalize_advantage=False, hidden=list(irl.policy_hidden),
         init_log_std=irl.init_log_std)
     return dataclasses.replace(cfg, algo=algo)
 
 
 @dataclass
 class ForwardRL:
-    """The warm-started A2C learner of step 1 (its modules and optimizer persist across rounds)."""
+    """The warm-started learner of step 1 (its modules and optimizer persist across rounds)."""
 
     actor: nn.Module  # torchrl ProbabilisticActor
     critic: nn.Module  # torchrl ValueOperator
-    loss: nn.Module  # torchrl A2CLoss
+    loss: nn.Module  # torchrl A2CLoss or ClipPPOLoss (irl.rl_algo)
     gae: nn.Module  # torchrl GAE(vectorized=True)
     optim: torch.optim.Optimizer
     minibatches: int
     grad_clip: float
+    epochs: int = 1  # passes over each collected batch (GAE recomputed before each)
 
     def state_dict(self) -> dict:
         return {"actor": self.actor.state_dict(), "critic": self.critic.state_dict(),
@@ -176,22 +188,24 @@ def make_forward_rl(cfg, obs_dim: int = 24, act_dim: int = 2, seed: int = 0) -> 
     optim = torch.optim.Adam(list(nets.actor.parameters()) + list(nets.critic.parameters()), lr=c.algo.lr,
                              weight_decay=c.algo.weight_decay)
     return ForwardRL(nets.actor, nets.critic, loss, gae, optim, int(c.algo.minibatches),
-                     float(c.algo.grad_clip))
+                     float(c.algo.grad_clip), int(c.algo.epochs))
 
 
 def forward_rl(frl: ForwardRL, envs: Sequence[TaskNavEnv], steps: int, iterations: int,
                generator: torch.Generator, visits: list[list[np.ndarray]] | None = None,
                learn: bool = True) -> dict[str, float]:
-    """Step 1: ``iterations`` A2C updates, each on ``steps`` decisions of every env of ``envs`` at once.
+    """Step 1: ``iterations`` learner updates, each on ``steps`` decisions of every env of ``envs`` at once.
 
     One torchrl ``Collector`` per batched env (B_i × ``steps`` frames per batch; collectors are made here,
-    so every round starts fresh episodes and a resumed run repeats an uninterrupted one). GAE runs on each
-    (B_i, steps) batch along time; the batches are flattened, concatenated, shuffled with ``generator`` and
-    split into ``frl.minibatches`` gradient steps (clip-norm ``frl.grad_clip``). Returns mean losses and
-    the mean per-decision reward. Raises :class:`NonFiniteError` on a NaN/inf loss or gradient.
+    so every round starts fresh episodes and a resumed run repeats an uninterrupted one). Each of the
+    ``frl.epochs`` passes runs GAE on each (B_i, steps) batch along time with the current critic; the batches
+    are flattened, concatenated, shuffled with ``generator`` and split into ``frl.minibatches`` gradient
+    steps (clip-norm ``frl.grad_clip``). Returns mean losses and the mean per-decision reward. Raises
+    :class:`NonFiniteError` on a NaN/inf loss or gradient.
 
-    ``visits``: if given (one list per env), the §8.5 descriptors ψ (M, 4) of every collected decision state
-    of env i are appended to ``visits[i]`` (the visitation of the policy being trained, for the monitor).
+    ``visits``: if given (one list per env), the §8.5 descriptors ψ (B_i, steps, 4) of every collected
+    decision state of batched env i are appended to ``visits[i]`` (the visitation of the policy being
+    trained, for the monitor; row j is one env, a cluster of the unbiased estimator).
     ``learn=False`` only collects (round 0: the untrained policy's visitation, same sample size).
     """
     collectors = [Collector(env, frl.actor, frames_per_batch=env.batch_size[0] * steps,
@@ -203,39 +217,48 @@ def forward_rl(frl: ForwardRL, envs: Sequence[TaskNavEnv], steps: int, iteration
     n = 0
     try:
         for batches in zip(*collectors, strict=True):
-            flat = []
-            for i, b in enumerate(batches):
-                with torch.no_grad():
-                    frl.gae(b)
-                flat.append(b.reshape(-1))
-                if visits is not None:
-                    visits[i].append(psi_from_td(flat[-1]))
-            data = torch.cat(flat, 0)
-            sums["reward"] += float(data["next", "reward"].mean())
+            if visits is not None:
+                for i, b in enumerate(batches):
+                    # (B_i, steps, 4): the rows of one env stay together (a cluster of the monitor)
+                    visits[i].append(psi_from_td(b.reshape(-1)).reshape(*b.shape, 4))
+            sums["reward"] += float(torch.cat([b["next", "reward"].reshape(-1) for b in batches]).mean())
             if not learn:
                 continue
-            perm = torch.randperm(data.shape[0], generator=generator)
-            for idx in perm.chunk(frl.minibatches):
-                out = frl.loss(data[idx])
-                total = out["loss_objective"] + out["loss_critic"] + out.get("loss_entropy", 0.0)
-                if not bool(torch.isfinite(total)):
-                    raise NonFiniteError(f"forward RL: non-finite A2C loss ({float(total.detach())})")
-                frl.optim.zero_grad(set_to_none=True)
-                total.backward()
-                gnorm = torch.nn.utils.clip_grad_norm_(params, frl.grad_clip)
-                if not bool(torch.isfinite(gnorm)):
-                    raise NonFiniteError("forward RL: non-finite A2C gradient")
-                frl.optim.step()
-                sums["policy_loss"] += float(out["loss_objective"].detach())
-                sums["value_loss"] += float(out["loss_critic"].detach())
-                sums["entropy"] += float(out["entropy"].detach()) if "entropy" in out.keys() else 0.0  # noqa: SIM118 (TensorDict)
-                n += 1
+            for _ in range(frl.epochs):
+                for b in batches:  # GAE along time on each (B_i, steps) batch, with the current critic
+                    with torch.no_grad():
+                        frl.gae(b)
+                data = torch.cat([b.reshape(-1) for b in batches], 0)
+                perm = torch.randperm(data.shape[0], generator=generator)
+                n += _minibatch_steps(frl, data, perm, params, sums)
     finally:
         for c in collectors:
             c.shutdown(close_env=False)
     k = n if n else math.nan
     return {"policy_loss": sums["policy_loss"] / k, "value_loss": sums["value_loss"] / k,
             "entropy": sums["entropy"] / k, "reward": sums["reward"] / max(iterations, 1)}
+
+
+def _minibatch_steps(frl: ForwardRL, data, perm: torch.Tensor, params, sums: dict) -> int:
+    """``frl.minibatches`` gradient steps on the split ``perm`` of the flat batch ``data``; adds the losses
+    to ``sums`` and returns the number of steps. Raises :class:`NonFiniteError` on a NaN/inf loss/gradient."""
+    n = 0
+    for idx in perm.chunk(frl.minibatches):
+        out = frl.loss(data[idx])
+        total = out["loss_objective"] + out["loss_critic"] + out.get("loss_entropy", 0.0)
+        if not bool(torch.isfinite(total)):
+            raise NonFiniteError(f"forward RL: non-finite learner loss ({float(total.detach())})")
+        frl.optim.zero_grad(set_to_none=True)
+        total.backward()
+        gnorm = torch.nn.utils.clip_grad_norm_(params, frl.grad_clip)
+        if not bool(torch.isfinite(gnorm)):
+            raise NonFiniteError("forward RL: non-finite learner gradient")
+        frl.optim.step()
+        sums["policy_loss"] += float(out["loss_objective"].detach())
+        sums["value_loss"] += float(out["loss_critic"].detach())
+        sums["entropy"] += float(out["entropy"].detach()) if "entropy" in out.keys() else 0.0  # noqa: SIM118 (TensorDict)
+        n += 1
+    return n
 
 
 # ------------------------------------------------------------------------------------------ sampling
@@ -334,27 +357,49 @@ def merge(samples: Sequence[Sample]) -> Sample:
 
 
 def sample_stats(sample: Sample, expert_hist: np.ndarray, net: nn.Module,
-                 extra_psi: Sequence[np.ndarray] = ()) -> dict[str, float]:
+                 extra_psi: Sequence[np.ndarray] = (), estimator: str = "plugin") -> dict[str, float]:
     """L_sq against the expert histogram, mean R_θ of the sampled states, success and collision rates.
 
     The policy histogram pools the sampled states and ``extra_psi`` (the same round's forward-RL decision
-    states of the same environment): 32 episodes alone are too few, since even 32 *real* GOED episodes
-    drawn at random score L̃ ≈ 0.47 against the full expert histogram (128 episodes: 0.08).
+    states of the same environment, arrays (B_i, T, 4): row j is env j of batched env i, one cluster
+    each): 32 episodes alone are too few, since even 32 *real* GOED
+    episodes drawn at random score L̃ ≈ 0.47 against the full expert histogram (128 episodes: 0.08).
+
+    ``estimator``: ``"plugin"`` is Eq. (10) on the pooled histogram; ``"unbiased"`` is
+    :func:`idc.algos.reward_loss.squared_error_unbiased` with one cluster per sampled episode and per
+    forward-RL env, clipped at 0 (``l_sq``; the unclipped value is ``l_sq_u``, the plug-in ``l_sq_plugin``).
     """
-    psi = np.concatenate([sample.psi, *extra_psi]) if len(extra_psi) else sample.psi
-    hist = reward_loss.visitation_histogram(reward_loss.cell_index(psi))
+    if estimator not in ("plugin", "unbiased"):
+        raise ValueError(f"estimator must be plugin or unbiased, got {estimator!r}")
+    parts, groups = [sample.psi], [sample.episode.astype(np.int64)]
+    off = int(sample.episode.max()) + 1 if sample.episode.size else 0
+    for e in extra_psi:
+        e = np.asarray(e, dtype=np.float64)
+        if e.ndim == 2:  # flat (M, 4): one cluster per row (no grouping known)
+            e = e[:, None, :]
+        parts.append(e.reshape(-1, 4))
+        groups.append(np.repeat(off + np.arange(e.shape[0]), e.shape[1]))
+        off += e.shape[0]
+    psi, grp = np.concatenate(parts), np.concatenate(groups)
+    cells = reward_loss.cell_index(psi)
+    plug = reward_loss.squared_error(expert_hist, reward_loss.visitation_histogram(cells))
+    unb = reward_loss.squared_error_unbiased(expert_hist, cells, grp) if np.unique(grp).size > 1 else plug
     with torch.no_grad():
         r = float(net(torch.as_tensor(sample.features, dtype=torch.float32)).mean())
-    return {"l_sq": reward_loss.squared_error(expert_hist, hist), "reward": r,
-            "success_rate": sample.success_rate, "collision_rate": sample.collision_rate,
+    return {"l_sq": max(unb, 0.0) if estimator == "unbiased" else plug, "l_sq_plugin": plug, "l_sq_u": unb,
+            "reward": r, "success_rate": sample.success_rate, "collision_rate": sample.collision_rate,
             "episode_steps": float(np.mean(sample.lengths)), "monitor_states": int(psi.shape[0])}
 
 
 # ------------------------------------------------------------------------------------------ expert
-def expert_arrays(goed) -> tuple[np.ndarray, np.ndarray]:
+def expert_arrays(goed, max_steps: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """From GOED rows (a DataFrame with raw σ columns ``f00``–``f23``, ``episode``, ``step``): the
-    normalised σ (N, 24) (B_E) and the expert's 750-cell visitation histogram (ρ uses each episode's
-    first-row goal distance as ‖d_0‖)."""
+    normalised σ (N, 24) (B_E, every row) and the expert's 750-cell visitation histogram (ρ uses each
+    episode's first-row goal distance as ‖d_0‖).
+
+    ``max_steps``: the histogram counts only each episode's first ``max_steps`` rows, like with like with the
+    sampled learner episodes, which are cut after ``irl.sample_max_steps`` decisions (7 of the 279 ZARA
+    training episodes are longer than 150 steps, up to 583, mostly standing, and hold 12 % of the rows)."""
     from idc.envs.observation import normalise_social
 
     cols = [f"f{i:02d}" for i in range(24)]
@@ -362,8 +407,28 @@ def expert_arrays(goed) -> tuple[np.ndarray, np.ndarray]:
     raw = df[cols].to_numpy(np.float64)
     d = np.hypot(raw[:, 0], raw[:, 1])
     d0 = df.assign(_d=d).groupby("episode")["_d"].transform("first").to_numpy(np.float64)
-    hist = reward_loss.features_histogram(raw, np.maximum(d0, 1e-6))
+    keep = np.ones(len(df), bool) if max_steps is None else \
+        df.groupby("episode").cumcount().to_numpy() < int(max_steps)
+    hist = reward_loss.features_histogram(raw[keep], np.maximum(d0[keep], 1e-6))
     return normalise_social(raw), hist
+
+
+def expert_reference_l_sq(goed, expert_hist: np.ndarray, estimator: str = "plugin",
+                          max_steps: int | None = None) -> float:
+    """L_sq of real expert episodes ``goed`` (normally the validation split) against ``expert_hist``, with
+    the monitor's estimator (one cluster per episode, the first ``max_steps`` rows of each): what a
+    learner that walked exactly like the held-out pedestrians would score, i.e. the monitor's floor."""
+    cols = [f"f{i:02d}" for i in range(24)]
+    df = goed.sort_values(["episode", "step"], kind="stable")
+    if max_steps is not None:
+        df = df[df.groupby("episode").cumcount().to_numpy() < int(max_steps)]
+    raw = df[cols].to_numpy(np.float64)
+    d = np.hypot(raw[:, 0], raw[:, 1])
+    d0 = df.assign(_d=d).groupby("episode")["_d"].transform("first").to_numpy(np.float64)
+    cells = reward_loss.cell_index(reward_loss.descriptor_from_features(raw, np.maximum(d0, 1e-6)))
+    if estimator == "unbiased" and df["episode"].nunique() > 1:
+        return max(reward_loss.squared_error_unbiased(expert_hist, cells, df["episode"].to_numpy()), 0.0)
+    return reward_loss.squared_error(expert_hist, reward_loss.visitation_histogram(cells))
 
 
 # ------------------------------------------------------------------------------------------ round
@@ -430,6 +495,12 @@ class IrlState:
         self.round = int(st["round"])
 
 
+def _env_clusters(visits: Sequence[Sequence[np.ndarray]]) -> list[np.ndarray]:
+    """Forward-RL ψ of batched envs (per batched env i: one (B_i, T, 4) array per iteration) as one
+    (B_i, iterations·T, 4) array per batched env: row j is env j over all iterations (one cluster)."""
+    return [np.concatenate(list(v), axis=1) for v in visits if len(v)]
+
+
 def irl_round(state: IrlState, envs: IrlEnvs, expert_feats: torch.Tensor, expert_hist: np.ndarray, irl,
               seed: int) -> dict[str, float]:
     """One CIIRL round (module docstring); round 0 collects without learning (the untrained policy sets the
@@ -457,11 +528,16 @@ def irl_round(state: IrlState, envs: IrlEnvs, expert_feats: torch.Tensor, expert
     te = sample_episodes(envs.sample_te, state.frl.actor, base + 99, max_steps=cap)
     t2 = time.perf_counter()
     n_g = len(envs.train_goed)
-    sg = sample_stats(goed, expert_hist, state.net, [p for v in visits[:n_g] for p in v])
-    st = sample_stats(te, expert_hist, state.net, [p for v in visits[n_g:] for p in v])
+    est = irl.monitor_estimator
+    # one extra_psi list per environment: E_G pools the GOED scenes' envs (offset so that env j of scene 0
+    # and env j of scene 1 are different clusters), the TE its own
+    sg = sample_stats(goed, expert_hist, state.net, _env_clusters(visits[:n_g]), est)
+    st = sample_stats(te, expert_hist, state.net, _env_clusters(visits[n_g:]), est)
     row["loss_goed"] = state.monitor.record(reward_loss.RewardLossMonitor.GOED, sg["l_sq"])
     row["loss_te"] = state.monitor.record(reward_loss.RewardLossMonitor.TE, st["l_sq"])
     row.update({"l_sq_goed": sg["l_sq"], "l_sq_te": st["l_sq"],
+                "l_sq_plugin_goed": sg["l_sq_plugin"], "l_sq_plugin_te": st["l_sq_plugin"],
+                "l_sq_u_goed": sg["l_sq_u"], "l_sq_u_te": st["l_sq_u"],
                 "success_goed": sg["success_rate"], "success_te": st["success_rate"],
                 "collision_goed": sg["collision_rate"], "collision_te": st["collision_rate"],
                 "steps_goed": sg["episode_steps"], "steps_te": st["episode_steps"],

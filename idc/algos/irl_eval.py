@@ -15,7 +15,8 @@ moving at a'. Its next features σ' (:func:`shift_next_features`) are σ_{t+1} w
 * own velocity a' (σ's velocity is the backward difference, which at t+1 is the action taken at t).
 
 The ranking accuracy is the paired AUC (:func:`paired_auc`): the fraction of (state, perturbation) pairs
-with R_θ(σ_{t+1}) > R_θ(σ'), ties counting ½, overall and per perturbation. 0.5 is chance, 1 perfect.
+with R_θ(σ_{t+1}) > R_θ(σ'), ties counting ½, overall, per perturbation, per kind (rotation / speed) and
+balanced (the mean of the two kinds, :func:`kind_aucs`). 0.5 is chance, 1 perfect.
 """
 
 from __future__ import annotations
@@ -28,8 +29,8 @@ import torch
 
 from idc.envs.observation import N_NEIGHBOURS, PAD_REL_POS, normalise_social
 
-__all__ = ["PERTURBATIONS", "heldout_auc", "next_step_pairs", "paired_auc", "perturbed_actions",
-           "shift_next_features"]
+__all__ = ["PERTURBATIONS", "heldout_auc", "kind_aucs", "next_step_pairs", "paired_auc", "perturbation_kind",
+           "perturbed_actions", "shift_next_features"]
 
 #: name -> (rotation [deg], speed factor)
 PERTURBATIONS: dict[str, tuple[float, float]] = {
@@ -138,12 +139,39 @@ def heldout_auc(net: torch.nn.Module, df: pd.DataFrame, dt: float | Mapping[str,
         real, pert = real[idx], pert[idx]
     n, k = pert.shape[:2]
     if n == 0:
-        return {"auc": float("nan"), **{f"auc/{m}": float("nan") for m in names}, "pairs": 0}
+        return {"auc": float("nan"), **{f"auc/{m}": float("nan") for m in names},
+                **{f"auc/{kd}": float("nan") for kd in ("rotation", "speed", "balanced")}, "pairs": 0}
     with torch.no_grad():
         r = net(torch.as_tensor(normalise_social(real), dtype=torch.float32)).double().numpy()
         p = net(torch.as_tensor(normalise_social(pert.reshape(n * k, 24)), dtype=torch.float32))
         p = p.double().numpy().reshape(n, k)
     out = {"auc": paired_auc(r, p)}
     out.update({f"auc/{m}": paired_auc(r, p[:, j]) for j, m in enumerate(names)})
+    out.update(kind_aucs(r, p, names))
     out["pairs"] = int(n * k)
+    return out
+
+
+def perturbation_kind(name: str) -> str:
+    """``"rotation"`` or ``"speed"`` for a :data:`PERTURBATIONS` name (rotations keep the speed, speed
+    changes keep the direction)."""
+    deg, _scale = PERTURBATIONS[name]
+    return "speed" if deg == 0.0 else "rotation"
+
+
+def kind_aucs(real, perturbed, names=tuple(PERTURBATIONS)) -> dict[str, float]:
+    """Paired AUC per perturbation kind and their mean, so that no kind dominates the headline.
+
+    ``real`` (N,), ``perturbed`` (N, K) scores with column j perturbed by ``names[j]``. Returns
+    ``auc/rotation`` (all rotation pairs), ``auc/speed`` (all speed pairs) and ``auc/balanced``, the mean of
+    the kinds present (the all-pairs ``auc`` weighs the 5 rotations 5:2 against the 2 speed changes).
+    """
+    p = np.asarray(perturbed, dtype=np.float64)
+    kinds = np.array([perturbation_kind(m) for m in names])
+    out = {}
+    for kind in ("rotation", "speed"):
+        cols = np.flatnonzero(kinds == kind)
+        out[f"auc/{kind}"] = paired_auc(real, p[:, cols]) if cols.size else float("nan")
+    present = [out[f"auc/{kd}"] for kd in ("rotation", "speed") if np.any(kinds == kd)]
+    out["auc/balanced"] = float(np.mean(present)) if present else float("nan")
     return out

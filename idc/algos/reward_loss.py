@@ -46,6 +46,7 @@ __all__ = [
     "descriptor_from_features",
     "features_histogram",
     "squared_error",
+    "squared_error_unbiased",
     "visitation_histogram",
 ]
 
@@ -178,6 +179,44 @@ def squared_error(p_expert: Any, p_policy: Any) -> float:
     if a.shape != b.shape or a.ndim != 1:
         raise ValueError(f"histograms must be 1-D of equal length, got {a.shape} and {b.shape}")
     return float(np.sum((a - b) ** 2))
+
+
+def squared_error_unbiased(p_expert: Any, cells: Any, clusters: Any, n_cells: int = N_CELLS) -> float:
+    """Eq. (10) without the sampling floor: an estimate of Σ_b (P_E(b) − P_π(b))² whose expectation does not
+    grow with the policy's sampling noise (MODEL.md §8.5; labelled deviation, docs/DEVIATIONS.md).
+
+    The plug-in :func:`squared_error` of a histogram of M visited states is biased upwards by Σ_b Var P̂_π(b),
+    about (1 − Σ P²)/M_eff for M_eff independent states; states of one episode are strongly correlated, so
+    even real expert episodes score far above 0 against the expert histogram. Here the states are grouped in
+    ``clusters`` (``(M,)`` labels of independent units: episodes, or the envs of a batch), with counts
+    h_g (per cell) and sizes n_g. With D_g = h_g − n_g P_E and D = Σ_g D_g, the plug-in value is
+    ‖D‖²/N² (N = Σ n_g); dropping the within-cluster terms,
+
+        L_U = (‖D‖² − Σ_g ‖D_g‖²) / (N² − Σ_g n_g²),
+
+    keeps only products of different, independent clusters, each of expectation ‖P_E − P_π‖² (the exact
+    U-statistic for equal-sized clusters; a ratio estimate otherwise). It can be slightly negative when P_π
+    is close to P_E. ``p_expert`` ``(n_cells,)`` is taken as fixed. Needs at least two clusters.
+    """
+    p = np.asarray(p_expert, dtype=np.float64)
+    c = np.asarray(cells)
+    g = np.asarray(clusters)
+    if p.shape != (n_cells,):
+        raise ValueError(f"p_expert must be ({n_cells},), got {p.shape}")
+    if c.ndim != 1 or g.shape != c.shape:
+        raise ValueError(f"cells and clusters must be 1-D of equal length, got {c.shape} and {g.shape}")
+    if c.size and (not np.issubdtype(c.dtype, np.integer) or c.min() < 0 or c.max() >= n_cells):
+        raise ValueError(f"cell ids must be integers in [0, {n_cells})")
+    _, gi = np.unique(g, return_inverse=True)
+    n_g = int(gi.max()) + 1 if gi.size else 0
+    if n_g < 2:
+        raise ValueError(f"squared_error_unbiased needs at least 2 clusters, got {n_g}")
+    h = np.bincount(gi * n_cells + c.astype(np.int64), minlength=n_g * n_cells).reshape(n_g, n_cells)
+    sizes = h.sum(axis=1).astype(np.float64)
+    d = h - sizes[:, None] * p[None, :]
+    tot = d.sum(axis=0)
+    n = sizes.sum()
+    return float((tot @ tot - np.einsum("gc,gc->", d, d)) / (n * n - sizes @ sizes))
 
 
 class RewardLossMonitor:

@@ -140,6 +140,9 @@ def _metrics(rows: list[dict], auc: dict, wall: float, rounds_run: int) -> dict:
         "loss_goed_min": float(min(r["loss_goed"] for r in rows)),
         "loss_te_min": float(min(r["loss_te"] for r in rows)),
         "l_sq_goed_0": rows[0]["l_sq_goed"], "l_sq_te_0": rows[0]["l_sq_te"],
+        "l_sq_goed": last["l_sq_goed"], "l_sq_te": last["l_sq_te"],
+        "l_sq_plugin_goed": last.get("l_sq_plugin_goed", math.nan),
+        "l_sq_plugin_te": last.get("l_sq_plugin_te", math.nan),
         "reward_expert": last["reward_expert"], "reward_policy": last["reward_policy"],
         "success_goed": last["success_goed"], "success_te": last["success_te"],
         "collision_goed": last["collision_goed"], "collision_te": last["collision_te"],
@@ -175,8 +178,10 @@ def _train(cfg: Config, state, envs, expert_feats, expert_hist, val, rows: list[
                 kept = f"last good checkpoint {ckpt} (round {last_good})" if last_good is not None else \
                     "no checkpoint was written yet"
                 raise IrlDivergedError(f"irl: non-finite loss at round {k} ({exc}); stopped; {kept}") from None
-            row["heldout_auc"] = irl_eval.heldout_auc(net, val, cfg.data.dt, max_rows=irl.auc_max_rows,
-                                                      seed=cfg.seed)["auc"] if len(val) else math.nan
+            auc = irl_eval.heldout_auc(net, val, cfg.data.dt, max_rows=irl.auc_max_rows, seed=cfg.seed) \
+                if len(val) else {}
+            row["heldout_auc"] = auc.get("auc", math.nan)
+            row["heldout_auc_balanced"] = auc.get("auc/balanced", math.nan)
             rows.append(row)
             mlrun.log_metrics({f"irl/{n}": v for n, v in _finite(row).items() if n != "round"}, step=k)
             progress.update(task, completed=state.round, stats=(
@@ -208,7 +213,7 @@ def run(cfg: Config) -> StageResult:
     ckpt = dest / "checkpoint.pt"
     goed = load_goed(cfg)
     train, val = goed[goed["split"] == "train"], goed[goed["split"] == "val"]
-    expert_np, expert_hist = ciirl.expert_arrays(train)
+    expert_np, expert_hist = ciirl.expert_arrays(train, max_steps=irl.sample_max_steps)
     expert_feats = torch.as_tensor(expert_np, dtype=torch.float32)
 
     torch.manual_seed(cfg.seed)  # the collectors' action sampling draws from the global torch RNG
@@ -238,6 +243,11 @@ def run(cfg: Config) -> StageResult:
         auc = irl_eval.heldout_auc(net, val, cfg.data.dt, max_rows=irl.auc_max_rows, seed=cfg.seed) \
             if len(val) else {"auc": math.nan}
         metrics = _metrics(rows, auc, wall, state.round - first_round)
+        if len(val):  # the monitor's floor: held-out real pedestrians scored like the learner
+            ref = ciirl.expert_reference_l_sq(val, expert_hist, irl.monitor_estimator, irl.sample_max_steps)
+            metrics["expert_l_sq_val"] = ref
+            metrics["expert_loss_val"] = ref / rows[0]["l_sq_goed"] if rows[0]["l_sq_goed"] > 0 else math.nan
+        metrics["monitor_estimator"] = irl.monitor_estimator
         save_reward(dest / "reward.pt", net, config=to_dict(cfg), extra={
             "layout": SOCIAL_LAYOUT.to_dict(), "rounds": metrics["rounds"], "stage": "irl",
             "metrics": _finite(metrics)})
@@ -249,7 +259,7 @@ def run(cfg: Config) -> StageResult:
         mlrun.log_artifacts(dest)
     msg = (f"idc irl train: {metrics['rounds']} rounds in {wall:.0f} s; reward loss GOED "
            f"{metrics['loss_goed']:.3f}, TE {metrics['loss_te']:.3f}; held-out AUC "
-           f"{metrics.get('heldout_auc', math.nan):.3f}; learner success {metrics['success_goed']:.0%} (GOED) "
+           f"{metrics.get('heldout_auc', math.nan):.3f} (balanced {metrics.get('heldout_auc_balanced', math.nan):.3f}); learner success {metrics['success_goed']:.0%} (GOED) "
            f"{metrics['success_te']:.0%} (TE) -> {dest / 'reward.pt'}")
     outputs = {"reward": dest / "reward.pt", "curves": dest / "curves.csv", "metrics": dest / "metrics.json",
                "figure": fig, "config": dest / "config.yaml", "checkpoint": ckpt}

@@ -139,3 +139,65 @@ def test_sample_stats_perfect_match_is_zero(cfg):
     st = ciirl.sample_stats(s, hist, net)
     assert st["l_sq"] == 0.0 and st["success_rate"] == 0.5 and st["collision_rate"] == 0.5
     assert -1.0 <= st["reward"] <= 0.0
+
+
+def test_forward_rl_ppo_learner(cfg):
+    import dataclasses
+
+    from idc.errors import ConfigError
+
+    c = dataclasses.replace(cfg, irl=dataclasses.replace(cfg.irl, rl_algo="ppo", rl_epochs=3))
+    frl = ciirl.make_forward_rl(c, seed=1)
+    from torchrl.objectives import ClipPPOLoss
+
+    assert isinstance(frl.loss, ClipPPOLoss) and frl.epochs == 3
+    a2c = ciirl.make_forward_rl(dataclasses.replace(cfg, irl=dataclasses.replace(cfg.irl, rl_algo="a2c")))
+    assert not isinstance(a2c.loss, ClipPPOLoss) and a2c.epochs == 1  # a2c: one pass whatever rl_epochs says
+    net = RewardNet(observation.SOCIAL_LAYOUT.names, observation.SOCIAL_LAYOUT.version, seed=0)
+    before = [p.detach().clone() for p in frl.actor.parameters()]
+    envs = [_te_env(c, 3, ciirl.reward_fn(net), seed=s) for s in (1, 2)]
+    visits = [[], []]
+    out = ciirl.forward_rl(frl, envs, steps=5, iterations=2, generator=torch.Generator().manual_seed(0),
+                           visits=visits)
+    assert all(np.isfinite(v) for v in out.values())
+    assert any(not torch.equal(a, b) for a, b in zip(before, frl.actor.parameters()))
+    assert [[v.shape for v in vs] for vs in visits] == [[(3, 5, 4)] * 2] * 2  # (env, time, psi) per iteration
+    assert [a.shape for a in ciirl._env_clusters(visits)] == [(3, 10, 4), (3, 10, 4)]
+    with pytest.raises(ConfigError, match="rl_algo"):
+        ciirl.make_forward_rl(dataclasses.replace(cfg, irl=dataclasses.replace(cfg.irl, rl_algo="sac")))
+
+
+def test_expert_histogram_can_cut_long_episodes():
+    rng = np.random.default_rng(1)
+    raw = rng.normal(scale=3.0, size=(7, 24))
+    df = pd.DataFrame({f"f{j:02d}": raw[:, j] for j in range(24)})
+    df["episode"] = [1, 1, 1, 1, 1, 2, 2]
+    df["step"] = [0, 1, 2, 3, 4, 0, 1]
+    feats, hist = ciirl.expert_arrays(df, max_steps=2)
+    assert feats.shape == (7, 24)  # B_E keeps every row
+    d = np.hypot(raw[:, 0], raw[:, 1])
+    keep = [0, 1, 5, 6]
+    np.testing.assert_allclose(hist, reward_loss.features_histogram(raw[keep], np.array([d[0]] * 2 + [d[5]] * 2)))
+
+
+def test_sample_stats_unbiased_estimator_uses_clusters(cfg):
+    # expert: half in cell A, half in cell B. Policy: episode 0 all in A, forward-RL env rows all in B, so the
+    # pooled histogram equals the expert's (plug-in 0) and so does the cross-cluster estimate.
+    a, b = [0.5, 1.0, 1.0, 0.9], [0.1, 4.0, 0.2, 0.0]
+    hist = reward_loss.visitation_histogram(reward_loss.cell_index(np.array([a, b])))
+    s = ciirl.Sample(features=np.zeros((4, 24)), psi=np.array([a] * 4), episode=np.zeros(4, int),
+                     outcomes=np.array([1]), lengths=np.array([4]))
+    extra = [np.array([[b] * 2, [b] * 2])]  # (2 envs, 2 steps, 4)
+    net = RewardNet(observation.SOCIAL_LAYOUT.names, observation.SOCIAL_LAYOUT.version, seed=0)
+    plug = ciirl.sample_stats(s, hist, net, extra)
+    unb = ciirl.sample_stats(s, hist, net, extra, estimator="unbiased")
+    assert plug["l_sq"] == pytest.approx(0.0) and plug["monitor_states"] == 8
+    # clusters: the episode (4 x A), env 1 (2 x B), env 2 (2 x B); D_g = h_g - n_g P_E on the cells (A, B)
+    p = hist[reward_loss.cell_index(np.array([a, b]))]
+    d = np.array([[4 - 4 * p[0], -4 * p[1]], [-2 * p[0], 2 - 2 * p[1]], [-2 * p[0], 2 - 2 * p[1]]])
+    tot = d.sum(0)
+    want = (tot @ tot - (d * d).sum()) / (64 - 16 - 4 - 4)
+    assert unb["l_sq_u"] == pytest.approx(want) and unb["l_sq"] == pytest.approx(max(want, 0.0))
+    assert unb["l_sq_plugin"] == pytest.approx(0.0)
+    with pytest.raises(ValueError, match="estimator"):
+        ciirl.sample_stats(s, hist, net, extra, estimator="median")

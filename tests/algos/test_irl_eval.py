@@ -105,3 +105,16 @@ def test_next_step_pairs_skip_slow_and_last_rows():
     assert real.shape == (3, 24) and pert.shape == (3, len(irl_eval.PERTURBATIONS), 24)
     # real next of the first kept row (step 0) is the row of step 1
     np.testing.assert_allclose(real[0], df.loc[1, [f"f{j:02d}" for j in range(24)]].to_numpy(float))
+
+
+def test_kind_aucs_weigh_rotation_and_speed_equally():
+    names = ("rot_p45", "rot_m45", "rot180", "speed_x0.5")
+    real = np.array([1.0, 1.0])
+    pert = np.array([[0.0, 0.0, 0.0, 2.0], [0.0, 0.0, 0.0, 1.0]])  # rotations always lower, speed never
+    out = irl_eval.kind_aucs(real, pert, names)
+    assert out["auc/rotation"] == 1.0 and out["auc/speed"] == pytest.approx(0.25)  # one loss, one tie
+    assert out["auc/balanced"] == pytest.approx(0.625)
+    assert irl_eval.paired_auc(real, pert) == pytest.approx(0.8125)  # all pairs: dominated by rotations
+    assert irl_eval.perturbation_kind("speed_x1.5") == "speed" and irl_eval.perturbation_kind("rot180") == "rotation"
+    only_rot = irl_eval.kind_aucs(real, pert[:, :1], names[:1])
+    assert np.isnan(only_rot["auc/speed"]) and only_rot["auc/balanced"] == 1.0

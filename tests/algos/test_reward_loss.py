@@ -11,6 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
+from idc.algos import reward_loss as rl_
 from idc.algos.reward_loss import (
     CMIN_EDGES,
     GRID_SHAPE,
@@ -206,3 +207,46 @@ def test_monitor_zero_baseline_rule():
     assert not mon.degenerate("te")
     with pytest.raises(ValueError):
         mon.record("te", -1.0)
+
+
+def test_unbiased_squared_error_equal_clusters_is_exact():
+    # every cluster has the same histogram q: the estimate is exactly ||p - q||^2 (no noise to remove)
+    p = np.zeros(rl_.N_CELLS)
+    p[[0, 1, 2]] = [0.5, 0.3, 0.2]
+    cells = np.tile([0, 0, 1, 3], 5)  # q = (0.5, 0.25, 0, 0.25) in each of 5 clusters
+    clusters = np.repeat(np.arange(5), 4)
+    q = rl_.visitation_histogram(cells)
+    assert rl_.squared_error_unbiased(p, cells, clusters) == pytest.approx(rl_.squared_error(p, q))
+
+
+def test_unbiased_squared_error_removes_the_sampling_floor():
+    # clusters are whole "episodes" stuck in one cell (maximal within-episode correlation), drawn from
+    # P_pi; the plug-in value is biased upwards by about (1 - sum P_pi^2)/G, the estimate is not
+    rng = np.random.default_rng(0)
+    p_e = np.zeros(rl_.N_CELLS)
+    p_e[:4] = [0.4, 0.3, 0.2, 0.1]
+    p_pi = np.zeros(rl_.N_CELLS)
+    p_pi[:4] = [0.25, 0.25, 0.25, 0.25]
+    truth = rl_.squared_error(p_e, p_pi)  # 0.05
+    g, n = 20, 30
+    plug, unb = [], []
+    for _ in range(400):
+        ep_cell = rng.choice(rl_.N_CELLS, size=g, p=p_pi)
+        cells, clusters = np.repeat(ep_cell, n), np.repeat(np.arange(g), n)
+        plug.append(rl_.squared_error(p_e, rl_.visitation_histogram(cells)))
+        unb.append(rl_.squared_error_unbiased(p_e, cells, clusters))
+    floor = (1 - np.sum(p_pi ** 2)) / g  # 0.0375
+    assert np.mean(plug) == pytest.approx(truth + floor, rel=0.1)
+    assert np.mean(unb) == pytest.approx(truth, abs=0.004)  # standard error ~0.0015
+
+
+def test_unbiased_squared_error_rejects_bad_input():
+    p = rl_.visitation_histogram(np.array([0, 1]))
+    with pytest.raises(ValueError, match="2 clusters"):
+        rl_.squared_error_unbiased(p, np.array([0, 1]), np.array([7, 7]))
+    with pytest.raises(ValueError, match="equal length"):
+        rl_.squared_error_unbiased(p, np.array([0, 1]), np.array([0]))
+    with pytest.raises(ValueError, match="cell ids"):
+        rl_.squared_error_unbiased(p, np.array([0, rl_.N_CELLS]), np.array([0, 1]))
+    with pytest.raises(ValueError, match="p_expert"):
+        rl_.squared_error_unbiased(p[:10], np.array([0, 1]), np.array([0, 1]))

@@ -49,7 +49,7 @@ def trained(goed_root):
 
 
 def test_quick_stage_outputs(trained):
-    _, res = trained
+    cfg, res = trained
     out = res.outputs
     for key in ("reward", "curves", "metrics", "figure", "config", "checkpoint"):
         assert out[key].is_file(), key
@@ -62,7 +62,12 @@ def test_quick_stage_outputs(trained):
     assert ((curves["reward_expert"] <= 0) & (curves["reward_expert"] >= -1)).all()
     m = json.loads(out["metrics"].read_text())
     assert m["rounds"] == 3 and 0.0 <= m["heldout_auc"] <= 1.0 and m["heldout_pairs"] > 0
-    assert set(m) >= {"loss_goed", "loss_te", "success_goed", "seconds_per_round", "heldout_auc_rot180"}
+    assert set(m) >= {"loss_goed", "loss_te", "success_goed", "seconds_per_round", "heldout_auc_rot180",
+                      "heldout_auc_rotation", "heldout_auc_speed", "heldout_auc_balanced", "expert_loss_val"}
+    assert m["heldout_auc_balanced"] == pytest.approx(0.5 * (m["heldout_auc_rotation"] + m["heldout_auc_speed"]))
+    assert m["monitor_estimator"] == cfg.irl.monitor_estimator and m["expert_l_sq_val"] >= 0.0
+    for col in ("l_sq_plugin_goed", "l_sq_u_goed", "heldout_auc_balanced"):
+        assert np.isfinite(curves[col]).all(), col
     assert "idc irl train" in res.message
 
 
