@@ -21,19 +21,15 @@ venv: $(VENV)/.installed
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet torch==2.13.0 2>&1 | grep -v "^WARNING: Location" || true
-	$(BIN)/pip install --quiet -e '.[dev]' 2>&1 | grep -v "^WARNING: Location" || true
+	$(BIN)/pip install --quiet -e '.[dev,ray]' 2>&1 | grep -v "^WARNING: Location" || true
 	$(BIN)/python -c "import idc, torch, torchrl" && touch $@
 
 demo: pipeline
 
+# The stages of dvc.yaml, always all of them, under one MLflow parent run (docs/PIPELINE.md); `dvc repro`
+# runs the same commands and skips what is up to date.
 pipeline: venv
-	$(IDC) data fetch
-	$(IDC) goed build
-	$(IDC) irl train scene=eth profile=$(PROFILE)
-	$(IDC) rl train profile=$(PROFILE)
-	$(IDC) rl train profile=$(PROFILE) reward.force=false
-	$(IDC) rl train profile=$(PROFILE) algo=adm
-	$(IDC) eval profile=$(PROFILE)
+	$(IDC) pipeline profile=$(PROFILE)
 	@echo; cat outputs/eval/table.md
 
 test: venv

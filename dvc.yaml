@@ -1,12 +1,25 @@
-# The idc pipeline. Each stage's cmd is the CLI; deps are its inputs and the code it runs; params are the conf/
-# keys it reads; outs are what it writes (paths depend on the config alone). `dvc repro` reruns what changed.
-# Run it from the activated venv (or with .venv/bin on PATH).
+# The idc pipeline (docs/PIPELINE.md). `dvc repro` runs what changed; a second `dvc repro` runs nothing.
+#
+# * cmd: the CLI, as `python -m idc ...` so that the code run is the code of this checkout (run from the
+#   activated venv, or with .venv/bin first on PATH). `${profile}` comes from params.yaml (quick | default |
+#   paper): `dvc exp run -S profile=paper`. fetch and goed take no profile (no profile changes them).
+# * deps: the stage's inputs, and its code: the static import closure of its idc/stages/ module (every idc
+#   module it can import), less the plumbing that cannot change a result (CLI, tracking, errors, package
+#   __init__ files, idc/launch: where work runs). tests/test_dvc_pipeline.py recomputes the closure.
+# * params: the conf/ files and keys the stage reads, including its key of conf/profile/${profile}.yaml
+#   (applied last, so it overrides the group files; the RL stages take the whole profile file, since not
+#   every profile has an rl key and a missing key is an error). A launcher (local | ray) is not a param:
+#   every launcher gives the same results.
+# * outs: what the stage writes; paths depend on the config alone. Large binary outputs are cached;
+#   checkpoints persist so that a stopped run can resume.
+# MLflow: each stage's run is tagged with its DVC stage (DVC_STAGE), e.g. `rl@idc_sran`.
 stages:
   fetch:
-    cmd: idc data fetch
+    cmd: python -m idc data fetch
     deps:
-      - idc/data/fetch.py
       - idc/data/eth_ucy.sha256
+      - idc/config.py
+      - idc/data/fetch.py
       - idc/stages/fetch.py
     params:
       - conf/data/default.yaml:
@@ -17,22 +30,20 @@ stages:
           persist: true
 
   goed:
-    cmd: idc goed build
+    cmd: python -m idc goed build
     deps:
       - data/raw/eth_ucy
+      - idc/config.py
       - idc/data/ethucy.py
+      - idc/data/fetch.py
       - idc/data/goed.py
       - idc/envs/observation.py
       - idc/envs/scene.py
+      - idc/io.py
+      - idc/stages/fetch.py
       - idc/stages/goed.py
     params:
       - conf/goed/default.yaml:
-          - scenes
-          - min_frames
-          - min_displacement
-          - box_pad
-          - val_fraction
-          - seed
       - conf/data/default.yaml:
           - dt
     outs:
@@ -46,7 +57,7 @@ stages:
           cache: false
 
   irl:
-    cmd: idc irl train scene=eth
+    cmd: python -m idc irl train scene=eth profile=${profile}
     deps:
       - data/goed/goed.parquet
       - data/raw/eth_ucy
@@ -55,13 +66,49 @@ stages:
       - idc/algos/maxent.py
       - idc/algos/reward_loss.py
       - idc/algos/rl.py
-      - idc/models/reward_net.py
+      - idc/config.py
+      - idc/data/ethucy.py
+      - idc/data/fetch.py
+      - idc/data/goed.py
+      - idc/envs/controllers.py
+      - idc/envs/factory.py
+      - idc/envs/fmwr.py
+      - idc/envs/multi.py
+      - idc/envs/nav_core.py
+      - idc/envs/nav_env.py
+      - idc/envs/observation.py
+      - idc/envs/pedestrians.py
+      - idc/envs/point_mass.py
+      - idc/envs/replay.py
+      - idc/envs/rewards.py
+      - idc/envs/scene.py
+      - idc/envs/sf_robot.py
+      - idc/io.py
       - idc/models/policy.py
-      - idc/envs
+      - idc/models/reward_net.py
+      - idc/shipped.py
+      - idc/stages/fetch.py
+      - idc/stages/goed.py
       - idc/stages/irl.py
+    # The learner's reward, robot and A2C settings come from irl.* (idc/algos/ciirl.py: learner_config,
+    # learner_algo_config), so conf/reward and conf/algo are not params: a reward weight never reruns IRL.
     params:
+      - conf/config.yaml:
+          - seed
       - conf/irl/default.yaml:
+      - conf/profile/${profile}.yaml:
+          - irl
       - conf/goed/default.yaml:
+      - conf/data/default.yaml:
+          - dt
+      - conf/scene/eth.yaml:
+      - conf/scene/zara01.yaml:
+      - conf/scene/zara02.yaml:
+      - conf/crowd/random_walk.yaml:
+      - conf/crowd/zara_replay.yaml:
+      - conf/env/default.yaml:
+      - conf/robot/fmwr.yaml:
+      - conf/robot/point_mass.yaml:
     outs:
       - outputs/irl/eth/reward.pt
       - outputs/irl/eth/checkpoint.pt:
@@ -78,56 +125,136 @@ stages:
           cache: false
 
   rl:
+    # One stage per variant: rl@idc_sran, rl@idc, rl@adm_rl, trained with the labelled-deviation recipe
+    # (conf/algo/ppo_fast.yaml: PPO, social-force training crowd, DAgger warm start; docs/DEVIATIONS.md) whose
+    # runs conf/eval/default.yaml evaluates. The paper-literal A2C runs: `idc rl train` / `algo=adm` by hand.
     foreach:
-      idc_sran:
-        args: ""
-      idc:
+      idc_sran:               # IDC-SRAN: torque policy with R_f
+        algo: ppo_fast
+        robot: fmwr
+        args: reward.force=true
+      idc:                    # the paper's "IDC" ablation: no R_f
+        algo: ppo_fast
+        robot: fmwr
         args: reward.force=false
-      adm_rl:
-        args: algo=adm
+      adm_rl:                 # ADM-RL: point mass, velocity actions (conf/algo/adm_fast.yaml selects the robot)
+        algo: adm_fast
+        robot: point_mass
+        args: reward.force=true
     do:
-      cmd: idc rl train ${item.args}
+      cmd: python -m idc rl train algo=${item.algo} ${item.args} profile=${profile}
       deps:
         - outputs/irl/eth/reward.pt
         - idc/algos/rl.py
+        - idc/config.py
+        - idc/data/ethucy.py
+        - idc/data/fetch.py
+        - idc/data/goed.py
+        - idc/envs/controllers.py
+        - idc/envs/factory.py
+        - idc/envs/fmwr.py
+        - idc/envs/multi.py
+        - idc/envs/nav_core.py
+        - idc/envs/nav_env.py
+        - idc/envs/observation.py
+        - idc/envs/pedestrians.py
+        - idc/envs/point_mass.py
+        - idc/envs/replay.py
+        - idc/envs/rewards.py
+        - idc/envs/scene.py
+        - idc/envs/sf_robot.py
+        - idc/io.py
         - idc/models/policy.py
-        - idc/envs
+        - idc/models/reward_net.py
+        - idc/plots.py
+        - idc/shipped.py
+        - idc/stages/fetch.py
+        - idc/stages/goed.py
         - idc/stages/rl.py
       params:
+        - conf/config.yaml:
+            - seed
+            - rl
         - conf/algo/a2c.yaml:
+        - conf/algo/ppo.yaml:
+        - conf/algo/ppo_fast.yaml:
+        - conf/algo/${item.algo}.yaml:
+        # the whole profile file: its algo key, and its rl key where it has one (not every profile does)
+        - conf/profile/${profile}.yaml:
         - conf/reward/default.yaml:
         - conf/env/default.yaml:
         - conf/robot/fmwr.yaml:
+        - conf/robot/${item.robot}.yaml:
+        - conf/scene/eth.yaml:
+        - conf/crowd/random_walk.yaml:
+        - conf/crowd/social_force.yaml:
       outs:
-        - outputs/rl/${key}-eth-random_walk/policy.pt
-        - outputs/rl/${key}-eth-random_walk/checkpoint.pt:
+        - outputs/rl/${key}-eth-social_force-ppo-fast/policy.pt
+        - outputs/rl/${key}-eth-social_force-ppo-fast/checkpoint.pt:
             cache: false
             persist: true
-        - outputs/rl/${key}-eth-random_walk/curves.csv:
+        - outputs/rl/${key}-eth-social_force-ppo-fast/curves.csv:
             cache: false
-        - outputs/rl/${key}-eth-random_walk/fig_losses.png:
+        - outputs/rl/${key}-eth-social_force-ppo-fast/fig_losses.png:
             cache: false
-        - outputs/rl/${key}-eth-random_walk/fig_tar.png:
+        - outputs/rl/${key}-eth-social_force-ppo-fast/fig_tar.png:
+            cache: false
+        - outputs/rl/${key}-eth-social_force-ppo-fast/config.yaml:
             cache: false
       metrics:
-        - outputs/rl/${key}-eth-random_walk/metrics.json:
+        - outputs/rl/${key}-eth-social_force-ppo-fast/metrics.json:
             cache: false
 
   eval:
-    cmd: idc eval
+    cmd: python -m idc eval profile=${profile}
     deps:
-      - outputs/rl/idc_sran-eth-random_walk/policy.pt
-      - outputs/rl/idc-eth-random_walk/policy.pt
-      - outputs/rl/adm_rl-eth-random_walk/policy.pt
-      - idc/eval
-      - idc/envs
+      - outputs/rl/idc_sran-eth-social_force-ppo-fast/policy.pt
+      - outputs/rl/idc-eth-social_force-ppo-fast/policy.pt
+      - outputs/rl/adm_rl-eth-social_force-ppo-fast/policy.pt
+      - idc/config.py
+      - idc/data/ethucy.py
+      - idc/data/fetch.py
+      - idc/data/goed.py
+      - idc/envs/controllers.py
+      - idc/envs/factory.py
+      - idc/envs/fmwr.py
+      - idc/envs/nav_core.py
+      - idc/envs/observation.py
+      - idc/envs/pedestrians.py
+      - idc/envs/point_mass.py
+      - idc/envs/replay.py
+      - idc/envs/rewards.py
+      - idc/envs/scene.py
+      - idc/envs/sf_robot.py
+      - idc/eval/figures.py
+      - idc/eval/parallel.py
+      - idc/eval/policies.py
+      - idc/eval/report.py
+      - idc/eval/runner.py
+      - idc/io.py
       - idc/metrics.py
+      - idc/models/policy.py
+      - idc/models/reward_net.py
+      - idc/plots.py
+      - idc/shipped.py
       - idc/stages/evaluate.py
+      - idc/stages/fetch.py
+      - idc/stages/goed.py
+    # Learned policies carry their own env settings; the scripted baselines read sim.kp/kv/v_pref.
+    # eval.figures=false / eval.gif=false skip the figures, so no figure is an out of its own: the per-scene
+    # ones are in the declared scene folders; fig_acc_bars.png is a plot only.
     params:
+      - conf/config.yaml:
+          - seed
+          - sim
       - conf/eval/default.yaml:
+      - conf/profile/${profile}.yaml:
+          - eval
       - conf/scene/eth.yaml:
       - conf/scene/corridor.yaml:
       - conf/crowd/social_force.yaml:
+      - conf/env/default.yaml:
+      - conf/robot/fmwr.yaml:
     outs:
       - outputs/eval/eth:
           cache: false
@@ -137,8 +264,37 @@ stages:
           cache: false
       - outputs/eval/summary.csv:
           cache: false
+      - outputs/eval/paired.csv:
+          cache: false
       - outputs/eval/table.md:
+          cache: false
+      - outputs/eval/config.yaml:
           cache: false
     metrics:
       - outputs/eval/metrics.json:
           cache: false
+
+# `dvc plots show` (and `dvc plots diff` between experiments): the learning curves and the figures.
+plots:
+  - irl_reward_loss:          # Fig. 5: the normalised reward loss on GOED-replay and on the TE, per round
+      x: round
+      y:
+        outputs/irl/eth/curves.csv: [loss_goed, loss_te]
+  - rl_tar:                   # Fig. 9: total average reward per iteration, the three variants overlaid
+      x: iteration
+      y:
+        outputs/rl/idc_sran-eth-social_force-ppo-fast/curves.csv: tar
+        outputs/rl/idc-eth-social_force-ppo-fast/curves.csv: tar
+        outputs/rl/adm_rl-eth-social_force-ppo-fast/curves.csv: tar
+  - rl_losses:                # Fig. 8: policy loss per iteration
+      x: iteration
+      y:
+        outputs/rl/idc_sran-eth-social_force-ppo-fast/curves.csv: loss_policy
+        outputs/rl/idc-eth-social_force-ppo-fast/curves.csv: loss_policy
+        outputs/rl/adm_rl-eth-social_force-ppo-fast/curves.csv: loss_policy
+  - data/goed/fig_goed_frame.png
+  - outputs/irl/eth/fig_reward_loss.png
+  - outputs/rl/idc_sran-eth-social_force-ppo-fast/fig_tar.png
+  - outputs/eval/fig_acc_bars.png
+  - outputs/eval/eth/fig_trajectories.png
+  - outputs/eval/corridor/fig_trajectories.png

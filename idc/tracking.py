@@ -2,7 +2,9 @@
 
 Broad ``except Exception`` here is deliberate: tracking must never break a stage.
 
-One MLflow run per stage call. The store is ``cfg.tracking.uri`` if set, else ``MLFLOW_TRACKING_URI`` if set,
+One MLflow run per stage call, tagged with the git commit, the idc stage, the profile and the DVC stage
+(:func:`dvc_stage`). ``idc pipeline`` groups its stages' runs under one parent run (``IDC_PARENT_RUN_ID``).
+The store is ``cfg.tracking.uri`` if set, else ``MLFLOW_TRACKING_URI`` if set,
 else a SQLite file ``mlflow.db`` under ``cfg.paths.root`` (artifacts under ``mlartifacts/`` beside it), which
 ``mlflow ui --backend-store-uri sqlite:///mlflow.db`` shows. ``tracking.enabled=false`` turns it off.
 
@@ -46,12 +48,27 @@ def git_commit(root: str | Path = ".") -> str:
         return "unknown"
 
 
+def dvc_stage(stage: str) -> str:
+    """The DVC stage this process runs, for the ``idc.dvc_stage`` tag: ``DVC_STAGE`` (set by ``dvc repro`` /
+    ``dvc exp run`` for every command, e.g. ``rl@idc_sran``; dvc/stage/run.py), else ``IDC_PIPELINE_STAGE``
+    (set by ``idc pipeline``, the same names), else the idc stage name."""
+    return os.environ.get("DVC_STAGE") or os.environ.get("IDC_PIPELINE_STAGE") or stage
+
+
+def runner() -> str:
+    """Who started this stage: ``dvc``, ``pipeline`` (``idc pipeline``) or ``cli``."""
+    if os.environ.get("DVC_STAGE"):
+        return "dvc"
+    return "pipeline" if os.environ.get("IDC_PIPELINE_STAGE") else "cli"
+
+
 class Run:
     """A handle on the active MLflow run; every method is a no-op once tracking is off or has failed."""
 
-    def __init__(self, mlflow_module=None, run_id: str | None = None):
+    def __init__(self, mlflow_module=None, run_id: str | None = None, experiment_id: str | None = None):
         self._mlflow = mlflow_module
         self.run_id = run_id
+        self.experiment_id = experiment_id
         self.failed: str | None = None
 
     @property
@@ -98,6 +115,22 @@ class Run:
         self._call("set_tags", {k: str(v) for k, v in tags.items()})
 
 
+def _check_sqlite(uri: str) -> None:
+    """Open a ``sqlite:///`` store once with the stdlib before MLflow does: MLflow retries a store it cannot
+    open ten times with exponential back-off (about 100 s, hard-coded in mlflow/store/db/utils.py), which
+    would stall the stage; here a bad path (a directory, no permission, not a database) fails at once."""
+    import sqlite3
+
+    path = uri[len("sqlite:///"):]
+    if not path or path == ":memory:" or not Path(path).parent.is_dir():
+        return  # MLflow creates missing parent directories itself
+    con = sqlite3.connect(path, timeout=5)
+    try:
+        con.execute("PRAGMA schema_version").fetchone()
+    finally:
+        con.close()
+
+
 def _quiet_logs() -> None:
     for name in ("alembic", "mlflow", "urllib3", "git"):
         logging.getLogger(name).setLevel(logging.WARNING)
@@ -106,7 +139,8 @@ def _quiet_logs() -> None:
 @contextlib.contextmanager
 def start_run(cfg: Config, stage: str, run_name: str | None = None, tags: dict | None = None) -> Iterator[Run]:
     """Open one MLflow run for a stage call, log the flattened resolved config as params and tags
-    (git commit, stage, profile); yield a :class:`Run`. Nested under ``IDC_PARENT_RUN_ID`` if set."""
+    (git commit, stage, profile, DVC stage, runner); yield a :class:`Run`. Nested under ``IDC_PARENT_RUN_ID``
+    if set. The run ends FINISHED, or FAILED if the body raises (the exception propagates)."""
     if not cfg.tracking.enabled:
         yield Run()
         return
@@ -120,6 +154,8 @@ def start_run(cfg: Config, stage: str, run_name: str | None = None, tags: dict |
         import mlflow
 
         uri = tracking_uri(cfg)
+        if uri.startswith("sqlite:///"):
+            _check_sqlite(uri)
         mlflow.set_tracking_uri(uri)
         exp = mlflow.get_experiment_by_name(cfg.tracking.experiment)
         if exp is None:
@@ -133,13 +169,15 @@ def start_run(cfg: Config, stage: str, run_name: str | None = None, tags: dict |
         all_tags = {
             "idc.stage": stage,
             "idc.profile": cfg.profile_name,
+            "idc.dvc_stage": dvc_stage(stage),
+            "idc.runner": runner(),
             "mlflow.source.git.commit": git_commit(),
             **({"mlflow.parentRunId": parent} if parent else {}),
             **(tags or {}),
         }
         active = mlflow.start_run(experiment_id=exp_id, run_name=run_name or stage, tags=all_tags)
         started = True
-        run = Run(mlflow, active.info.run_id)
+        run = Run(mlflow, active.info.run_id, exp_id)
         run.log_params(flatten(to_dict(cfg)))
     except Exception as exc:  # noqa: BLE001
         run = Run(object())

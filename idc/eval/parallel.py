@@ -8,17 +8,22 @@ the simulator, torch and matplotlib once (safe with torch whatever threads the p
 the figure pool reuses it), and each is pinned to one BLAS/OpenMP/torch thread, which is also what
 "single-threaded" computation time means in Table 1.
 
-Library code: :class:`concurrent.futures.ProcessPoolExecutor` and :mod:`rich.progress`. A Ray launcher
-(issue 7) can map :func:`idc.eval.runner.run_chunk` over the same jobs.
+With ``launcher=ray`` (conf/launcher/ray.yaml) the same jobs run as Ray tasks instead
+(:func:`idc.launch.ray_backend.map_ordered`), one CPU and one thread each, on a local or remote Ray cluster;
+results come back to this process in job order, so the rows are again those of a sequential run.
+
+Library code: :class:`concurrent.futures.ProcessPoolExecutor`, Ray's task API and :mod:`rich.progress`.
 """
 
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import multiprocessing as mp
 import os
 from collections.abc import Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from pathlib import Path
 
 from idc.eval.runner import ChunkJob, EpisodeResult, run_chunk
 
@@ -88,10 +93,64 @@ def _progress(label: str, unit: str = "episodes"):
                     TimeRemainingColumn(), transient=True)
 
 
+def run_chunk_single_threaded(job: ChunkJob) -> list[EpisodeResult]:
+    """:func:`run_chunk` pinned to one torch/BLAS thread (the Ray task body; Ray sets OMP_NUM_THREADS)."""
+    _init_worker()
+    return run_chunk(job)
+
+
+def launcher_of(jobs: Sequence[ChunkJob], launcher=None):
+    """``launcher`` (a :class:`idc.config.LauncherConfig`), or else the one in the jobs' config."""
+    if launcher is None and jobs:
+        launcher = getattr(jobs[0].cfg, "launcher", None)
+    return launcher
+
+
+def describe(launcher, workers: int, n_jobs: int) -> str:
+    """Where :func:`run_jobs` runs, for messages: ``"2 worker(s)"`` or ``"Ray (local cluster)"``."""
+    if launcher is not None and launcher.name == "ray":
+        return f"Ray ({launcher.ray.address or 'local cluster'})"
+    return f"{resolve_workers(workers, n_jobs)} worker(s)"
+
+
+def _portable(job: ChunkJob) -> ChunkJob:
+    """``job`` with its learned policy file as an absolute path: Ray workers run in other directories."""
+    if job.spec.path is None:
+        return job
+    spec = dataclasses.replace(job.spec, path=str(Path(job.spec.path).expanduser().resolve()))
+    return dataclasses.replace(job, spec=spec)
+
+
+def run_jobs_ray(jobs: Sequence[ChunkJob], launcher, label: str = "eval",
+                 show_progress: bool = True) -> list[list[EpisodeResult]]:
+    """Results of every job as Ray tasks on the cluster of ``launcher.ray``, in the order of ``jobs``."""
+    from types import SimpleNamespace
+
+    from idc.launch import ray_backend
+
+    if not jobs:
+        return []
+    jobs = [_portable(j) for j in jobs]
+    with ray_backend.session(SimpleNamespace(launcher=launcher)) as ray:
+        return ray_backend.map_ordered(ray, run_chunk_single_threaded, jobs, launcher.ray.cpus_per_task,
+                                       label=label, unit="episodes", size=lambda j: len(j.episodes),
+                                       show_progress=show_progress)
+
+
 def run_jobs(jobs: Sequence[ChunkJob], workers: int = 0, label: str = "eval",
-             show_progress: bool = True) -> list[list[EpisodeResult]]:
-    """Results of every job, in the order of ``jobs``. ``workers`` = 1 runs in this process."""
+             show_progress: bool = True, launcher=None) -> list[list[EpisodeResult]]:
+    """Results of every job, in the order of ``jobs``. ``workers`` = 1 runs in this process.
+
+    ``launcher`` (default: ``jobs[0].cfg.launcher``) with ``name == "ray"`` runs the jobs on Ray
+    (:func:`run_jobs_ray`; ``workers`` is then ignored: the cluster's CPUs decide)."""
     jobs = list(jobs)
+    launcher = launcher_of(jobs, launcher)
+    if launcher is not None and launcher.name == "ray":
+        return run_jobs_ray(jobs, launcher, label=label, show_progress=show_progress)
+    if launcher is not None and launcher.name != "local":
+        from idc.errors import ConfigError
+
+        raise ConfigError(f"launcher.name='{launcher.name}' is not a launcher (valid: local, ray)")
     n_workers = resolve_workers(workers, len(jobs))
     total = sum(len(j.episodes) for j in jobs)
     results: list[list[EpisodeResult] | None] = [None] * len(jobs)
