@@ -31,7 +31,8 @@ def _checkpoints(tmp: Path) -> dict[str, str]:
     from idc.envs.observation import ADM_LAYOUT, IDC_LAYOUT
     from idc.models.policy import make_actor, make_critic, save_policy
 
-    settings = {"yaw_mode": "project", "decision_steps": 1, "control_dt": 0.02, "adm_decision_dt": 0.4}
+    settings = {"yaw_mode": "project", "decision_steps": 1, "control_dt": 0.02, "adm_decision_dt": 0.4,
+                "guidance": "goal"}
     out = {}
     for name, layout, act in (("mlp_idc", IDC_LAYOUT, 4), ("mlp_adm", ADM_LAYOUT, 2)):
         path = save_policy(tmp / f"{name}.pt", make_actor(layout.dim, act), make_critic(layout.dim),

@@ -50,7 +50,8 @@ def main() -> None:
     from idc.config import load_config
 
     cfg = load_config([f"algo={args.algo}", "reward.social=false", "tracking.enabled=false",
-                       "algo.eval_every=1000000", "algo.max_iterations=1000000", *args.overrides])
+                       "algo.eval_every=1000000", "algo.max_iterations=1000000", "rl.bc_frames=0",
+                       *args.overrides])
     rl.setup_runtime()
     fpb, k = cfg.algo.frames_per_batch, cfg.env.decision_steps if cfg.robot.kind.value == "fmwr" else 20
     print(f"config: algo={args.algo} ({cfg.algo.name.value}), num_envs={cfg.algo.num_envs}, "

@@ -13,13 +13,34 @@ defaults:
   - data: default
   - eval: default
   - tracking: default
+  - launcher: local     # local | ray (pip install 'idc[ray]'; docs/RAY.md)
+  - sweep: default      # idc rl sweep: seeds trained in parallel on the launcher
   - profile: default   # quick | default | paper: budgets only; applied last
 
 seed: 0
+rl:                    # idc rl train, run level (budgets live in conf/profile/*.yaml; idc/config.py RlConfig)
+  resume: false        # continue outputs/rl/<run>/ from its checkpoint.pt
+  run_name: null       # null: derived from the config (<variant>-<scene>-<crowd>[-ppo][-tag])
+  tag: null
+  target_completion: null  # also stop once the eval completion rate reaches this
+  patience: null       # also stop after this many evaluations without a better eval completion / TAR
+  init_policy: null    # warm start (curriculum) from this policy.pt
+  bc_frames: 0         # decisions per imitation round (with rl.bc_teacher set)
+  bc_rounds: 1         # DAgger rounds (1 = plain behaviour cloning)
+  bc_epochs: 20
+  bc_teacher: null     # warm start by imitating: null (no warm start) | goal_pd | social_force
+  bc_teacher_params: {}  # social_force teacher: idc/envs/sf_robot.py SFRobotParams overrides, e.g. {B: 0.3}
+  critic_warmup: 0     # first iterations update only the critic
+  keep_best: false     # policy.pt = the best evaluated iterate (last.pt = the last)
+  constant_social: null  # stand-in R_theta in [-1, 0] while no IRL reward exists
+  collector: single    # single | multisync
+  eval_task: null      # task of the TAR evaluation episodes: null = env.task | fixed | random
+  eval_seed: 4242      # base seed of the TAR evaluation episodes
 paths:
   root: .              # outputs, data and the MLflow store live under this directory
   data: ${paths.root}/data
   outputs: ${paths.root}/outputs
+  models: ${paths.root}/models  # shipped trained reward and policies, used when outputs/ lacks them
 sim:
   controller: goal_pd  # goal_pd (torque PD for the FMWR, velocity P for the point mass) | random | zero
   episodes: 2

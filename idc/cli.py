@@ -155,6 +155,22 @@ def rl_train(
     _report(stage.run(cfg))
 
 
+@rl_app.command("sweep")
+def rl_sweep(
+    overrides: Optional[List[str]] = OVERRIDES,
+    seeds: Optional[str] = typer.Option(None, help="Comma-separated seeds, e.g. 0,1,2,3 (sweep.seeds)."),
+) -> None:
+    """Train one run per seed (`seeds=[0,1,2,3]`, launcher=local: one after the other; launcher=ray: in
+    parallel on Ray); runs in outputs/rl/<name>-s<seed>/, table in outputs/rl/sweep-<name>/summary.csv."""
+    ovs = [f"sweep.{o}" if o.startswith("seeds=") else o for o in (overrides or [])]  # seeds= is sugar
+    if seeds is not None:
+        ovs.append("sweep.seeds=[" + ",".join(v.strip() for v in seeds.split(",") if v.strip()) + "]")
+    cfg = _load(ovs)
+    from idc.stages import sweep as stage
+
+    _report(stage.run(cfg))
+
+
 @rl_app.command("compare")
 def rl_compare(
     args: List[str] = typer.Argument(..., help="RUN names under outputs/rl/ (or run folders), then key=value."),
@@ -190,12 +206,26 @@ def eval_(
     _report(stage.run(cfg))
 
 
+@app.command()
+def pipeline(overrides: Optional[List[str]] = OVERRIDES) -> None:
+    """Run every stage (fetch, goed, irl, the 3 rl variants, eval) under one MLflow parent run, e.g.
+    `idc pipeline profile=quick`; overrides go to every stage. `dvc repro` runs the same, skipping what is
+    up to date (docs/PIPELINE.md)."""
+    ovs = _overrides(overrides)
+    cfg = _load(ovs)
+    from idc.stages import pipeline as stage
+
+    _report(stage.run(cfg, ovs))
+
+
 def main() -> None:
     """Console entry point: user errors become one line on stderr and a non-zero exit, no traceback."""
     try:
         app(standalone_mode=True)
     except IdcError as exc:
-        err.print(f"[red]error:[/red] {exc}", highlight=False)
+        from rich.markup import escape
+
+        err.print(f"[red]error:[/red] {escape(str(exc))}", highlight=False)
         sys.exit(exc.exit_code)
     except KeyboardInterrupt:
         err.print("interrupted")

@@ -64,11 +64,19 @@ class TaskMode(str, enum.Enum):
     fixed = "fixed"
 
 
+class Guidance(str, enum.Enum):
+    """What the goal vector of the robot's state (and of R_f and σ) points at (docs/DEVIATIONS.md)."""
+
+    goal = "goal"  # the goal itself (MODEL.md §5)
+    route = "route"  # the scene's next route waypoint while the straight path is blocked, then the goal
+
+
 @dataclass
 class PathsConfig:
     root: str = "."
     data: str = "${paths.root}/data"
     outputs: str = "${paths.root}/outputs"
+    models: str = "${paths.root}/models"  # the shipped trained models (idc/shipped.py), used when outputs/ lacks them
 
 
 @dataclass
@@ -142,6 +150,8 @@ class EnvConfig:
     ped_dt: float = 0.05
     rk4_substeps: int = 4
     yaw_mode: YawMode = YawMode.project
+    guidance: Guidance = Guidance.goal
+    train_scenes: Optional[List[str]] = None  # idc rl train: scenes trained at once (envs split evenly); null = scene
     goal_eps: float = 0.3
     r_ped: float = 0.25
     task: TaskMode = TaskMode.random
@@ -176,11 +186,18 @@ class RlConfig:
     run_name: Optional[str] = None  # null: derived from the config (idc/stages/rl.py: run_name)
     tag: Optional[str] = None  # appended to the derived run name (labelled deviations, e.g. "fast")
     target_completion: Optional[float] = None  # also stop once the eval completion rate reaches this
+    patience: Optional[int] = None  # also stop after this many evaluations without a better best iterate
     constant_social: Optional[float] = None  # stand-in R_theta (in [-1, 0]) while no IRL reward is trained
-    bc_frames: int = 0  # > 0: warm start by behaviour cloning of the goal-PD controller on this many decisions
+    bc_frames: int = 0  # > 0: warm start by imitation of rl.bc_teacher on this many decisions per round
     bc_epochs: int = 20
+    bc_rounds: int = 1  # DAgger rounds of bc_frames each: 1 = plain behaviour cloning of the teacher
+    bc_teacher: Optional[str] = None  # warm start by imitating: null (none) | goal_pd | social_force (sf_robot.py)
+    bc_teacher_params: Dict[str, float] = field(default_factory=dict)  # social_force teacher: SFRobotParams overrides
+    critic_warmup: int = 0  # first iterations update only the critic (after a warm start)
+    keep_best: bool = False  # policy.pt = the evaluated iterate with the best eval completion (then TAR); last.pt = last
     init_policy: Optional[str] = None  # warm start (curriculum): actor+critic weights from this policy.pt
     collector: str = "single"  # single (torchrl Collector) | multisync (MultiSyncCollector, 2 workers)
+    eval_task: Optional[str] = None  # task of the TAR evaluation episodes: null = env.task | fixed | random
     eval_seed: int = 4242  # base seed of the TAR evaluation episodes (the same episodes every iteration)
 
 
@@ -237,6 +254,10 @@ class IrlConfig:
     rl_grad_clip: float = 0.5
     policy_hidden: List[int] = field(default_factory=lambda: [128, 128, 128])
     init_log_std: float = -1.2039728043259361
+    rl_algo: str = "ppo"  # IRL learner loss: ppo (torchrl ClipPPOLoss) | a2c (torchrl A2CLoss)
+    rl_epochs: int = 4  # passes over each collected batch (ppo; a2c uses 1)
+    rl_clip_epsilon: float = 0.2  # ppo clip range
+    monitor_estimator: str = "unbiased"  # reward-loss L_sq estimator: unbiased | plugin (MODEL.md §8.5)
     checkpoint_every: int = 10
     resume: bool = False
     auc_max_rows: int = 0  # held-out AUC: 0 = every validation step
@@ -296,6 +317,32 @@ class TrackingConfig:
 
 
 @dataclass
+class RayLauncherConfig:
+    """``launcher=ray`` (idc/launch/ray_backend.py, docs/RAY.md)."""
+
+    address: Optional[str] = None  # null: start a local Ray cluster here; else "<head>:6379" or "auto"
+    num_cpus: Optional[int] = None  # local cluster only: CPUs it offers (null: all available cores)
+    cpus_per_task: float = 1.0  # CPUs Ray reserves per work unit (eval chunk or training seed)
+    log_to_driver: bool = False  # forward the workers' stdout/stderr to this terminal
+
+
+@dataclass
+class LauncherConfig:
+    """Where parallel work runs: ``local`` (this machine's processes) or ``ray`` (a Ray cluster)."""
+
+    name: str = "local"  # local | ray (conf/launcher/*.yaml)
+    ray: RayLauncherConfig = field(default_factory=RayLauncherConfig)
+
+
+@dataclass
+class SweepConfig:
+    """``idc rl sweep`` (idc/stages/sweep.py): one training run per seed, run names ``<name>-s<seed>``."""
+
+    seeds: List[int] = field(default_factory=lambda: [0, 1, 2, 3])
+    name: Optional[str] = None  # null: the run name of the config (idc/stages/rl.py: run_name)
+
+
+@dataclass
 class Config:
     seed: int = 0
     profile_name: str = "default"
@@ -313,6 +360,8 @@ class Config:
     data: DataConfig = field(default_factory=DataConfig)
     tracking: TrackingConfig = field(default_factory=TrackingConfig)
     rl: RlConfig = field(default_factory=RlConfig)
+    launcher: LauncherConfig = field(default_factory=LauncherConfig)
+    sweep: SweepConfig = field(default_factory=SweepConfig)
 
 
 def group_choices(group: str) -> list[str]:

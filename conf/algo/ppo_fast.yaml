@@ -1,33 +1,70 @@
 # @package _global_
-# LABELLED DEVIATION from the paper (MODEL.md §14, issue 5): the setting that learned on 2 cores.
-#  * PPO (torchrl ClipPPOLoss, clip 0.2, 4 epochs x 6 minibatches, lr 3e-4, normalised advantages, GAE
-#    lambda 0.95) instead of A2C (lr 1e-4, one full-batch step per 3000 frames), which is far too slow;
-#  * torque decisions every 0.1 s (env.decision_steps=5; the increment is scaled x5, so the torque rate
-#    averaged over a decision stays <= 50 N m/s) with gamma 0.99 per decision (a 10 s horizon);
-#  * R_f scored against the velocity error (1.3 m/s toward the goal minus the velocity; MODEL.md §6 variant),
-#    weight c_f = 0.01 so that the whole shaping stream of a 90 s episode (900 decisions) stays below the
-#    +10 goal reward (with c_f = 0.05 a robot pushing gently toward the goal while stalled by Coulomb
-#    friction out-earned reaching it; measured, see the issue 5 report);
-#  * 60 envs x 50 decisions per 3000-frame update; no stop at the §9 loss criterion (it is meaningless with
-#    normalised advantages); TAR every 10 iterations on 10 episodes.
+# LABELLED DEVIATION from the paper (MODEL.md §14, issue 5; docs/DEVIATIONS.md "RL"): the setting that reaches
+# >= 90 % completion among 15 pedestrians on 2 cores. Everything it changes, and why (each measured):
+#  * PPO (torchrl ClipPPOLoss, clip 0.1, 2 epochs x 6 minibatches, lr 3e-5, normalised advantages, GAE
+#    lambda 0.95) instead of A2C (lr 1e-4, one full-batch step per 3000 frames), which is far too slow; from the
+#    warm start, clip 0.2 / 4 epochs / lr 1e-4 undid it (eval completion 100 % -> 65-75 % in 25 iterations);
+#  * torque decisions every 0.1 s (env.decision_steps=5; the increment is scaled x5 and ramped over the 5
+#    control steps, so the torque rate stays <= 50 N m/s at every 0.02 s step) with gamma 0.99 per decision;
+#  * R_f scored against the velocity error (1.3 m/s toward the goal minus the velocity; MODEL.md §6 variant)
+#    at c_f = 0.01, so the whole shaping stream of an episode stays below the +10 goal reward;
+#  * the state's goal vector points at the scene's route waypoint while the straight path is blocked
+#    (env.guidance=route; scene 1's L-shaped plaza), as the pedestrians and the scripted baselines do;
+#  * training crowd: social-force pedestrians that see the robot (crowd=social_force, robot_visible=true), the
+#    evaluation crowd, instead of the robot-blind random walk of the TE;
+#  * warm start by DAgger imitation of the social-force robot (rl.bc_teacher=social_force, 8 rounds of 40k
+#    decisions): plain behaviour cloning reached 5 % (it drifts off the teacher's states), DAgger 95-97 %.
+#    The teacher reacts earlier than the HFV crowd (range B = 0.2 m instead of 0.08 m) and commands at most
+#    1 m/s² (a_max; the paper's ~1 m/s² peak). Measured at 0.1 s decisions, 40 fixed-task episodes, scenes 1 / 2:
+#    HFV parameters 68 % / 88 %; a_max 1: 82 / 88; B 0.15: 88 / 88; B 0.2: 93 / 88; B 0.3: 93 / 78;
+#    B 0.5: 95 / 55; a_max 0.5 (B 0.3): 85 / 53. Most scene-2 failures were wall contacts while dodging (a
+#    torque-driven robot at <= 1 m/s² cannot brake late), so the teacher also limits its speed toward a wall
+#    within 1 m to what it can stop (wall_guard): 95 % / 95 %;
+#  * training in scene 1 and scene 2 at once (env.train_scenes, 30 envs each): trained in scene 1 alone, a
+#    policy with 93 % there reached 68 % in scene 2;
+#  * R_s at c_s = 0.1: the learned R_theta sits near -1 on the robot's states, a time cost of 2.5 per second at
+#    c_s = 1, so that 4 s of detour cost as much as a collision; measured, eval completion fell from 90 % to
+#    70 % in 50 iterations at c_s = 1;
+#  * 15 critic-only iterations after the warm start, exploration std 0.15;
+#  * model selection: TAR on 100 fixed-task episodes (50 per scene, the scenes' start and goal, seeds that idc
+#    eval never uses) every 10 iterations; policy.pt = the best evaluated iterate, the warm start included
+#    (rl.keep_best; last.pt is the last); with 40 episodes the selected iterate scored 95 % there and 81 % /
+#    92 % in idc eval, so selection needs the larger set; stop after rl.patience (4) evaluations without a
+#    better iterate instead of the §9 loss criterion (meaningless with normalised advantages).
 # Yaw is held by projecting increments on the yaw-free subspace (env.yaw_mode=project, the default).
-# What learned (measured): add a time cost (the learned R_s, or rl.constant_social=-0.08 while no IRL reward
-# exists) and a behaviour-cloning warm start (rl.bc_frames=60000 rl.bc_epochs=10); a curriculum continues
-# from a trained policy.pt with rl.init_policy=... (e.g. no pedestrians, then env.task=fixed, then crowds).
 defaults:
   - /algo/ppo@algo
+  - override /crowd: social_force
   - _self_
 algo:
+  lr: 3.0e-5
+  clip_epsilon: 0.1
+  epochs: 2
   num_envs: 60
   frames_per_batch: 3000
-  eval_episodes: 10
+  eval_episodes: 100
   lmbda: 0.95
   eval_every: 10
   stop_at_convergence: false
+  init_log_std: -1.8971199848858813   # log 0.15
+crowd:
+  robot_visible: true
 env:
   decision_steps: 5
+  guidance: route
+  train_scenes: [eth, corridor]
 reward:
   force_variant: velocity_error
   c_f: 0.01
+  c_s: 0.1
 rl:
   tag: fast
+  bc_teacher: social_force
+  bc_teacher_params: {B: 0.2, a_max: 1.0, wall_guard: 1.0}
+  bc_frames: 40000
+  bc_rounds: 8
+  bc_epochs: 10
+  critic_warmup: 15
+  eval_task: fixed
+  keep_best: true
+  patience: 4

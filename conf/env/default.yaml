@@ -6,6 +6,10 @@ adm_decision_dt: 0.4   # point-mass decision period [s]
 ped_dt: 0.05           # pedestrian update period [s]
 rk4_substeps: 4
 yaw_mode: project      # project | penalty | observe | none   (MODEL.md §7.5, A8)
+guidance: goal         # goal: the state's goal vector points at the goal (MODEL.md §5) | route: at the scene's
+                       # corner waypoint while the straight path is blocked (scene 1's L), then the goal
+train_scenes: null     # idc rl train only: e.g. [eth, corridor] trains in both scenes at once (the envs split
+                       # evenly, each scene with its own crowd of the configured kind); null = just `scene`
 goal_eps: 0.3
 r_ped: 0.25
 task: random           # random: random start and goal >= min_task_distance apart | fixed: the scene's start/goal

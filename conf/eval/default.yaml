@@ -5,9 +5,15 @@ seed: 1000
 # Learned policies (names in policy_paths) and the two scripted baselines (goal_pd, social_force).
 policies: [idc_sran, idc, adm_rl, goal_pd, social_force]
 policy_paths:
-  idc_sran: ${paths.outputs}/rl/idc_sran-eth-random_walk/policy.pt   # A2C, reward.force=true
-  idc: ${paths.outputs}/rl/idc-eth-random_walk/policy.pt             # reward.force=false (the "IDC" ablation)
-  adm_rl: ${paths.outputs}/rl/adm_rl-eth-random_walk/policy.pt       # algo=adm: point mass, velocity actions
+  # the runs of the labelled-deviation recipe (conf/algo/ppo_fast.yaml) that `dvc repro` / `make demo` train;
+  # when outputs/ lacks them, the shipped copies in models/rl/ are used (idc/shipped.py)
+  idc_sran: ${paths.outputs}/rl/idc_sran-eth-social_force-ppo-fast/policy.pt  # algo=ppo_fast (R_f on)
+  idc: ${paths.outputs}/rl/idc-eth-social_force-ppo-fast/policy.pt           # + reward.force=false ("IDC")
+  adm_rl: ${paths.outputs}/rl/adm_rl-eth-social_force-ppo-fast/policy.pt     # algo=adm_fast (point mass)
+  # the paper-literal runs (algo=a2c / algo=adm on the random-walk TE), e.g. --policies idc_sran_paper:
+  idc_sran_paper: ${paths.outputs}/rl/idc_sran-eth-random_walk/policy.pt
+  idc_paper: ${paths.outputs}/rl/idc-eth-random_walk/policy.pt
+  adm_rl_paper: ${paths.outputs}/rl/adm_rl-eth-random_walk/policy.pt
 crowd: social_force    # evaluation crowd in both scenes (A34); zara_replay replays recorded ZARA tracks
 task: fixed            # fixed: the scene's start and goal (MODEL.md §10.3) | random: random start and goal
 workers: 0             # worker processes; 0 = all available cores

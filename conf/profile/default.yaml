@@ -3,16 +3,9 @@
 profile_name: default
 algo:                  # RL (idc rl train): a few minutes per variant
   max_iterations: 60
-rl:
-  resume: false
-  run_name: null
-  target_completion: null
-  init_policy: null
-  bc_frames: 0
-  bc_epochs: 20
-  constant_social: null
-  collector: single
-  eval_seed: 4242
+rl:                    # warm start of algo=ppo_fast / adm_fast: 4 DAgger rounds of 15k decisions (paper: 8 x 40k)
+  bc_frames: 15000
+  bc_rounds: 4
 irl:                   # IRL (idc irl train): a few minutes
   rounds: 40
   rl_iterations: 2

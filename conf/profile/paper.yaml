@@ -4,17 +4,7 @@ profile_name: paper
 algo:                  # RL (idc rl train): the paper's budgets (MODEL.md §9: 3000 frames/update, cap 2000)
   frames_per_batch: 3000
   max_iterations: 2000
-rl:
-  resume: false
-  run_name: null
-  target_completion: null
-  init_policy: null
-  bc_frames: 0
-  bc_epochs: 20
-  constant_social: null
-  collector: single
-  eval_seed: 4242
-irl:                   # IRL (idc irl train): 480 rounds (MODEL.md §8.7, A23) of 2 A2C updates of 3000 decisions
+irl:                   # IRL (idc irl train): 480 rounds (MODEL.md §8.7, A23) of 2 learner updates of 3000 decisions
   rounds: 480          # (labelled deviation: §8.7 proposes 5 updates per round; 2 keep 480 rounds near an hour
   rl_iterations: 2     #  on 2 cores; irl.rl_iterations=5 is the §8.7 setting at ~2.3x the forward-RL time)
   rl_steps: 50

@@ -9,16 +9,11 @@ algo:                  # RL (idc rl train): each variant trains in a few seconds
   max_iterations: 3
   eval_episodes: 2
   checkpoint_every: 2
-rl:
-  resume: false
-  run_name: null
-  target_completion: null
-  init_policy: null
-  bc_frames: 0
-  bc_epochs: 20
-  constant_social: null
-  collector: single
-  eval_seed: 4242
+rl:                    # warm starts (algo=ppo_fast): a token DAgger pass
+  bc_frames: 600
+  bc_rounds: 2
+  bc_epochs: 2
+  patience: null
 irl:                   # IRL (idc irl train): the whole stage in a few seconds
   rounds: 3
   rl_iterations: 1

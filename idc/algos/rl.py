@@ -26,7 +26,8 @@ Pieces (all torchrl / tensordict unless noted):
 
 * warm starts (labelled deviations, off by default): ``rl.init_policy`` loads actor and critic from a
   ``policy.pt`` with the same observation layout (a curriculum: e.g. no pedestrians first, then 15);
-  ``rl.bc_frames`` > 0 fits the actor to the goal-PD controller first (:func:`pretrain_bc`).
+  ``rl.bc_teacher`` (with ``rl.bc_frames`` > 0) fits the actor to a scripted controller first (goal-PD or the
+  social-force robot; :func:`pretrain_bc`). ``rl.keep_best`` saves the best evaluated iterate as policy.pt.
   ``rl.constant_social`` replaces the learned R_theta by a constant in [-1, 0] (a time cost) while no IRL
   reward has been trained; the real R_s is ``reward.social=true`` with ``outputs/irl/<scene>/reward.pt``.
 * runtime: one torch thread and flush-to-zero denormals (:func:`setup_runtime`).
@@ -37,6 +38,7 @@ Pieces (all torchrl / tensordict unless noted):
 
 from __future__ import annotations
 
+import copy
 import functools
 import json
 import math
@@ -79,10 +81,13 @@ def setup_runtime(threads: int = 1) -> None:
 
 # ---------------------------------------------------------------------------------------------- social reward
 def social_path(cfg) -> Path:
-    """``reward.social_path`` or ``<paths.outputs>/irl/<scene>/reward.pt``."""
+    """``reward.social_path`` or ``<paths.outputs>/irl/<scene>/reward.pt`` (or its shipped copy under
+    ``paths.models`` when that does not exist, :mod:`idc.shipped`)."""
     if cfg.reward.social_path:
         return Path(cfg.reward.social_path)
-    return Path(cfg.paths.outputs) / "irl" / cfg.scene.name / "reward.pt"
+    from idc import shipped
+
+    return shipped.fallback(cfg, Path(cfg.paths.outputs) / "irl" / cfg.scene.name / "reward.pt", "reward")
 
 
 def make_social_fn(cfg):
@@ -128,7 +133,13 @@ class ResumableNavEnv(NavEnv):
         self._restored = False
 
     def _owners(self) -> dict:
-        return {"sim": self.sim, "crowd": self.sim.crowd}
+        sims = getattr(self.sim, "sims", None)
+        if sims is None:
+            return {"sim": self.sim, "crowd": self.sim.crowd}
+        owners = {}
+        for k, sub in enumerate(sims):  # MultiSim (env.train_scenes): every scene's simulator and crowd
+            owners[f"sim{k}"], owners[f"crowd{k}"] = sub, sub.crowd
+        return owners
 
     def snapshot(self) -> dict:
         """Every numpy array (and list of arrays) of the sim and its crowd, copied, and every env generator's
@@ -181,18 +192,54 @@ class ResumableNavEnv(NavEnv):
         return super()._reset(tensordict, **kwargs)
 
 
+def scene_cfg(cfg, name: str):
+    """``cfg`` with its scene section replaced by ``conf/scene/<name>.yaml`` (kept as is when it is that scene)."""
+    import dataclasses
+
+    from omegaconf import OmegaConf
+
+    from idc.config import SceneConfig, compose
+    from idc.errors import ConfigError
+
+    if cfg.scene.name == name:
+        return cfg
+    try:
+        raw = compose([f"scene={name}"])["scene"]
+        sc = OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(SceneConfig), raw))
+    except ConfigError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - Hydra/OmegaConf raise many kinds
+        raise ConfigError(f"env.train_scenes: scene '{name}': {' '.join(str(exc).split())[:200]}") from None
+    return dataclasses.replace(cfg, scene=sc)
+
+
+def make_batch_sim(cfg, batch_size: int, social_fn=None, seed: int = 0):
+    """A NavSim of ``batch_size`` envs, or with ``env.train_scenes`` a :class:`idc.envs.multi.MultiSim` whose
+    envs are split evenly over those scenes (labelled deviation: training in scene 1 and scene 2 at once)."""
+    scenes = cfg.env.train_scenes
+    if not scenes:
+        return make_sim(cfg, batch_size=batch_size, social_fn=social_fn, seed=seed)
+    from idc.envs.multi import MultiSim, split_batch
+
+    try:
+        sizes = split_batch(batch_size, len(scenes))
+    except ValueError as exc:
+        raise IdcError(f"env.train_scenes={list(scenes)}: {exc}") from None
+    return MultiSim([make_sim(scene_cfg(cfg, name), batch_size=b, social_fn=social_fn, seed=seed + 100_003 * k)
+                     for k, (name, b) in enumerate(zip(scenes, sizes))])
+
+
 def make_train_env(cfg, social_fn=None, seed: int | None = None, batch_size: int | None = None) -> ResumableNavEnv:
     """``algo.num_envs`` training episodes (or ``batch_size``) seeded from ``cfg.seed`` (or ``seed``)."""
-    sim = make_sim(cfg, batch_size=batch_size or cfg.algo.num_envs, social_fn=social_fn,
-                   seed=cfg.seed if seed is None else seed)
+    sim = make_batch_sim(cfg, batch_size or cfg.algo.num_envs, social_fn=social_fn,
+                         seed=cfg.seed if seed is None else seed)
     return ResumableNavEnv(sim)
 
 
 def _worker_env(cfg, worker: int):
     """Env factory for a collector worker (top level so that it pickles)."""
     B = max(1, cfg.algo.num_envs // 2)
-    return ResumableNavEnv(make_sim(cfg, batch_size=B, social_fn=make_social_fn(cfg),
-                                    seed=cfg.seed * 1000 + 17 + worker))
+    return ResumableNavEnv(make_batch_sim(cfg, B, social_fn=make_social_fn(cfg), seed=cfg.seed * 1000 + 17 + worker))
 
 
 def make_collector(cfg, env: ResumableNavEnv, actor, kind: str | None = None):
@@ -245,10 +292,11 @@ def gaussian_entropy(actor) -> float:
     return float(ls.sum() + 0.5 * ls.numel() * (1.0 + math.log(2 * math.pi)))
 
 
-def update(loss, gae, optim, data, algo, actor) -> dict:
+def update(loss, gae, optim, data, algo, actor, critic_only: bool = False) -> dict:
     """One iteration's optimisation on a collected batch ``data`` (B, T): ``algo.epochs`` passes, each
     recomputing GAE and taking ``algo.minibatches`` Adam steps on a random split of the B*T frames (gradient
-    norm clipped to ``algo.grad_clip``). Returns the means over steps of ``loss_policy`` (L_pi),
+    norm clipped to ``algo.grad_clip``); ``critic_only`` drops the policy and entropy terms (critic warm-up
+    after a warm start, ``rl.critic_warmup``). Returns the means over steps of ``loss_policy`` (L_pi),
     ``loss_value`` (L_V), ``entropy`` and ``grad_norm``. Raises :class:`NonFiniteLossError` on NaN/inf."""
     sums = {"loss_policy": 0.0, "loss_value": 0.0, "entropy": 0.0, "grad_norm": 0.0}
     n_steps = 0
@@ -263,7 +311,8 @@ def update(loss, gae, optim, data, algo, actor) -> dict:
                 adv = mb.get("advantage")
                 mb.set("advantage", (adv - adv.mean()) / (adv.std() + 1e-8))
             out = loss(mb)
-            total = out["loss_objective"] + out["loss_critic"] + out.get("loss_entropy", 0.0)
+            total = (out["loss_critic"] if critic_only else
+                     out["loss_objective"] + out["loss_critic"] + out.get("loss_entropy", 0.0))
             if not torch.isfinite(total):
                 raise NonFiniteLossError(
                     f"non-finite loss (policy {float(out['loss_objective'].detach()):.4g}, value "
@@ -338,6 +387,7 @@ class Trainer:
     curves: list = field(default_factory=list)
     converged_at: int | None = None
     bc_stats: dict | None = None
+    best: dict | None = None  # rl.keep_best: {"iteration", "completion", "tar", "actor", "critic"} of the best eval
     _iter: object = None
 
     @property
@@ -351,7 +401,7 @@ class Trainer:
     def settings(self) -> dict:
         s = self.env.sim.s
         return {"yaw_mode": s.yaw_mode, "decision_steps": s.decision_steps, "control_dt": s.control_dt,
-                "adm_decision_dt": s.adm_decision_dt}
+                "adm_decision_dt": s.adm_decision_dt, "guidance": s.guidance}
 
     def start_collector(self) -> None:
         if self.collector is None:
@@ -376,7 +426,8 @@ class Trainer:
         done = data.get(("next", "done")).reshape(-1)
         outcome = data.get(("next", "log"))[..., -1].reshape(-1)[done]
         try:
-            sums = update(self.loss, self.gae, self.optim, data, a, self.nets.actor)
+            sums = update(self.loss, self.gae, self.optim, data, a, self.nets.actor,
+                          critic_only=self.iteration < self.cfg.rl.critic_warmup)
         except NonFiniteLossError as exc:
             raise NonFiniteLossError(f"iteration {self.iteration + 1}: {exc}") from None
         if self.cfg.rl.collector != "single":
@@ -398,6 +449,8 @@ class Trainer:
         if self.iteration % max(1, self.cfg.algo.eval_every) == 0 or last:
             ev = evaluate(self.eval_sim, pol.mean_net(self.nets.actor), eval_seeds(self.cfg))
         row.update(ev)
+        if self.cfg.rl.keep_best and math.isfinite(ev["tar"]):
+            self._track_best(ev)
         wall = time.perf_counter() - t0
         row.update({"collect_fps": n_frames / max(t_collect, 1e-9), "train_fps": n_frames / max(
             t_collect + t_update, 1e-9), "fps": n_frames / max(wall, 1e-9), "wall_s": wall})
@@ -406,24 +459,56 @@ class Trainer:
             self.converged_at = self.iteration
         return row
 
+    def evaluate_warm_start(self) -> dict:
+        """Evaluate the warm-started policy before any RL update (iteration 0); with ``rl.keep_best`` it is
+        the first candidate, so a run whose RL updates never beat its warm start says so (selected 0)."""
+        ev = evaluate(self.eval_sim, pol.mean_net(self.nets.actor), eval_seeds(self.cfg))
+        self.bc_stats = {**(self.bc_stats or {}), **{f"warm_{k}": v for k, v in ev.items()}}
+        if self.cfg.rl.keep_best:
+            self._track_best(ev)
+        return ev
+
+    def _track_best(self, ev: dict) -> None:
+        """Keep the weights of the evaluated iterate with the highest eval completion (ties: higher TAR)."""
+        key = (ev["eval_completion"], ev["tar"])
+        if self.best is None or key > (self.best["completion"], self.best["tar"]):
+            self.best = {"iteration": self.iteration, "completion": ev["eval_completion"], "tar": ev["tar"],
+                         "actor": {k: v.detach().clone() for k, v in self.nets.actor.state_dict().items()},
+                         "critic": {k: v.detach().clone() for k, v in self.nets.critic.state_dict().items()}}
+
     def should_stop(self) -> str | None:
         """Why training ends now (``None``: go on)."""
         if self.iteration >= self.cfg.algo.max_iterations:
             return "iteration cap"
         if self.cfg.algo.stop_at_convergence and self.converged_at is not None:
             return "converged"
+        pat = self.cfg.rl.patience
+        if pat is not None and self.best is not None:
+            evals_since = sum(1 for r in self.curves if r["iteration"] > self.best["iteration"]
+                              and math.isfinite(float(r["tar"])))
+            if evals_since >= pat:
+                return "patience"
         tgt = self.cfg.rl.target_completion
         if tgt is not None and self.curves and self.curves[-1]["eval_completion"] >= tgt:
             return "target completion"
         return None
 
     # ------------------------------------------------------------------------------------------ checkpoints
-    def save_policy(self, path, config: dict | None = None, git_commit: str = "unknown") -> Path:
-        return pol.save_policy(path, self.nets.actor, self.nets.critic, layout=self.layout, mode=self.mode,
+    def save_policy(self, path, config: dict | None = None, git_commit: str = "unknown",
+                    which: str = "last") -> Path:
+        """Write ``policy.pt``: the current weights (``which="last"``) or, with ``which="best"`` and a best
+        iterate recorded (``rl.keep_best``), the weights of the best evaluated iterate."""
+        extra = {"iteration": self.iteration, "frames": self.frames, "converged_at": self.converged_at}
+        actor, critic = self.nets.actor, self.nets.critic
+        if which == "best" and self.best is not None:
+            actor, critic = copy.deepcopy(actor), copy.deepcopy(critic)
+            actor.load_state_dict(self.best["actor"])
+            critic.load_state_dict(self.best["critic"])
+            extra.update({"selected": "best", "best_iteration": self.best["iteration"],
+                          "best_eval_completion": self.best["completion"], "best_tar": self.best["tar"]})
+        return pol.save_policy(path, actor, critic, layout=self.layout, mode=self.mode,
                                settings=self.settings(), config=config, optimizer=self.optim,
-                               git_commit=git_commit,
-                               extra={"iteration": self.iteration, "frames": self.frames,
-                                      "converged_at": self.converged_at})
+                               git_commit=git_commit, extra=extra)
 
     def checkpoint(self, path) -> Path:
         """Atomically write everything a resume needs (networks, optimiser, torch RNG, env state, curves)."""
@@ -434,6 +519,7 @@ class Trainer:
             "env": self.env.snapshot(), "iteration": self.iteration, "frames": self.frames,
             "converged_at": -1 if self.converged_at is None else self.converged_at,
             "curves": json.dumps(self.curves), "layout": self.layout.to_dict(), "mode": self.mode,
+            "best": self.best or {}, "bc_stats": json.dumps(self.bc_stats or {}),
         }
         with atomic_path(path) as tmp, open(tmp, "wb") as fh:
             torch.save(payload, fh)
@@ -472,71 +558,117 @@ class Trainer:
         self.frames = int(p["frames"])
         self.converged_at = None if int(p["converged_at"]) < 0 else int(p["converged_at"])
         self.curves = json.loads(p["curves"])
+        self.best = dict(p["best"]) if p.get("best") else None
+        self.bc_stats = json.loads(p.get("bc_stats") or "{}") or None
 
 
-def pretrain_bc(cfg, nets: pol.PolicyNets, social_fn=None) -> dict:
-    """LABELLED DEVIATION (a curriculum hook, not in the paper): behaviour cloning of the scripted goal-PD
-    controller (:func:`idc.envs.controllers.scripted`, ``sim.kp``/``sim.kv``/``sim.v_pref``) as a warm start.
+def bc_teacher(cfg):
+    """The scripted controller ``rl.bc_teacher`` as ``sim -> actions``: ``goal_pd`` (the goal-PD controller of
+    :mod:`idc.envs.controllers`, ``sim.kp``/``sim.kv``/``sim.v_pref``) or ``social_force`` (the social-force
+    robot of :mod:`idc.envs.sf_robot` with ``rl.bc_teacher_params`` and v0 = ``sim.v_pref``)."""
+    from idc.envs import controllers, sf_robot
 
-    ``rl.bc_frames`` decisions are rolled out with the PD actions in ``algo.num_envs`` envs of the training
-    scene and crowd (episodes restart when they end; env seed ``cfg.seed + 7919``). The actor mean
-    tanh(MLP(s)) is fitted to the PD actions (MSE) and the critic to the discounted returns of those rollouts
-    (gamma = ``algo.gamma``; the unfinished tail of each env is bootstrapped with 0), ``rl.bc_epochs`` passes
-    of Adam (lr 1e-3) over minibatches of 512. Returns the final losses. Hand-written: no library does it."""
-    from idc.envs.controllers import scripted
+    name = cfg.rl.bc_teacher
+    if name == "goal_pd":
+        rng = np.random.default_rng([cfg.seed, 7919])
+        return lambda sim: controllers.scripted(sim, "goal_pd", cfg.sim.kp, cfg.sim.kv, cfg.sim.v_pref, rng)
+    if name == "social_force":
+        try:
+            p = sf_robot.params_from_dict({"v0": cfg.sim.v_pref, **dict(cfg.rl.bc_teacher_params)})
+        except KeyError as exc:
+            raise IdcError(f"rl.bc_teacher_params: {exc.args[0]}") from None
+        return lambda sim: (sf_robot.torque_increments(p, sim) if sim.s.mode == "idc"
+                            else sf_robot.velocity_commands(p, sim))
+    raise IdcError(f"rl.bc_teacher must be 'goal_pd' or 'social_force', got {name!r}")
 
+
+def pretrain_bc(cfg, nets: pol.PolicyNets, social_fn=None, progress=None) -> dict:
+    """LABELLED DEVIATION (a curriculum hook, not in the paper): imitation of a scripted controller
+    (:func:`bc_teacher`, ``rl.bc_teacher``) as a warm start, by DAgger (Ross, Gordon & Bagnell 2011).
+
+    Round 0 rolls out the teacher for ``rl.bc_frames`` decisions in ``algo.num_envs`` envs of the training
+    scene and crowd (episodes restart when they end; env seed ``cfg.seed + 7919``); each later round
+    (``rl.bc_rounds`` in all) rolls out the current student's mean action for as many decisions and labels
+    every visited state with the teacher's action, so the student learns to recover from its own mistakes
+    (plain behaviour cloning drifts off the teacher's states: measured, see docs/DEVIATIONS.md). After each
+    round the actor mean tanh(MLP(s)) is fitted to all labels so far (MSE) and the critic to the discounted
+    returns of the rollouts (gamma = ``algo.gamma``; unfinished tails bootstrapped with 0), ``rl.bc_epochs``
+    passes of Adam (lr 1e-3) over minibatches of 512. Returns the final losses and per-round completion.
+    Hand-written: no library does it (torchrl has no DAgger)."""
+    teacher = bc_teacher(cfg)
     B = cfg.algo.num_envs
-    sim = make_sim(cfg, batch_size=B, social_fn=social_fn, seed=cfg.seed + 7919)
-    rng = np.random.default_rng([cfg.seed, 7919])
+    sim = make_batch_sim(cfg, B, social_fn=social_fn, seed=cfg.seed + 7919)
+    label_fn = getattr(sim, "split_apply", None) or (lambda fn: fn(sim))
     sim.reset()
     T = max(1, cfg.rl.bc_frames // B)
-    obs = np.zeros((T, B, sim.obs_dim), np.float32)
-    act = np.zeros((T, B, sim.act_dim), np.float32)
-    rew = np.zeros((T, B))
-    done = np.zeros((T, B), bool)
-    outcomes = []
-    for t in range(T):
-        obs[t] = sim.observe()
-        a = scripted(sim, "goal_pd", cfg.sim.kp, cfg.sim.kv, cfg.sim.v_pref, rng)
-        out = sim.step(a)
-        act[t], rew[t] = a, out["reward"]
-        done[t] = out["terminated"] | out["truncated"]
-        if done[t].any():
-            outcomes.append(out["outcome"][done[t]])
-            sim.reset(np.flatnonzero(done[t]))
-    ret = np.zeros((T, B))
-    g = np.zeros(B)
-    for t in range(T - 1, -1, -1):
-        g = rew[t] + cfg.algo.gamma * g * (~done[t])
-        ret[t] = g
-    X = torch.as_tensor(obs.reshape(-1, sim.obs_dim))
-    Y = torch.as_tensor(act.reshape(-1, sim.act_dim))
-    G = torch.as_tensor(ret.reshape(-1, 1), dtype=torch.float32)
     mean, critic = pol.mean_net(nets.actor), nets.critic.module
     opt = torch.optim.Adam([*mean.parameters(), *critic.parameters()], lr=1e-3)
     gen = torch.Generator().manual_seed(cfg.seed)
+    Xs, Ys, Gs, rates = [], [], [], []
     la = lv = float("nan")
-    for _ in range(max(1, cfg.rl.bc_epochs)):
-        for idx in torch.randperm(len(X), generator=gen).split(512):
-            l_a = ((mean(X[idx]) - Y[idx]) ** 2).mean()
-            l_v = ((critic(X[idx]) - G[idx]) ** 2).mean()
-            opt.zero_grad(set_to_none=True)
-            (l_a + l_v).backward()
-            opt.step()
-            la, lv = float(l_a.detach()), float(l_v.detach())
-    return {"bc_action_mse": la, "bc_value_mse": lv, "bc_frames": int(T * B),
-            "bc_pd_completion": float(np.mean(np.concatenate(outcomes) == 1)) if outcomes else float("nan")}
+    for rnd in range(max(1, cfg.rl.bc_rounds)):
+        obs = np.zeros((T, B, sim.obs_dim), np.float32)
+        act = np.zeros((T, B, sim.act_dim), np.float32)
+        rew = np.zeros((T, B))
+        done = np.zeros((T, B), bool)
+        outcomes = []
+        for t in range(T):
+            obs[t] = sim.observe()
+            label = label_fn(teacher)
+            if rnd == 0:
+                a = label
+            else:
+                with torch.inference_mode():
+                    a = mean(torch.as_tensor(obs[t])).numpy().astype(np.float64)
+            out = sim.step(a)
+            act[t], rew[t] = label, out["reward"]
+            done[t] = out["terminated"] | out["truncated"]
+            if done[t].any():
+                outcomes.append(out["outcome"][done[t]])
+                sim.reset(np.flatnonzero(done[t]))
+        ret = np.zeros((T, B))
+        g = np.zeros(B)
+        for t in range(T - 1, -1, -1):
+            g = rew[t] + cfg.algo.gamma * g * (~done[t])
+            ret[t] = g
+        rates.append(float(np.mean(np.concatenate(outcomes) == 1)) if outcomes else float("nan"))
+        Xs.append(torch.as_tensor(obs.reshape(-1, sim.obs_dim)))
+        Ys.append(torch.as_tensor(act.reshape(-1, sim.act_dim)))
+        Gs.append(torch.as_tensor(ret.reshape(-1, 1), dtype=torch.float32))
+        X, Y, G = torch.cat(Xs), torch.cat(Ys), torch.cat(Gs)
+        for _ in range(max(1, cfg.rl.bc_epochs)):
+            for idx in torch.randperm(len(X), generator=gen).split(512):
+                l_a = ((mean(X[idx]) - Y[idx]) ** 2).mean()
+                l_v = ((critic(X[idx]) - G[idx]) ** 2).mean()
+                opt.zero_grad(set_to_none=True)
+                (l_a + l_v).backward()
+                opt.step()
+                la, lv = float(l_a.detach()), float(l_v.detach())
+        if progress is not None:
+            progress(rnd, rates[-1], la)
+    return {"bc_action_mse": la, "bc_value_mse": lv, "bc_frames": int(T * B * len(rates)),
+            "bc_pd_completion": rates[0], "bc_rounds": len(rates),
+            "bc_student_completion": rates[-1] if len(rates) > 1 else float("nan")}
 
 
-def make_trainer(cfg, social_fn=None) -> Trainer:
+def make_trainer(cfg, social_fn=None, bc_progress=None, warm_start: bool = True) -> Trainer:
     """Build env, eval sim, networks (seeded by ``cfg.seed``), loss, GAE and Adam from the config.
 
     The global torch RNG is seeded with ``cfg.seed`` (exploration noise and minibatch order draw from it)."""
     setup_runtime()
     torch.manual_seed(cfg.seed)
     env = make_train_env(cfg, social_fn)
-    eval_sim = make_sim(cfg, batch_size=max(1, cfg.algo.eval_episodes), social_fn=social_fn,
-                        seed=cfg.rl.eval_seed)
+    ecfg = cfg
+    if cfg.rl.eval_task is not None:
+        import dataclasses
+
+        from idc.config import TaskMode
+
+        try:
+            ecfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, task=TaskMode(cfg.rl.eval_task)))
+        except ValueError:
+            raise IdcError(f"rl.eval_task must be null, 'fixed' or 'random', got {cfg.rl.eval_task!r}") from None
+    eval_sim = make_batch_sim(ecfg, max(1, cfg.algo.eval_episodes), social_fn=social_fn, seed=cfg.rl.eval_seed)
     nets = pol.make_policy(cfg, env.sim.obs_dim, env.sim.act_dim, seed=cfg.seed)
     if cfg.rl.init_policy:  # curriculum / fine-tuning: start from a trained policy with the same layout
         warm = pol.load_policy(cfg.rl.init_policy, expected_layout=env.sim.layout)
@@ -548,7 +680,9 @@ def make_trainer(cfg, social_fn=None) -> Trainer:
             nets.critic.load_state_dict(warm.critic.state_dict())
         except RuntimeError as exc:
             raise pol.CheckpointError(f"{cfg.rl.init_policy}: networks do not fit algo.hidden ({exc!s:.150})") from None
-    bc = pretrain_bc(cfg, nets, social_fn) if cfg.rl.bc_frames > 0 and not cfg.rl.init_policy else None
+    bc = None
+    if warm_start and cfg.rl.bc_teacher and cfg.rl.bc_frames > 0 and not cfg.rl.init_policy:
+        bc = pretrain_bc(cfg, nets, social_fn, progress=bc_progress)
     loss = make_loss(cfg, nets.actor, nets.critic)
     gae = make_gae(cfg, nets.critic)
     optim = torch.optim.Adam(loss.parameters(), lr=cfg.algo.lr, weight_decay=cfg.algo.weight_decay)

@@ -39,7 +39,7 @@ def settings(cfg, batch_size: int | None = None, mode: str | None = None) -> Nav
         mode=mode or ("adm" if cfg.robot.kind.value == "point_mass" else "idc"),
         batch_size=batch_size or e.batch_size, control_dt=e.control_dt, decision_steps=e.decision_steps,
         adm_decision_dt=e.adm_decision_dt, ped_dt=e.ped_dt, rk4_substeps=e.rk4_substeps,
-        yaw_mode=e.yaw_mode.value, goal_eps=e.goal_eps, r_ped=e.r_ped, task=e.task.value,
+        yaw_mode=e.yaw_mode.value, guidance=e.guidance.value, goal_eps=e.goal_eps, r_ped=e.r_ped, task=e.task.value,
         start=tuple(cfg.scene.start), goal=tuple(cfg.scene.goal), min_task_distance=e.min_task_distance,
         t_max=e.t_max if e.t_max is not None else cfg.scene.t_max, force_variant=rw.force_variant.value,
         F_eps=rw.F_eps, v_pref=rw.v_pref, d_act=rw.d_act, weights=weights,

@@ -47,6 +47,7 @@ class NavSettings:
     ped_dt: float = 0.05
     rk4_substeps: int = 4
     yaw_mode: str = "project"
+    guidance: str = "goal"  # goal | route: the goal vector of the state, R_f and σ points at scene.route(...)
     goal_eps: float = 0.3
     r_ped: float = 0.25
     task: str = "random"  # random | fixed
@@ -271,8 +272,9 @@ class NavSim:
         ped_pos, ped_vel, ped_mask = self.pedestrians() if peds is None else peds
         near_idx, near_dist = observation.nearest_k(pos, ped_pos, ped_mask, 4)
         boundary = self.scene.ray_distances(pos)
-        goal_vec = self.goal - pos
-        reached = (np.hypot(goal_vec[:, 0], goal_vec[:, 1]) <= s.goal_eps) & ~collided
+        reached = (np.hypot(*(self.goal - pos).T) <= s.goal_eps) & ~collided
+        target = self.target(pos)
+        goal_vec = target - pos
         timeout = (self.t >= self.t_max - 1e-9) & ~collided & ~reached
 
         raw = {name: np.zeros(self.B) for name in TERMS}
@@ -296,7 +298,7 @@ class NavSim:
         social_feats = None
         if self.social_fn is not None:
             social_feats = observation.normalise_social(observation.social_features(
-                pos, vel, self.goal, boundary, ped_pos, ped_vel, ped_mask, neighbours=near_idx))
+                pos, vel, target, boundary, ped_pos, ped_vel, ped_mask, neighbours=near_idx))
             raw["social"] = np.asarray(self.social_fn(social_feats), dtype=np.float64)
         total, weighted = rewards.combine(
             raw, s.weights, {"social": rewards.social_scale(s.decision_dt, EXPERT_DT)})
@@ -312,7 +314,7 @@ class NavSim:
         self.done |= terminated | truncated
 
         accel = (vel - vel_before) / s.decision_dt
-        obs = self._observe(pos, vel, boundary, ped_pos, ped_vel, ped_mask, near_idx)
+        obs = self._observe(pos, vel, boundary, ped_pos, ped_vel, ped_mask, near_idx, target)
         log = self._log(near_dist, wrench, accel)
         return {"obs": obs, "reward": total, "terms": weighted, "raw_terms": raw, "terminated": terminated,
                 "truncated": truncated, "outcome": self.outcome.copy(), "log": log}
@@ -324,14 +326,25 @@ class NavSim:
         ped_pos, ped_vel, ped_mask = self.pedestrians()
         return self._observe(pos, vel, self.scene.ray_distances(pos), ped_pos, ped_vel, ped_mask)
 
-    def _observe(self, pos, vel, boundary, ped_pos, ped_vel, ped_mask, near_idx=None) -> np.ndarray:
+    def target(self, pos: np.ndarray | None = None) -> np.ndarray:
+        """(B, 2) what the state's goal vector points at: the goal, or with ``guidance="route"`` the scene's
+        route target (:meth:`idc.envs.scene.Scene.route`, the corner waypoint while the straight path to the
+        goal is blocked for a disc of the robot's radius + 0.3 m)."""
+        pos = self.q[:, :2] if pos is None else pos
+        if self.s.guidance == "route":
+            return self.scene.route(pos, self.goal, clearance=self.robot.radius + 0.3)
+        return self.goal
+
+    def _observe(self, pos, vel, boundary, ped_pos, ped_vel, ped_mask, near_idx=None,
+                 target=None) -> np.ndarray:
+        goal = self.target(pos) if target is None else target
         if self.s.mode == "adm":
-            return observation.adm_state(pos, self.goal, boundary, ped_pos, ped_vel, ped_mask, self.scene_size,
+            return observation.adm_state(pos, goal, boundary, ped_pos, ped_vel, ped_mask, self.scene_size,
                                          neighbours=near_idx)
         heading = {}
         if self.s.yaw_mode == "observe":
             heading = {"phi": self.q[:, 2], "omega": self.qd[:, 2]}
-        return observation.robot_state(pos, vel, self.goal, boundary, ped_pos, ped_vel, ped_mask, self.tau,
+        return observation.robot_state(pos, vel, goal, boundary, ped_pos, ped_vel, ped_mask, self.tau,
                                        self.scene_size, self.robot.tau_max, neighbours=near_idx, **heading)
 
     def log(self) -> dict[str, np.ndarray]:

@@ -57,6 +57,11 @@ class SFRobotParams:
     route_margin: float = 0.3  # waypoint routing clearance beyond r_R [m]
     k_omega: float = 5.0  # FMWR yaw-rate damping gain [1/s]
     h: float = 0.02  # point-mass rollout step [s]
+    a_max: float = float("inf")  # FMWR: cap on the commanded acceleration |F|/m̄ [m/s²] (smoothness)
+    wall_guard: float = 0.0  # FMWR: within this clearance [m] of a wall, the tracked velocity loses its
+    #                          component into the wall, scaled so it can stop in time (a_max): no wall contact
+    lookahead: float = 0.0  # FMWR: repel from the pedestrians' positions this many seconds ahead (constant
+    #                         velocity), an anticipating robot; 0 = their current positions (the SFM)
 
 
 def params_from_dict(d: dict | None) -> SFRobotParams:
@@ -125,6 +130,23 @@ def _target(p: SFRobotParams, sim, pos: np.ndarray) -> np.ndarray:
     return sim.scene.route(pos, sim.goal, clearance=sim.robot.radius + p.route_margin)
 
 
+def _guard_walls(scene, pos, v, radius: float, guard: float, a_max: float) -> np.ndarray:
+    """``v`` (B, 2) with its component into every wall within clearance ``guard`` limited to what can still be
+    stopped before contact: v_n <= sqrt(2 a (clearance − 5 cm)), a = 0.4 min(a_max, 2 m/s²)."""
+    dw, tw = scene.wall_offsets(pos[:, 0] + 1j * pos[:, 1])
+    dw = np.where(tw < 1.0, dw, 1e6)  # half-open segments, as the SFM's wall term
+    d = np.abs(dw)
+    clear = d - radius
+    n = dw / np.maximum(d, 1e-9)  # unit normal wall -> robot
+    vz = v[:, 0] + 1j * v[:, 1]
+    into = -(vz[:, None] * n.conj()).real  # speed toward each wall (> 0: approaching)
+    a = 0.4 * min(a_max, 2.0)  # a margin: the force also serves the goal and the pedestrians, and ramps
+    allowed = np.sqrt(2.0 * a * np.maximum(clear - 0.05, 0.0))
+    excess = np.where(clear < guard, np.maximum(into - allowed, 0.0), 0.0)
+    vz = vz + (excess * n).sum(axis=1)  # push the excess back out along each wall's normal
+    return np.stack([vz.real, vz.imag], axis=1)
+
+
 def wrench_to_torques(rob: fmwr.FMWRParams, phi, wrench) -> np.ndarray:
     """Least-norm wheel torques (B, 4) giving the world wrench (B, 3): τ = B(φ)⁺ w = (J_b⁺)ᵀ R(φ)ᵀ w, since
     B(φ) = R(φ) J_bᵀ with R orthogonal (Eq. 7, §2.4): no per-env SVD."""
@@ -136,10 +158,16 @@ def torque_increments(p: SFRobotParams, sim) -> np.ndarray:
     rob = sim.robot
     pos, vel = sim.q[:, :2], sim.qd[:, :2]
     ped_pos, ped_vel, mask = sim.pedestrians()
+    if p.lookahead > 0:
+        ped_pos = ped_pos + p.lookahead * ped_vel
     a = sfm_acceleration(p, pos, vel, _target(p, sim, pos), sim.goal, ped_pos, ped_vel, mask, sim.scene,
                          rob.radius, sim.s.r_ped)
     v_sfm = _cap(vel + p.tau * a, p.speed_factor * p.v0)  # the SFM velocity to track
+    if p.wall_guard > 0:
+        v_sfm = _guard_walls(sim.scene, pos, v_sfm, rob.radius, p.wall_guard, p.a_max)
     F = rob.m_bar / p.tau * (v_sfm - vel)
+    if np.isfinite(p.a_max):  # a smoother robot: the commanded acceleration never exceeds a_max
+        F = _cap(F, rob.m_bar * p.a_max)
     Mz = -p.k_omega * rob.I_bar * sim.qd[:, 2]
     wrench = np.concatenate([F, Mz[:, None]], axis=1)
     tau_des = wrench_to_torques(rob, sim.q[:, 2], wrench)

@@ -183,7 +183,9 @@ def resolve_specs(cfg) -> list[PolicySpec]:
             SocialForceRobot(name, robot_mode, **params)  # validates the parameter names
             specs.append(PolicySpec(name, "social_force", robot_mode, params=params))
         elif name in e.policy_paths:
-            path = str(e.policy_paths[name])
+            from idc import shipped
+
+            path = str(shipped.fallback(cfg, e.policy_paths[name], f"policy '{name}'"))
             pol = Learned(name, path)
             specs.append(PolicySpec(name, "learned", pol.mode, path=path, settings=pol.settings))
         else:

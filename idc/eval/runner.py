@@ -83,6 +83,7 @@ class EnvView:
 
     observe = NavSim.observe
     _observe = NavSim._observe
+    target = NavSim.target
     pedestrians = NavSim.pedestrians
 
     def __init__(self, sim: NavSim, i: int):

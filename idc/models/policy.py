@@ -62,7 +62,7 @@ __all__ = [
 
 CHECKPOINT_KIND = "idc.policy"
 CHECKPOINT_FORMAT = 1
-SETTING_KEYS = ("yaw_mode", "decision_steps", "control_dt", "adm_decision_dt")
+SETTING_KEYS = ("yaw_mode", "decision_steps", "control_dt", "adm_decision_dt", "guidance")
 DEFAULT_HIDDEN: tuple[int, ...] = (128, 128, 128)
 DEFAULT_INIT_LOG_STD = math.log(0.3)
 

@@ -63,7 +63,7 @@ def run(cfg: Config) -> StageResult:
     names = [s.name for s in specs]
     jobs = runner.plan_jobs(cfg, scene_cfgs, specs)
     t0 = time.perf_counter()
-    results = parallel.run_jobs(jobs, e.workers, label="eval")
+    results = parallel.run_jobs(jobs, e.workers, label="eval", launcher=cfg.launcher)
     sim_wall = time.perf_counter() - t0
     rows = [r.row for res in results for r in res]
     traces: dict[tuple[str, str], dict[int, dict]] = {}
@@ -119,8 +119,8 @@ def run(cfg: Config) -> StageResult:
     n_ep = len(df)
     msg = "\n".join([
         (f"idc eval: {n_ep} episodes ({e.repeats} per policy and scene; {', '.join(names)} in "
-        f"{', '.join(e.scenes)}) in {sim_wall:.1f} s on {parallel.resolve_workers(e.workers, len(jobs))} "
-        f"worker(s), {n_fig} figures in {fig_wall:.1f} s"),
+        f"{', '.join(e.scenes)}) in {sim_wall:.1f} s on {parallel.describe(cfg.launcher, e.workers, len(jobs))}, "
+        f"{n_fig} figures in {fig_wall:.1f} s"),
         *_short_table(summary), f"results in {dest}"])
     headline = {k: v for k, v in flat.items() if k.endswith(("completion_rate", "collision_rate"))}
     return StageResult("eval", outputs, headline, msg)

@@ -135,9 +135,15 @@ def _write_outputs(cfg: Config, tr, dest: Path, stop: str, wall: float, commit: 
         metrics.update(tr.bc_stats)
     metrics.update({"run": dest.name, "mode": tr.mode, "algo": cfg.algo.name.value,
                     "reward_force": cfg.reward.force, "reward_social": cfg.reward.social, "git_commit": commit})
+    tr.save_policy(dest / "policy.pt", config=to_dict(cfg), git_commit=commit,
+                   which="best" if cfg.rl.keep_best else "last")
+    if cfg.rl.keep_best:
+        tr.save_policy(dest / "last.pt", config=to_dict(cfg), git_commit=commit)
+        if tr.best is not None:
+            metrics.update({"selected_iteration": tr.best["iteration"],
+                            "selected_eval_completion": tr.best["completion"], "selected_tar": tr.best["tar"]})
     io.write_json(dest / "metrics.json", metrics)
     io.write_text(dest / "config.yaml", to_yaml(cfg))
-    tr.save_policy(dest / "policy.pt", config=to_dict(cfg), git_commit=commit)
     outputs = {"policy": dest / "policy.pt", "curves": dest / "curves.csv", "metrics": dest / "metrics.json",
                "checkpoint": dest / "checkpoint.pt", **_figures(dest, tr.curves, dest.name)}
     return metrics, outputs
@@ -152,10 +158,21 @@ def run(cfg: Config) -> StageResult:
     dest = out_dir(cfg)
     ckpt = dest / "checkpoint.pt"
     social_fn = rl.make_social_fn(cfg)
-    tr = rl.make_trainer(cfg, social_fn)
+    if cfg.rl.resume and not ckpt.is_file():
+        raise IdcError(f"{ckpt}: rl.resume=true but there is no checkpoint to resume from")
+    warm = bool(cfg.rl.bc_teacher) and cfg.rl.bc_frames > 0 and not cfg.rl.init_policy and not cfg.rl.resume
+    with Progress(TextColumn("[bold]rl[/bold] warm start ({task.fields[teacher]} DAgger)"), BarColumn(),
+                  TextColumn("{task.completed}/{task.total} rounds"), TextColumn("{task.fields[stats]}"),
+                  TimeElapsedColumn(), transient=True, disable=not warm) as progress:
+        task = progress.add_task("bc", total=max(1, cfg.rl.bc_rounds), teacher=cfg.rl.bc_teacher, stats="")
+
+        def bc_progress(rnd, rate, mse):
+            progress.update(task, completed=rnd + 1, stats=f"rollout success {rate:4.0%}  action mse {mse:.4f}")
+
+        tr = rl.make_trainer(cfg, social_fn, bc_progress=bc_progress, warm_start=not cfg.rl.resume)
+        if tr.bc_stats is not None:
+            tr.evaluate_warm_start()
     if cfg.rl.resume:
-        if not ckpt.is_file():
-            raise IdcError(f"{ckpt}: rl.resume=true but there is no checkpoint to resume from")
         tr.load_checkpoint(ckpt)
     commit = tracking.git_commit()
     a = cfg.algo

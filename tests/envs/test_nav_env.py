@@ -57,7 +57,8 @@ def test_same_seed_same_rollout_different_seed_different():
 
 
 def test_seeded_episode_gives_the_same_crowd_whatever_the_policy():
-    c = cfg("crowd=social_force", "env.task=fixed")
+    # robot-blind walkers: the whole crowd trajectory is a function of the seed
+    c = cfg("crowd=social_force", "crowd.robot_visible=false", "env.task=fixed")
     sims = [make_sim(c, batch_size=2), make_sim(c, batch_size=2)]
     for s in sims:
         s.reset(seeds=[11, 12])
@@ -65,6 +66,20 @@ def test_seeded_episode_gives_the_same_crowd_whatever_the_policy():
         sims[0].step(goal_pd_torque(sims[0]))
         sims[1].step(np.zeros((2, 4)))
         assert np.array_equal(sims[0].pedestrians()[0], sims[1].pedestrians()[0])
+
+
+def test_pedestrians_that_see_the_robot_react_to_it_after_the_same_start():
+    # the default social-force crowd sees the robot: the same seed gives the same start, then the crowds part
+    c = cfg("crowd=social_force", "env.task=fixed")
+    assert c.crowd.robot_visible
+    sims = [make_sim(c, batch_size=2), make_sim(c, batch_size=2)]
+    for s in sims:
+        s.reset(seeds=[11, 12])
+    assert np.array_equal(sims[0].pedestrians()[0], sims[1].pedestrians()[0])
+    for _ in range(400):
+        sims[0].step(goal_pd_torque(sims[0]))
+        sims[1].step(np.zeros((2, 4)))
+    assert not np.array_equal(sims[0].pedestrians()[0], sims[1].pedestrians()[0])
 
 
 @pytest.mark.parametrize("n_ped", [0, 1, 3])

@@ -83,7 +83,8 @@ def test_policy_settings_reach_the_env():
 
 
 # ------------------------------------------------------------------------------------------ real checkpoints
-SETTINGS = {"yaw_mode": "project", "decision_steps": 1, "control_dt": 0.02, "adm_decision_dt": 0.4}
+SETTINGS = {"yaw_mode": "project", "decision_steps": 1, "control_dt": 0.02, "adm_decision_dt": 0.4,
+            "guidance": "goal"}
 
 
 def save_untrained(path, mode: str, settings=None, layout=None):

@@ -33,10 +33,12 @@ def test_episode_seed_is_a_function_of_base_scene_and_index():
     assert s not in others and len(others) == 3
 
 
-def test_same_seed_same_crowd_for_two_policies():
-    """Paired evaluation: goal_pd and social_force see identical tasks and crowds for the same seed."""
+@pytest.mark.parametrize("visible", [False, True])
+def test_same_seed_same_crowd_for_two_policies(visible):
+    """Paired evaluation: goal_pd and social_force see identical tasks and crowds for the same seed: the whole
+    crowd trajectory when the pedestrians ignore the robot, the initial crowd when they see it."""
     _, _, jobs = _setup("eval.policies=[goal_pd,social_force]", "eval.repeats=2", "eval.batch_size=2",
-                        "eval.closeups=2")
+                        "eval.closeups=2", "crowd=social_force", f"crowd.robot_visible={str(visible).lower()}")
     res = {(r.row["policy"], r.row["episode"]): r for r in _run(jobs)}
     for k in (0, 1):
         a, b = res[("goal_pd", k)], res[("social_force", k)]
@@ -46,7 +48,9 @@ def test_same_seed_same_crowd_for_two_policies():
         n = min(len(a.trace["t"]), len(b.trace["t"]))
         assert n > 10
         np.testing.assert_array_equal(a.trace["t"][:n], b.trace["t"][:n])
-        np.testing.assert_array_equal(a.trace["ped_pos"][:n], b.trace["ped_pos"][:n])
+        np.testing.assert_array_equal(a.trace["ped_pos"][0], b.trace["ped_pos"][0])
+        if not visible:
+            np.testing.assert_array_equal(a.trace["ped_pos"][:n], b.trace["ped_pos"][:n])
         # ... while the robots themselves move differently
         assert not np.array_equal(a.trace["pose"][:n], b.trace["pose"][:n])
     # different seeds give different crowds, so the check above can fail

@@ -14,7 +14,8 @@ from idc.envs.observation import ADM_LAYOUT, IDC_HEADING_LAYOUT, IDC_LAYOUT, SOC
 from idc.models import policy as pol
 from idc.models.reward_net import RewardNet, save_reward
 
-SETTINGS = {"yaw_mode": "project", "decision_steps": 1, "control_dt": 0.02, "adm_decision_dt": 0.4}
+SETTINGS = {"yaw_mode": "project", "decision_steps": 1, "control_dt": 0.02, "adm_decision_dt": 0.4,
+            "guidance": "goal"}
 
 
 def _saved(tmp_path, layout=IDC_LAYOUT, act_dim=4, mode="idc"):

@@ -1,0 +1,197 @@
+"""The documentation stays true to the code.
+
+* docs/CONFIG.md is exactly what tools/gen_config_reference.py writes now (so adding a key, a group option or a
+  comment without regenerating fails here), it names every key of the composed default config and every
+  group option, and the generator imports no torch;
+* the generator's comment parser reads inline, continued, block and nested comments as documented;
+* every ``idc ...`` command in the README's code blocks names a real command and composes (its ``key=value``
+  overrides are valid), and every relative link in README.md and docs/ points at a file that exists;
+* the config errors quoted in docs/TROUBLESHOOTING.md are the messages the code raises today.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import re
+import shlex
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from idc.config import config_groups, flatten, group_choices, load_config, to_dict
+from idc.errors import ConfigError
+
+REPO = Path(__file__).resolve().parent.parent
+TOOL = REPO / "tools" / "gen_config_reference.py"
+CONFIG_MD = REPO / "docs" / "CONFIG.md"
+README = REPO / "README.md"
+TROUBLE = REPO / "docs" / "TROUBLESHOOTING.md"
+
+
+def _tool():
+    spec = importlib.util.spec_from_file_location("gen_config_reference", TOOL)
+    if spec.name not in sys.modules:
+        mod = importlib.util.module_from_spec(spec)
+        sys.modules[spec.name] = mod  # dataclasses look their module up while the class is built
+        spec.loader.exec_module(mod)
+    return sys.modules[spec.name]
+
+
+@pytest.fixture(scope="module")
+def fresh() -> dict:
+    """Run the generator in a clean interpreter: the text it writes and whether torch got imported."""
+    code = (
+        "import json, runpy, sys\n"
+        f"gen = runpy.run_path({str(TOOL)!r})\n"
+        "text = gen['generate']()\n"
+        "print(json.dumps({'torch': 'torch' in sys.modules, 'text': text}))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=300,
+                         check=False)
+    assert out.returncode == 0, out.stderr
+    return json.loads(out.stdout.strip().splitlines()[-1])  # one JSON line, after anything else printed
+
+
+def test_committed_config_reference_is_current(fresh):
+    committed = CONFIG_MD.read_text(encoding="utf-8")
+    assert committed == fresh["text"], (
+        "docs/CONFIG.md is stale: run `.venv/bin/python tools/gen_config_reference.py` and commit the result")
+
+
+def test_generator_imports_no_torch(fresh):
+    assert fresh["torch"] is False
+
+
+def test_reference_names_every_key_and_option(fresh):
+    documented = set(re.findall(r"^\| `([^`]+)` \|", fresh["text"], flags=re.MULTILINE))
+    keys = flatten(to_dict(load_config([])))
+    missing = sorted(k for k in keys if k not in documented)
+    assert not missing, f"keys of the composed default config missing from docs/CONFIG.md: {missing}"
+    options = [f"`{g}={o}`" for g in config_groups() for o in group_choices(g)]
+    assert [o for o in options if o not in fresh["text"]] == []
+
+
+def test_comment_parser(tmp_path):
+    gen = _tool()
+    p = tmp_path / "x.yaml"
+    p.write_text(
+        "# @package _global_\n"
+        "# Header line one.\n"
+        "# line two.\n"
+        "defaults:\n"
+        "  - base        # inherit\n"
+        "  - _self_\n"
+        "a: 1            # inline a\n"
+        "                # continued a\n"
+        "# block for b\n"
+        "b: 'x # not a comment'\n"
+        "c:              # section c\n"
+        "  d: [1, 2]     # nested d\n"
+        "  # block for e\n"
+        "  e: null\n"
+        "\n"
+        "# orphan, then a blank line\n"
+        "\n"
+        "f: 2\n",
+        encoding="utf-8",
+    )
+    doc = gen.parse_yaml_comments(p)
+    assert doc.package == "_global_"
+    assert doc.header == "Header line one. line two."
+    assert doc.defaults == [("base", "inherit"), ("_self_", "")]
+    assert doc.comments == {"a": "inline a continued a", "b": "block for b", "c": "section c",
+                            "c.d": "nested d", "c.e": "block for e"}
+
+
+def test_schema_info_types_and_comments():
+    gen = _tool()
+    yaw = gen.schema_info("env.yaw_mode")
+    assert yaw.type == "one of project, penalty, observe, none"
+    assert gen.schema_info("data.dt").is_dict and gen.schema_info("data.dt.zara01").type == "float"
+    assert "checkpoint.pt" in gen.schema_info("rl.resume").comment
+    assert gen.schema_info("env.no_such_key") is None
+
+
+# ------------------------------------------------------------------------------------------ README
+
+
+def _code_lines(text: str) -> list[str]:
+    lines, inside = [], False
+    for line in text.splitlines():
+        if line.startswith("```"):
+            inside = not inside
+            continue
+        if inside:
+            lines.append(line)
+    return lines
+
+
+def _idc_commands(text: str) -> list[list[str]]:
+    cmds = []
+    for line in _code_lines(text):
+        line = line.split("  #")[0].strip()
+        for prefix in (".venv/bin/idc ", "idc "):
+            if line.startswith(prefix):
+                cmds.append(shlex.split(line[len(prefix):]))
+    return cmds
+
+
+def test_readme_commands_exist_and_compose():
+    import typer.main
+
+    from idc.cli import app
+
+    root = typer.main.get_command(app)
+    cmds = _idc_commands(README.read_text(encoding="utf-8"))
+    assert len(cmds) >= 10
+    for args in cmds:
+        cmd, rest = root, list(args)
+        while rest and hasattr(cmd, "commands") and rest[0] in cmd.commands:
+            cmd = cmd.commands[rest.pop(0)]
+        assert not hasattr(cmd, "commands") or rest == ["--help"] or not rest, f"no such command: idc {args}"
+        overrides = [a for a in rest if "=" in a and not a.startswith("-")]
+        if overrides:
+            try:
+                load_config(overrides)
+            except ConfigError as exc:
+                pytest.fail(f"README command `idc {' '.join(args)}`: {exc}")
+
+
+def _anchors(markdown: str) -> set[str]:
+    """GitHub's heading anchors: lower case, punctuation dropped (but - and _), spaces as hyphens."""
+    return {re.sub(r"[^\w\- ]", "", h.strip().lower()).replace(" ", "-")
+            for h in re.findall(r"^#+ (.+)$", markdown, flags=re.MULTILINE)}
+
+
+@pytest.mark.parametrize("doc", [README, CONFIG_MD, TROUBLE], ids=lambda p: p.name)
+def test_relative_links_resolve(doc):
+    text = doc.read_text(encoding="utf-8")
+    broken = []
+    for target, anchor in re.findall(r"\]\(([^)#\s]*)(?:#([^)\s]*))?\)", text):
+        if "://" in target:
+            continue
+        path = doc.parent / target if target else doc
+        if not path.exists():
+            broken.append(target)
+        elif anchor and path.suffix == ".md" and anchor not in _anchors(path.read_text(encoding="utf-8")):
+            broken.append(f"{target}#{anchor}")
+    assert not broken, f"{doc.name}: broken links {broken}"
+
+
+# ------------------------------------------------------------------------------------ troubleshooting
+
+
+@pytest.mark.parametrize("overrides", [
+    ["reward.c_oo=0.05"],
+    ["crowd.sfm_v0=1.5"],
+    ["scene=plaza"],
+    ["env.decision_steps=abc"],
+    ["seed"],
+], ids=lambda o: o[0])
+def test_troubleshooting_quotes_current_config_errors(overrides):
+    with pytest.raises(ConfigError) as exc:
+        load_config(overrides)
+    assert f"error: {exc.value}" in TROUBLE.read_text(encoding="utf-8")

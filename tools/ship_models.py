@@ -1,0 +1,73 @@
+"""Copy the project's own trained reward and policies from ``outputs/`` into ``models/`` (shipped with the
+repository, :mod:`idc.shipped`) and write ``models/MANIFEST.json``: for every file its sha256, size, the run's
+``metrics.json`` headline, the git commit and profile it was trained at, and the command that retrains it.
+
+Run from the repository root after the paper-profile pipeline:
+    .venv/bin/python tools/ship_models.py [--outputs outputs] [--models models]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+from pathlib import Path
+
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from idc.shipped import sha256
+
+# (relative folder, command that produced it, files to ship)
+ITEMS = [
+    ("irl/eth", "idc irl train scene=eth profile=paper", ["reward.pt", "metrics.json", "config.yaml", "curves.csv",
+                                                          "fig_reward_loss.png"]),
+    ("rl/idc_sran-eth-social_force-ppo-fast", "idc rl train algo=ppo_fast profile=paper",
+     ["policy.pt", "metrics.json", "config.yaml", "curves.csv", "fig_losses.png", "fig_tar.png"]),
+    ("rl/idc-eth-social_force-ppo-fast", "idc rl train algo=ppo_fast reward.force=false profile=paper",
+     ["policy.pt", "metrics.json", "config.yaml", "curves.csv", "fig_losses.png", "fig_tar.png"]),
+    ("rl/adm_rl-eth-social_force-ppo-fast", "idc rl train algo=adm_fast profile=paper",
+     ["policy.pt", "metrics.json", "config.yaml", "curves.csv", "fig_losses.png", "fig_tar.png"]),
+]
+HEADLINE = ("heldout_auc", "loss_goed", "loss_te", "rounds", "wall_seconds", "iterations", "frames",
+            "wall_time_s", "fps_mean", "selected_iteration", "selected_eval_completion", "warm_eval_completion",
+            "final_completion", "stop_reason", "git_commit")
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--outputs", default=str(ROOT / "outputs"))
+    ap.add_argument("--models", default=str(ROOT / "models"))
+    args = ap.parse_args()
+    out, models = Path(args.outputs), Path(args.models)
+    manifest = {"note": "Trained by idc's own pipeline; `idc eval` uses these when outputs/ lacks them "
+                        "(idc/shipped.py). Retrain with the command of each entry.", "entries": []}
+    for rel, cmd, files in ITEMS:
+        src = out / rel
+        missing = [f for f in files if not (src / f).is_file()]
+        if missing:
+            print(f"error: {src}: missing {missing}", file=sys.stderr)
+            return 1
+        dst = models / rel
+        dst.mkdir(parents=True, exist_ok=True)
+        for f in files:
+            shutil.copy2(src / f, dst / f)
+        metrics = json.loads((src / "metrics.json").read_text())
+        cfg = yaml.safe_load((src / "config.yaml").read_text())
+        main_file = files[0]
+        manifest["entries"].append({
+            "path": f"{rel}/{main_file}", "sha256": sha256(dst / main_file), "bytes": (dst / main_file).stat().st_size,
+            "command": cmd, "profile": cfg.get("profile_name"), "seed": cfg.get("seed"),
+            "metrics": {k: metrics[k] for k in HEADLINE if k in metrics},
+        })
+        print(f"shipped {dst / main_file} ({(dst / main_file).stat().st_size / 1e3:.0f} kB)")
+    (models / "MANIFEST.json").write_text(json.dumps(manifest, indent=2) + "\n")
+    print(f"wrote {models / 'MANIFEST.json'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
