@@ -41,6 +41,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--outputs", default=str(ROOT / "outputs"))
     ap.add_argument("--models", default=str(ROOT / "models"))
+    ap.add_argument("--code", default=None, help="a note on the code the models were trained with (commit)")
     args = ap.parse_args()
     out, models = Path(args.outputs), Path(args.models)
     manifest = {"note": "Trained by idc's own pipeline; `idc eval` uses these when outputs/ lacks them "
@@ -64,6 +65,8 @@ def main() -> int:
             "metrics": {k: metrics[k] for k in HEADLINE if k in metrics},
         })
         print(f"shipped {dst / main_file} ({(dst / main_file).stat().st_size / 1e3:.0f} kB)")
+    if args.code:
+        manifest["code"] = args.code
     (models / "MANIFEST.json").write_text(json.dumps(manifest, indent=2) + "\n")
     print(f"wrote {models / 'MANIFEST.json'}")
     return 0
