@@ -213,7 +213,8 @@ def test_bc_warm_start_imitates_the_goal_pd_controller(tmp_path):
     from idc.envs.controllers import scripted
     from idc.envs.nav_env import make_sim
 
-    cfg = _cfg(tmp_path, "rl.bc_frames=1200", "rl.bc_epochs=40", "rl.bc_teacher=goal_pd", "scene.n_pedestrians=0")
+    cfg = _cfg(tmp_path, "rl.bc_frames=1200", "rl.bc_epochs=40", "rl.bc_teacher=goal_pd", "rl.bc_rounds=1",
+               "scene.n_pedestrians=0")
     nets = pol.make_policy(cfg, 30, 4, seed=0)
     sim = make_sim(cfg, batch_size=8, seed=99)
     sim.reset()  # episode starts: the PD controller asks for large increments toward the goal

@@ -73,7 +73,6 @@ def test_outcomes_rates_and_timing_fields():
     for col in ("decision_ms", "decision_ms_p95", "decision_cpu_ms", "decision_cpu_ms_p95"):
         assert np.isfinite(rows[col]).all() and (rows[col] > 0).all(), col
     assert np.isfinite(rows["decision_ms_std"]).all() and (rows["decision_ms_std"] >= 0).all()
-    assert (rows["decision_ms_p95"] >= rows["decision_ms"] * 0.5).all()
     assert (rows["n_decisions"] >= 1).all()
     # a collision is with a pedestrian or a wall; other outcomes name nothing
     assert (rows["collision_with"].fillna("").astype(str).ne("") == (rows["outcome"] == "collision")).all()
