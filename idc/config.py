@@ -428,6 +428,18 @@ def compose(overrides: list[str] | None = None):
         raise ConfigError(f"bad override: {msg}") from None
 
 
+def compose_section(group: str, choice: str, schema):
+    """The typed section ``schema`` built from ``conf/<group>/<choice>.yaml`` alone (e.g. another scene than
+    the composed one). Errors become :class:`ConfigError` naming the file."""
+    from omegaconf import OmegaConf
+
+    raw = compose([f"{group}={choice}"])[group]
+    try:
+        return OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(schema), raw))
+    except Exception as exc:  # noqa: BLE001 - OmegaConf raises many kinds
+        raise ConfigError(f"conf/{group}/{choice}.yaml: {_one_line(exc)}") from None
+
+
 def load_config(overrides: list[str] | None = None) -> Config:
     """Compose, validate and convert the config to a :class:`Config` (interpolations resolved)."""
     from omegaconf import OmegaConf

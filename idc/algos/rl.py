@@ -196,21 +196,11 @@ def scene_cfg(cfg, name: str):
     """``cfg`` with its scene section replaced by ``conf/scene/<name>.yaml`` (kept as is when it is that scene)."""
     import dataclasses
 
-    from omegaconf import OmegaConf
-
-    from idc.config import SceneConfig, compose
-    from idc.errors import ConfigError
+    from idc.config import SceneConfig, compose_section
 
     if cfg.scene.name == name:
         return cfg
-    try:
-        raw = compose([f"scene={name}"])["scene"]
-        sc = OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(SceneConfig), raw))
-    except ConfigError:
-        raise
-    except Exception as exc:  # noqa: BLE001 - Hydra/OmegaConf raise many kinds
-        raise ConfigError(f"env.train_scenes: scene '{name}': {' '.join(str(exc).split())[:200]}") from None
-    return dataclasses.replace(cfg, scene=sc)
+    return dataclasses.replace(cfg, scene=compose_section("scene", name, SceneConfig))
 
 
 def make_batch_sim(cfg, batch_size: int, social_fn=None, seed: int = 0):
@@ -562,6 +552,12 @@ class Trainer:
         self.bc_stats = json.loads(p.get("bc_stats") or "{}") or None
 
 
+def imitates(cfg) -> bool:
+    """Whether training starts with the imitation warm start (:func:`pretrain_bc`): a teacher, a budget, and
+    no ``rl.init_policy`` (a given policy is the warm start then)."""
+    return bool(cfg.rl.bc_teacher) and cfg.rl.bc_frames > 0 and not cfg.rl.init_policy
+
+
 def bc_teacher(cfg):
     """The scripted controller ``rl.bc_teacher`` as ``sim -> actions``: ``goal_pd`` (the goal-PD controller of
     :mod:`idc.envs.controllers`, ``sim.kp``/``sim.kv``/``sim.v_pref``) or ``social_force`` (the social-force
@@ -681,7 +677,7 @@ def make_trainer(cfg, social_fn=None, bc_progress=None, warm_start: bool = True)
         except RuntimeError as exc:
             raise pol.CheckpointError(f"{cfg.rl.init_policy}: networks do not fit algo.hidden ({exc!s:.150})") from None
     bc = None
-    if warm_start and cfg.rl.bc_teacher and cfg.rl.bc_frames > 0 and not cfg.rl.init_policy:
+    if warm_start and imitates(cfg):
         bc = pretrain_bc(cfg, nets, social_fn, progress=bc_progress)
     loss = make_loss(cfg, nets.actor, nets.critic)
     gae = make_gae(cfg, nets.critic)

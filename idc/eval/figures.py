@@ -116,6 +116,16 @@ def trajectories(path, traces: Sequence[dict], scene_label: str) -> Path:
     return _save(fig, path)
 
 
+def _time_panel(ax, tr: dict, ylabel: str, legend_loc: str | None = None) -> None:
+    """The styling every time-series panel shares: the episode title, time axis, ``ylabel``, grid, legend."""
+    ax.set_title(_title(tr), fontsize=9)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel(ylabel)
+    ax.grid(alpha=0.3)
+    if legend_loc is not None:
+        ax.legend(fontsize=7, ncol=3, loc=legend_loc)
+
+
 def velocities(path, traces: Sequence[dict], scene_label: str) -> Path:
     """Figs. 10b/11b: world-frame velocity components and speed over time, one panel per policy."""
     fig, axes = _grid(len(traces), 2, 6.0, 2.8)
@@ -126,11 +136,7 @@ def velocities(path, traces: Sequence[dict], scene_label: str) -> Path:
         ax.plot(tr["t"], v[:, 1], lw=1.3, label="$v_Y$", drawstyle=drawstyle)
         ax.plot(tr["t"], np.hypot(v[:, 0], v[:, 1]), lw=1.0, color="0.5", ls="--", label="|v|",
                 drawstyle=drawstyle)
-        ax.set_title(_title(tr), fontsize=9)
-        ax.set_xlabel("time [s]")
-        ax.set_ylabel("velocity [m/s]")
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=7, ncol=3, loc="lower right")
+        _time_panel(ax, tr, "velocity [m/s]", "lower right")
     fig.suptitle(f"Robot velocities, {scene_label}", fontsize=11)
     fig.tight_layout()
     return _save(fig, path)
@@ -159,11 +165,7 @@ def accelerations(path, traces: Sequence[dict], scene_label: str, dt_log: float 
                     label=f"$a_X$ at {dt_log:g} s")
             ax.step(np.r_[tl, tl[-1] + dt_log], np.r_[al[:, 1], al[-1, 1]], where="post", lw=1.3,
                     label=f"$a_Y$ at {dt_log:g} s")
-        ax.set_title(_title(tr), fontsize=9)
-        ax.set_xlabel("time [s]")
-        ax.set_ylabel("acceleration [m/s²]")
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=7, ncol=3, loc="upper right")
+        _time_panel(ax, tr, "acceleration [m/s²]", "upper right")
     fig.suptitle(f"Robot accelerations, {scene_label}", fontsize=11)
     fig.tight_layout()
     return _save(fig, path)
@@ -248,10 +250,7 @@ def distances(path, traces: Sequence[dict], scene_label: str) -> Path:
         ax.axhline(INTIMATE, color="tab:red", ls="--", lw=1.0, label="intimate 0.5 m")
         ax.axhline(tr["robot_radius"] + tr["ped_radius"], color="k", ls=":", lw=0.9, label="contact r_R + r_P")
         ax.set_ylim(0, min(8.0, np.nanmax(d) + 0.5) if np.isfinite(np.nanmax(d)) else 8.0)
-        ax.set_title(_title(tr), fontsize=9)
-        ax.set_xlabel("time [s]")
-        ax.set_ylabel("centre distance [m]")
-        ax.grid(alpha=0.3)
+        _time_panel(ax, tr, "centre distance [m]")
     h, lab = axes[0].get_legend_handles_labels()
     fig.suptitle(f"Distances to the four nearest pedestrians, {scene_label}", fontsize=11)
     fig.tight_layout(rect=(0, 0.07, 1, 1))

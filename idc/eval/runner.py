@@ -53,21 +53,11 @@ def scene_config(cfg, scene: str):
     (composed by :func:`idc.config.compose`), except that the already composed section is kept, with its
     command-line overrides, when it is of that name or kind.
     """
-    from omegaconf import OmegaConf
+    from idc.config import CrowdConfig, SceneConfig, TaskMode, compose_section
 
-    from idc.config import CrowdConfig, SceneConfig, TaskMode, compose
-    from idc.errors import ConfigError
-
-    def section(group: str, choice: str, schema):
-        raw = compose([f"{group}={choice}"])[group]
-        try:
-            return OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(schema), raw))
-        except Exception as exc:  # noqa: BLE001
-            raise ConfigError(f"conf/{group}/{choice}.yaml: {' '.join(str(exc).split())}") from None
-
-    sc = cfg.scene if cfg.scene.name == scene else section("scene", scene, SceneConfig)
+    sc = cfg.scene if cfg.scene.name == scene else compose_section("scene", scene, SceneConfig)
     kind = cfg.eval.crowd.value
-    cr = cfg.crowd if cfg.crowd.kind.value == kind else section("crowd", kind, CrowdConfig)
+    cr = cfg.crowd if cfg.crowd.kind.value == kind else compose_section("crowd", kind, CrowdConfig)
     env = dataclasses.replace(cfg.env, task=TaskMode(cfg.eval.task))
     return dataclasses.replace(cfg, scene=sc, crowd=cr, env=env)
 

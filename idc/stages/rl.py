@@ -160,7 +160,7 @@ def run(cfg: Config) -> StageResult:
     social_fn = rl.make_social_fn(cfg)
     if cfg.rl.resume and not ckpt.is_file():
         raise IdcError(f"{ckpt}: rl.resume=true but there is no checkpoint to resume from")
-    warm = bool(cfg.rl.bc_teacher) and cfg.rl.bc_frames > 0 and not cfg.rl.init_policy and not cfg.rl.resume
+    warm = rl.imitates(cfg) and not cfg.rl.resume
     with Progress(TextColumn("[bold]rl[/bold] warm start ({task.fields[teacher]} DAgger)"), BarColumn(),
                   TextColumn("{task.completed}/{task.total} rounds"), TextColumn("{task.fields[stats]}"),
                   TimeElapsedColumn(), transient=True, disable=not warm) as progress:
