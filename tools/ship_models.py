@@ -25,11 +25,11 @@ from idc.shipped import sha256
 ITEMS = [
     ("irl/eth", "idc irl train scene=eth profile=paper", ["reward.pt", "metrics.json", "config.yaml", "curves.csv",
                                                           "fig_reward_loss.png"]),
-    ("rl/idc_sran-eth-social_force-ppo-fast", "idc rl train algo=ppo_fast profile=paper",
+    ("rl/idc_sran-eth-social_force-ppo-fast", "idc rl train algo=ppo_fast profile=paper algo.max_iterations=80",
      ["policy.pt", "metrics.json", "config.yaml", "curves.csv", "fig_losses.png", "fig_tar.png"]),
-    ("rl/idc-eth-social_force-ppo-fast", "idc rl train algo=ppo_fast reward.force=false profile=paper",
+    ("rl/idc-eth-social_force-ppo-fast", "idc rl train algo=ppo_fast reward.force=false profile=paper algo.max_iterations=80",
      ["policy.pt", "metrics.json", "config.yaml", "curves.csv", "fig_losses.png", "fig_tar.png"]),
-    ("rl/adm_rl-eth-social_force-ppo-fast", "idc rl train algo=adm_fast profile=paper",
+    ("rl/adm_rl-eth-social_force-ppo-fast", "idc rl train algo=adm_fast profile=paper algo.max_iterations=80",
      ["policy.pt", "metrics.json", "config.yaml", "curves.csv", "fig_losses.png", "fig_tar.png"]),
 ]
 HEADLINE = ("heldout_auc", "loss_goed", "loss_te", "rounds", "wall_seconds", "iterations", "frames",

@@ -14,12 +14,17 @@
 #    evaluation crowd, instead of the robot-blind random walk of the TE;
 #  * warm start by DAgger imitation of the social-force robot (rl.bc_teacher=social_force, 8 rounds of 40k
 #    decisions): plain behaviour cloning reached 5 % (it drifts off the teacher's states), DAgger 95-97 %.
-#    The teacher reacts earlier than the HFV crowd (range B = 0.2 m instead of 0.08 m) and commands at most
-#    1 m/s² (a_max; the paper's ~1 m/s² peak). Measured at 0.1 s decisions, 40 fixed-task episodes, scenes 1 / 2:
-#    HFV parameters 68 % / 88 %; a_max 1: 82 / 88; B 0.15: 88 / 88; B 0.2: 93 / 88; B 0.3: 93 / 78;
-#    B 0.5: 95 / 55; a_max 0.5 (B 0.3): 85 / 53. Most scene-2 failures were wall contacts while dodging (a
-#    torque-driven robot at <= 1 m/s² cannot brake late), so the teacher also limits its speed toward a wall
-#    within 1 m to what it can stop (wall_guard): 95 % / 95 %;
+#    The teacher (rl.bc_teacher_params, idc/envs/sf_robot.py) reacts earlier than the HFV crowd (range
+#    B = 0.2 m instead of 0.08 m), cruises at v0 = 0.9 m/s, commands at most a_max = 0.4 m/s² and, within
+#    wall_guard = 2.5 m of a wall, limits its speed toward it to what it can stop. Measured on 100 fixed-task
+#    episodes per scene (0.1 s decisions, eval.seed=7000, not the idc eval seeds), completion scenes 1 / 2 and
+#    peak |a| at 0.4 s: the previous teacher (a_max 1, v0 1.2, wall_guard 1) 88 / 88 %, 0.98 m/s²; a_max 1,
+#    v0 0.9, guard 1.5: 97 / 98 %; a_max 0.7, v0 0.9, guard 2: 98 / 98 %, 0.69; a_max 0.5: 97 / 94 %, 0.49;
+#    a_max 0.4, v0 0.9, guard 2.5 (this): 100 / 95 %, 0.39; a_max 0.3, v0 0.7: 99 / 90 %, 0.30; a_max 0.4 at
+#    v0 1.2 (40 episodes): 80 / 60 %. A slower cruise lets a gentle robot brake and dodge in time. Earlier
+#    (40 episodes, v0 1.2): HFV parameters 68 / 88 %, B 0.5 95 / 55 %. The RL students of this teacher reach
+#    94 / 96 % in idc eval with a peak of 0.58 m/s² (the previous teacher's: 93 / 88 %, 1.09-1.22 m/s²);
+#  * R_f's reference speed reward.v_pref = 0.9 m/s, the teacher's cruise;
 #  * training in scene 1 and scene 2 at once (env.train_scenes, 30 envs each): trained in scene 1 alone, a
 #    policy with 93 % there reached 68 % in scene 2;
 #  * R_s at c_s = 0.1: the learned R_theta sits near -1 on the robot's states, a time cost of 2.5 per second at
@@ -55,12 +60,13 @@ env:
   train_scenes: [eth, corridor]
 reward:
   force_variant: velocity_error
+  v_pref: 0.9
   c_f: 0.01
   c_s: 0.1
 rl:
   tag: fast
   bc_teacher: social_force
-  bc_teacher_params: {B: 0.2, a_max: 1.0, wall_guard: 1.0}
+  bc_teacher_params: {B: 0.2, a_max: 0.4, wall_guard: 2.5, v0: 0.9}
   bc_frames: 40000
   bc_rounds: 8
   bc_epochs: 10

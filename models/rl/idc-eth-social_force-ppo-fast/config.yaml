@@ -1,10 +1,10 @@
 seed: 0
 profile_name: paper
 paths:
-  root: .
-  data: ./data
-  outputs: ./outputs
-  models: ./models
+  root: /tmp/r6/a
+  data: /tmp/r6/a/data
+  outputs: /tmp/r6/a/outputs
+  models: /work/main/models
 sim:
   controller: goal_pd
   episodes: 2
@@ -104,7 +104,7 @@ reward:
   c_com: 10.0
   c_disc: 0.0
   F_eps: 1.0
-  v_pref: 1.3
+  v_pref: 0.9
   d_act: 3.0
 algo:
   name: ppo
@@ -173,6 +173,12 @@ irl:
   auc_max_rows: 0
   reward_init_bias: 1.0
   torch_threads: 1
+  bc_rounds: 0
+  bc_frames: 6000
+  bc_epochs: 10
+  bc_lr: 0.001
+  bc_log_std: null
+  bc_hold_rounds: 0
   reward_path: null
   score_dt: null
 eval:
@@ -188,12 +194,12 @@ eval:
   - goal_pd
   - social_force
   policy_paths:
-    idc_sran: ./outputs/rl/idc_sran-eth-social_force-ppo-fast/policy.pt
-    idc: ./outputs/rl/idc-eth-social_force-ppo-fast/policy.pt
-    adm_rl: ./outputs/rl/adm_rl-eth-social_force-ppo-fast/policy.pt
-    idc_sran_paper: ./outputs/rl/idc_sran-eth-random_walk/policy.pt
-    idc_paper: ./outputs/rl/idc-eth-random_walk/policy.pt
-    adm_rl_paper: ./outputs/rl/adm_rl-eth-random_walk/policy.pt
+    idc_sran: /tmp/r6/a/outputs/rl/idc_sran-eth-social_force-ppo-fast/policy.pt
+    idc: /tmp/r6/a/outputs/rl/idc-eth-social_force-ppo-fast/policy.pt
+    adm_rl: /tmp/r6/a/outputs/rl/adm_rl-eth-social_force-ppo-fast/policy.pt
+    idc_sran_paper: /tmp/r6/a/outputs/rl/idc_sran-eth-random_walk/policy.pt
+    idc_paper: /tmp/r6/a/outputs/rl/idc-eth-random_walk/policy.pt
+    adm_rl_paper: /tmp/r6/a/outputs/rl/adm_rl-eth-random_walk/policy.pt
   crowd: social_force
   task: fixed
   workers: 0
@@ -224,7 +230,7 @@ data:
     zara02: 0.4
     eth: 0.6666666666666666
 tracking:
-  enabled: true
+  enabled: false
   experiment: idc
   uri: null
 rl:
@@ -240,8 +246,9 @@ rl:
   bc_teacher: social_force
   bc_teacher_params:
     B: 0.2
-    a_max: 1.0
-    wall_guard: 1.0
+    a_max: 0.4
+    wall_guard: 2.5
+    v0: 0.9
   critic_warmup: 15
   keep_best: true
   init_policy: null
