@@ -62,6 +62,8 @@ stages:
       - data/goed/goed.parquet
       - data/raw/eth_ucy
       - idc/algos/ciirl.py
+      - idc/algos/dagger.py
+      - idc/algos/irl_bc.py
       - idc/algos/irl_eval.py
       - idc/algos/maxent.py
       - idc/algos/reward_loss.py
@@ -145,6 +147,7 @@ stages:
       cmd: python -m idc rl train algo=${item.algo} ${item.args} profile=${profile}
       deps:
         - outputs/irl/eth/reward.pt
+        - idc/algos/dagger.py
         - idc/algos/rl.py
         - idc/config.py
         - idc/data/ethucy.py

@@ -3,7 +3,10 @@ rounds: 480               # outer IRL rounds (A23)
 lr: 5.0e-5                # reward net Adam [Q]
 weight_decay: 1.0e-4      # L2 inside Adam (A29) [Q]
 hidden: [128, 128, 128]   # g_theta hidden layers (A28)
-reward_steps: 10          # reward updates per round
+reward_steps: 10          # reward updates per round. Measured at profile=paper: 100 with the warm start below gives GOED
+                          # loss 0.32 / AUC 0.86 at 60 rounds (10 without it: 0.41 / 0.77), but over 480 rounds GOED
+                          # 0.17 with the AUC falling from 0.86 (round 300) to 0.68; 40: GOED 0.20, AUC 0.74. The
+                          # shipped reward (10 steps, no warm start): GOED 0.26, AUC 0.78. See docs/DEVIATIONS.md
 batch: 512                # expert and policy states per reward update
 reward_init_bias: 1.0     # initial output bias of g_theta [P]: R starts at 0.5(tanh(1)-1) = -0.12, so that an
                           # expert-length walk to the goal costs less than the -10 of a collision
@@ -46,3 +49,14 @@ resume: false             # continue from outputs/irl/<scene>/checkpoint.pt
 auc_max_rows: 0           # held-out AUC on at most this many validation steps (0 = all)
 reward_path: null         # idc irl score: reward checkpoint (null: outputs/irl/<scene>/reward.pt)
 score_dt: null            # idc irl score: seconds per frame step (null: data.dt of the scene named in the file path)
+# warm start of the learner by imitation [P]: DAgger of a tracking controller on the replaced GOED experts' recorded
+# tracks (GOED-replay, train split), after round 0's measurement (the untrained baseline) and before round 1;
+# idc.algos.irl_bc, docs/DEVIATIONS.md. 60 rounds at profile=paper with 100 reward steps: GOED loss 0.38 right after
+# it (round 1; without: 0.96), 0.32 at round 60 (without, 10 reward steps: 0.41); held-out AUC 0.86 (0.77)
+bc_rounds: 0              # DAgger rounds (0 = off; 4 measured above): round 0 rolls out the teacher, later the student
+bc_frames: 6000           # decisions per DAgger round (2 scenes x irl.goed_envs envs)
+bc_epochs: 30             # passes over all labels so far after each DAgger round (3 rounds x 10: action MSE 0.09; 4 x 30: 0.07)
+bc_lr: 1.0e-3             # Adam lr of the warm start
+bc_log_std: null          # actor log sigma after the warm start (null: keep init_log_std)
+bc_hold_rounds: 0         # rounds 1 ... bc_hold_rounds update the critic only (30 measured: GOED loss 0.40 while held,
+                          # 0.45 at round 60, AUC 0.65 vs 0.75 without holding, at 10 reward steps)

@@ -17,14 +17,17 @@ One IRL round k ≥ 1 (A23: 480 outer rounds, each with a warm-started forward-R
    −10 of a collision (with 0.99 the learner learned to crash within rounds; with 0.95 once R_θ drifted below
    −0.5), and lr 3·10⁻⁴ with 6 minibatch steps per update (at 10⁻⁴ the policy had not moved after 25
    rounds; at 10⁻³ its tanh mean saturated within 5 rounds). R_θ's output bias starts at
-   ``irl.reward_init_bias`` = 1 (R ≈ −0.12 everywhere) for the same reason.
+   ``irl.reward_init_bias`` = 1 (R ≈ −0.12 everywhere) for the same reason. The learner is warm-started once,
+   after round 0 and before round 1, by DAgger imitation of the GOED experts (``irl.bc_rounds``,
+   :func:`idc.algos.irl_bc.warm_start`, called by :mod:`idc.stages.irl`); for ``irl.bc_hold_rounds`` rounds
+   after it only the critic learns (``ForwardRL.critic_only``).
 2. **Sampling** (:func:`sample_episodes`): stochastic rollouts of π_k from ``irl.sample_goed`` GOED start
    states per E_G batch and ``irl.sample_te`` TE episodes (one batched ``env.rollout`` each; only the first
    episode of every env is kept). Their states σ_0 … σ_{T−1} (the decision states, like the GOED rows,
    which drop the terminal frame) form B_π, normalised exactly as RewardNet expects
    (:data:`idc.envs.observation.SOCIAL_LAYOUT`).
 3. **Reward update**: ``irl.reward_steps`` Adam steps of :func:`idc.algos.maxent.reward_update`
-   (batches of ``irl.batch`` expert and policy states).
+   (batches of ``irl.batch`` expert and policy states; 100 per round [P], see conf/irl/default.yaml).
 4. **Monitor**: the §8.5 reward loss (``irl.monitor_estimator``: the cross-cluster estimate without the
    sampling floor, :func:`idc.algos.reward_loss.squared_error_unbiased`, or the plug-in Eq. (10)) of the E_G
    and TE visitation against the expert histogram (each GOED episode's first ``irl.sample_max_steps`` rows),
@@ -165,6 +168,7 @@ class ForwardRL:
     minibatches: int
     grad_clip: float
     epochs: int = 1  # passes over each collected batch (GAE recomputed before each)
+    critic_only: bool = False  # optimise the critic alone (the actor held, e.g. right after a warm start)
 
     def state_dict(self) -> dict:
         return {"actor": self.actor.state_dict(), "critic": self.critic.state_dict(),
@@ -245,7 +249,8 @@ def _minibatch_steps(frl: ForwardRL, data, perm: torch.Tensor, params, sums: dic
     n = 0
     for idx in perm.chunk(frl.minibatches):
         out = frl.loss(data[idx])
-        total = out["loss_objective"] + out["loss_critic"] + out.get("loss_entropy", 0.0)
+        total = out["loss_critic"] if frl.critic_only else \
+            out["loss_objective"] + out["loss_critic"] + out.get("loss_entropy", 0.0)
         if not bool(torch.isfinite(total)):
             raise NonFiniteError(f"forward RL: non-finite learner loss ({float(total.detach())})")
         frl.optim.zero_grad(set_to_none=True)
@@ -517,6 +522,9 @@ def irl_round(state: IrlState, envs: IrlEnvs, expert_feats: torch.Tensor, expert
     t0 = time.perf_counter()
     for j, env in enumerate(envs.train):
         env.set_seed(int(seed) * 7919 + k * 101 + j)
+    # after a DAgger warm start (irl.bc_rounds > 0) the actor is held for irl.bc_hold_rounds rounds while the
+    # reward adapts to the cloned learner (the critic keeps learning); idc.algos.irl_bc
+    state.frl.critic_only = bool(irl.bc_rounds > 0 and 1 <= k <= irl.bc_hold_rounds)
     rl = forward_rl(state.frl, envs.train, irl.rl_steps, irl.rl_iterations, state.generator, visits,
                     learn=k > 0)
     row.update({f"rl_{n}": v for n, v in rl.items()})

@@ -589,62 +589,23 @@ def pretrain_bc(cfg, nets: pol.PolicyNets, social_fn=None, progress=None) -> dic
     (plain behaviour cloning drifts off the teacher's states: measured, see docs/DEVIATIONS.md). After each
     round the actor mean tanh(MLP(s)) is fitted to all labels so far (MSE) and the critic to the discounted
     returns of the rollouts (gamma = ``algo.gamma``; unfinished tails bootstrapped with 0), ``rl.bc_epochs``
-    passes of Adam (lr 1e-3) over minibatches of 512. Returns the final losses and per-round completion.
-    Hand-written: no library does it (torchrl has no DAgger)."""
+    passes of Adam (lr 1e-3) over minibatches of 512 (the loop is :func:`idc.algos.dagger.dagger`, shared with
+    the IRL learner's warm start). Returns the final losses and per-round completion."""
+    from idc.algos.dagger import dagger
+
     teacher = bc_teacher(cfg)
     B = cfg.algo.num_envs
     sim = make_batch_sim(cfg, B, social_fn=social_fn, seed=cfg.seed + 7919)
-    label_fn = getattr(sim, "split_apply", None) or (lambda fn: fn(sim))
+    split = getattr(sim, "split_apply", None)  # a MultiSim labels each scene's envs with that scene's sim
     sim.reset()
-    T = max(1, cfg.rl.bc_frames // B)
-    mean, critic = pol.mean_net(nets.actor), nets.critic.module
-    opt = torch.optim.Adam([*mean.parameters(), *critic.parameters()], lr=1e-3)
-    gen = torch.Generator().manual_seed(cfg.seed)
-    Xs, Ys, Gs, rates = [], [], [], []
-    la = lv = float("nan")
-    for rnd in range(max(1, cfg.rl.bc_rounds)):
-        obs = np.zeros((T, B, sim.obs_dim), np.float32)
-        act = np.zeros((T, B, sim.act_dim), np.float32)
-        rew = np.zeros((T, B))
-        done = np.zeros((T, B), bool)
-        outcomes = []
-        for t in range(T):
-            obs[t] = sim.observe()
-            label = label_fn(teacher)
-            if rnd == 0:
-                a = label
-            else:
-                with torch.inference_mode():
-                    a = mean(torch.as_tensor(obs[t])).numpy().astype(np.float64)
-            out = sim.step(a)
-            act[t], rew[t] = label, out["reward"]
-            done[t] = out["terminated"] | out["truncated"]
-            if done[t].any():
-                outcomes.append(out["outcome"][done[t]])
-                sim.reset(np.flatnonzero(done[t]))
-        ret = np.zeros((T, B))
-        g = np.zeros(B)
-        for t in range(T - 1, -1, -1):
-            g = rew[t] + cfg.algo.gamma * g * (~done[t])
-            ret[t] = g
-        rates.append(float(np.mean(np.concatenate(outcomes) == 1)) if outcomes else float("nan"))
-        Xs.append(torch.as_tensor(obs.reshape(-1, sim.obs_dim)))
-        Ys.append(torch.as_tensor(act.reshape(-1, sim.act_dim)))
-        Gs.append(torch.as_tensor(ret.reshape(-1, 1), dtype=torch.float32))
-        X, Y, G = torch.cat(Xs), torch.cat(Ys), torch.cat(Gs)
-        for _ in range(max(1, cfg.rl.bc_epochs)):
-            for idx in torch.randperm(len(X), generator=gen).split(512):
-                l_a = ((mean(X[idx]) - Y[idx]) ** 2).mean()
-                l_v = ((critic(X[idx]) - G[idx]) ** 2).mean()
-                opt.zero_grad(set_to_none=True)
-                (l_a + l_v).backward()
-                opt.step()
-                la, lv = float(l_a.detach()), float(l_v.detach())
-        if progress is not None:
-            progress(rnd, rates[-1], la)
-    return {"bc_action_mse": la, "bc_value_mse": lv, "bc_frames": int(T * B * len(rates)),
-            "bc_pd_completion": rates[0], "bc_rounds": len(rates),
-            "bc_student_completion": rates[-1] if len(rates) > 1 else float("nan")}
+    res = dagger([sim], pol.mean_net(nets.actor), nets.critic.module,
+                 (lambda s: split(teacher)) if split is not None else teacher,
+                 rounds=cfg.rl.bc_rounds, steps=cfg.rl.bc_frames // B, epochs=cfg.rl.bc_epochs, lr=1e-3,
+                 gamma=cfg.algo.gamma, generator=torch.Generator().manual_seed(cfg.seed), progress=progress)
+    n = max(1, cfg.rl.bc_rounds)
+    return {"bc_action_mse": res["action_mse"], "bc_value_mse": res["value_mse"], "bc_frames": int(res["frames"]),
+            "bc_pd_completion": res["success_0"], "bc_rounds": n,
+            "bc_student_completion": res[f"success_{n - 1}"] if n > 1 else float("nan")}
 
 
 def make_trainer(cfg, social_fn=None, bc_progress=None, warm_start: bool = True) -> Trainer:

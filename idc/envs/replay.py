@@ -107,6 +107,21 @@ class ReplayData:
     cont: np.ndarray
     ped: np.ndarray
     lead: np.ndarray
+    #: the removed target agent's own recorded track, all episodes concatenated: ``target_pos`` (ΣL_e, 2) [m]
+    #: at Δt_E, episode e's samples 0 … L_e − 1 in rows ``target_offset[e]`` … ``target_offset[e + 1] − 1``
+    #: (E + 1,); filled by :func:`build_replay` (None in hand-made data)
+    target_pos: np.ndarray | None = None
+    target_offset: np.ndarray | None = None
+
+    def target_position(self, episodes, sample) -> np.ndarray:
+        """(k, 2) [m] recorded position of the target agent of ``episodes`` (k,) at sample index ``sample``
+        (k,) of its track (sample j at episode time j·Δt_E), held at the last sample (the goal) beyond its
+        end and at the first before 0."""
+        if self.target_pos is None or self.target_offset is None:
+            raise ValueError("this replay data has no target tracks (build it with build_replay)")
+        e = np.asarray(episodes, dtype=np.int64)
+        lo, hi = self.target_offset[e], self.target_offset[e + 1] - 1
+        return self.target_pos[np.clip(lo + np.asarray(sample, dtype=np.int64), lo, hi)]
 
     @property
     def n(self) -> int:
@@ -270,7 +285,9 @@ def build_replay(tracks: pd.DataFrame, sample_dt: float, targets: Sequence[int] 
         t0=frame0 / fstep * float(sample_dt),
         start=start, goal=goal, start_vel=(second - start) / sample_dt, duration=dur,
         t_max=dur + float(time_slack), offset=offset, rows=np.array([e[2] for e in episodes], dtype=np.int64),
-        pos=P, active=A, cont=C, ped=ID, lead=L)
+        pos=P, active=A, cont=C, ped=ID, lead=L,
+        target_pos=np.concatenate([pos[starts[i]:ends[i] + 1] for i in w]),
+        target_offset=np.r_[0, np.cumsum(ends[w] - starts[w] + 1)].astype(np.int64))
 
 
 # ====================================================================== the crowd

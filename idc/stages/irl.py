@@ -8,6 +8,8 @@ Outputs under ``outputs/irl/<scene>/`` (``<scene>`` = the TE scene, ``scene=eth`
 * ``curves.csv`` — one row per round (0 = the untrained policy, the monitor's baseline; 1 … ``irl.rounds``):
   both normalised reward losses, raw L_sq, mean expert and policy reward, learner success/collision rates,
   A2C losses, the MaxEnt surrogate loss, held-out AUC, seconds spent in forward RL / sampling / reward update;
+  row 1 also carries the DAgger warm start's figures (``bc_*``, ``time_bc``; ``irl.bc_rounds`` > 0,
+  :mod:`idc.algos.irl_bc`), which runs once after round 0 (the untrained baseline) and before round 1;
 * ``metrics.json`` — final and best losses, held-out AUC (overall and per perturbation), timings;
 * ``fig_reward_loss.png`` — the paper's Fig. 5: L̃ on GOED-replay and on the TE per round;
 * ``config.yaml``; ``checkpoint.pt`` — everything a resume needs, written atomically every
@@ -152,6 +154,11 @@ def _metrics(rows: list[dict], auc: dict, wall: float, rounds_run: int) -> dict:
     }
     for part in ("rl", "sample", "reward"):
         m[f"seconds_per_round_{part}"] = float(np.mean([r[f"time_{part}"] for r in trained])) if trained else 0.0
+    warm = next((r for r in rows if "time_bc" in r), None)  # the DAgger warm start (irl.bc_rounds > 0)
+    if warm is not None:
+        m.update({k: float(v) for k, v in warm.items() if k.startswith("bc_") or k == "time_bc"})
+        m["loss_goed_after_warm_start"] = warm["loss_goed"]
+        m["loss_te_after_warm_start"] = warm["loss_te"]
     return m
 
 
@@ -172,8 +179,17 @@ def _train(cfg: Config, state, envs, expert_feats, expert_hist, val, rows: list[
         task = progress.add_task(cfg.scene.name, total=irl.rounds + 1, completed=state.round, stats="")
         while state.round <= irl.rounds:
             k = state.round
+            bc: dict = {}
+            if k == 1 and irl.bc_rounds > 0:  # warm start after round 0's baseline, before round 1's RL
+                from idc.algos import irl_bc
+
+                t_bc = time.perf_counter()
+                bc = irl_bc.warm_start(state.frl, cfg, ciirl.reward_fn(net), progress=lambda r, ok, mse: progress.update(
+                    task, stats=f"warm start: DAgger round {r + 1}/{irl.bc_rounds}, success {ok:.0%}, mse {mse:.3f}"))
+                bc["time_bc"] = time.perf_counter() - t_bc
             try:
                 row = ciirl.irl_round(state, envs, expert_feats, expert_hist, irl, cfg.seed)
+                row.update(bc)
             except NonFiniteError as exc:
                 kept = f"last good checkpoint {ckpt} (round {last_good})" if last_good is not None else \
                     "no checkpoint was written yet"
@@ -208,6 +224,9 @@ def run(cfg: Config) -> StageResult:
     irl = cfg.irl
     if irl.rounds < 1:
         raise IdcError(f"irl.rounds must be >= 1, got {irl.rounds}")
+    from idc.algos.irl_bc import check_bc_config
+
+    check_bc_config(irl)
     setup_runtime()
     dest = irl_dir(cfg)
     ckpt = dest / "checkpoint.pt"

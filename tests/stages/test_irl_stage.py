@@ -16,7 +16,7 @@ from idc.models.reward_net import CheckpointError, RewardNet, read_reward_checkp
 
 pytestmark = pytest.mark.slow
 
-_TIMING = ("time_rl", "time_sample", "time_reward")
+_TIMING = ("time_rl", "time_sample", "time_reward", "time_bc")  # time_bc: the warm start, if any
 
 
 def _cfg(root, *extra):
@@ -148,9 +148,28 @@ def test_resume_repeats_the_uninterrupted_run_and_nan_keeps_checkpoint(trained, 
         irl.run(_cfg(root, "irl.rounds=3", "irl.resume=true", "irl.batch=32"))
 
     res = irl.run(_cfg(root, "irl.rounds=3", "irl.resume=true"))
-    a = pd.read_csv(res.outputs["curves"]).drop(columns=list(_TIMING))
-    b = pd.read_csv(full.outputs["curves"]).drop(columns=list(_TIMING))
+    a = pd.read_csv(res.outputs["curves"]).drop(columns=list(_TIMING), errors="ignore")
+    b = pd.read_csv(full.outputs["curves"]).drop(columns=list(_TIMING), errors="ignore")
     pd.testing.assert_frame_equal(a, b)
+
+
+def test_warm_start_runs_once_after_the_baseline_round(goed_root, tmp_path):
+    """DAgger warm start (irl.bc_rounds): round 0 is still the untrained learner, the warm start's figures sit
+    in row 1 only and in metrics.json."""
+    from idc.stages import irl
+
+    root = _fresh_root(goed_root, tmp_path)
+    base = pd.read_csv(irl.run(_cfg(root, "irl.rounds=1", "irl.bc_rounds=0")).outputs["curves"])
+    res = irl.run(_cfg(root, "irl.rounds=2", "irl.bc_rounds=2", "irl.bc_frames=60", "irl.bc_epochs=2",
+                       "irl.bc_hold_rounds=1"))
+    curves = pd.read_csv(res.outputs["curves"])
+    warm = [c for c in curves.columns if c.startswith("bc_")]
+    assert {"bc_success_0", "bc_success_1", "bc_action_mse", "bc_value_mse", "bc_frames"} <= set(warm)
+    assert curves[warm + ["time_bc"]].notna().sum().eq(1).all() and curves.loc[1, warm].notna().all()
+    cols = ["loss_goed", "loss_te", "l_sq_goed", "reward_policy", "success_goed"]
+    pd.testing.assert_frame_equal(curves.loc[[0], cols], base.loc[[0], cols])  # the baseline is untouched
+    m = json.loads(res.outputs["metrics"].read_text())
+    assert m["loss_goed_after_warm_start"] == curves.loc[1, "loss_goed"] and m["bc_frames"] > 0
 
 
 def test_resume_without_checkpoint_is_a_clear_error(goed_root, tmp_path):
