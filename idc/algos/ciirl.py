@@ -20,7 +20,7 @@ One IRL round k ≥ 1 (A23: 480 outer rounds, each with a warm-started forward-R
    ``irl.reward_init_bias`` = 1 (R ≈ −0.12 everywhere) for the same reason. The learner is warm-started once,
    after round 0 and before round 1, by DAgger imitation of the GOED experts (``irl.bc_rounds``,
    :func:`idc.algos.irl_bc.warm_start`, called by :mod:`idc.stages.irl`); for ``irl.bc_hold_rounds`` rounds
-   after it only the critic learns (``ForwardRL.critic_only``).
+   after it only the critic learns (``forward_rl(critic_only=True)``).
 2. **Sampling** (:func:`sample_episodes`): stochastic rollouts of π_k from ``irl.sample_goed`` GOED start
    states per E_G batch and ``irl.sample_te`` TE episodes (one batched ``env.rollout`` each; only the first
    episode of every env is kept). Their states σ_0 … σ_{T−1} (the decision states, like the GOED rows,
@@ -168,7 +168,6 @@ class ForwardRL:
     minibatches: int
     grad_clip: float
     epochs: int = 1  # passes over each collected batch (GAE recomputed before each)
-    critic_only: bool = False  # optimise the critic alone (the actor held, e.g. right after a warm start)
 
     def state_dict(self) -> dict:
         return {"actor": self.actor.state_dict(), "critic": self.critic.state_dict(),
@@ -197,7 +196,7 @@ def make_forward_rl(cfg, obs_dim: int = 24, act_dim: int = 2, seed: int = 0) -> 
 
 def forward_rl(frl: ForwardRL, envs: Sequence[TaskNavEnv], steps: int, iterations: int,
                generator: torch.Generator, visits: list[list[np.ndarray]] | None = None,
-               learn: bool = True) -> dict[str, float]:
+               learn: bool = True, critic_only: bool = False) -> dict[str, float]:
     """Step 1: ``iterations`` learner updates, each on ``steps`` decisions of every env of ``envs`` at once.
 
     One torchrl ``Collector`` per batched env (B_i × ``steps`` frames per batch; collectors are made here,
@@ -210,7 +209,8 @@ def forward_rl(frl: ForwardRL, envs: Sequence[TaskNavEnv], steps: int, iteration
     ``visits``: if given (one list per env), the §8.5 descriptors ψ (B_i, steps, 4) of every collected
     decision state of batched env i are appended to ``visits[i]`` (the visitation of the policy being
     trained, for the monitor; row j is one env, a cluster of the unbiased estimator).
-    ``learn=False`` only collects (round 0: the untrained policy's visitation, same sample size).
+    ``learn=False`` only collects (round 0: the untrained policy's visitation, same sample size);
+    ``critic_only=True`` optimises the critic alone, the actor held (right after a warm start).
     """
     collectors = [Collector(env, frl.actor, frames_per_batch=env.batch_size[0] * steps,
                             total_frames=env.batch_size[0] * steps * iterations, split_trajs=False,
@@ -234,7 +234,7 @@ def forward_rl(frl: ForwardRL, envs: Sequence[TaskNavEnv], steps: int, iteration
                         frl.gae(b)
                 data = torch.cat([b.reshape(-1) for b in batches], 0)
                 perm = torch.randperm(data.shape[0], generator=generator)
-                n += _minibatch_steps(frl, data, perm, params, sums)
+                n += _minibatch_steps(frl, data, perm, params, sums, critic_only)
     finally:
         for c in collectors:
             c.shutdown(close_env=False)
@@ -243,13 +243,13 @@ def forward_rl(frl: ForwardRL, envs: Sequence[TaskNavEnv], steps: int, iteration
             "entropy": sums["entropy"] / k, "reward": sums["reward"] / max(iterations, 1)}
 
 
-def _minibatch_steps(frl: ForwardRL, data, perm: torch.Tensor, params, sums: dict) -> int:
+def _minibatch_steps(frl: ForwardRL, data, perm: torch.Tensor, params, sums: dict, critic_only: bool = False) -> int:
     """``frl.minibatches`` gradient steps on the split ``perm`` of the flat batch ``data``; adds the losses
     to ``sums`` and returns the number of steps. Raises :class:`NonFiniteError` on a NaN/inf loss/gradient."""
     n = 0
     for idx in perm.chunk(frl.minibatches):
         out = frl.loss(data[idx])
-        total = out["loss_critic"] if frl.critic_only else \
+        total = out["loss_critic"] if critic_only else \
             out["loss_objective"] + out["loss_critic"] + out.get("loss_entropy", 0.0)
         if not bool(torch.isfinite(total)):
             raise NonFiniteError(f"forward RL: non-finite learner loss ({float(total.detach())})")
@@ -524,9 +524,8 @@ def irl_round(state: IrlState, envs: IrlEnvs, expert_feats: torch.Tensor, expert
         env.set_seed(int(seed) * 7919 + k * 101 + j)
     # after a DAgger warm start (irl.bc_rounds > 0) the actor is held for irl.bc_hold_rounds rounds while the
     # reward adapts to the cloned learner (the critic keeps learning); idc.algos.irl_bc
-    state.frl.critic_only = bool(irl.bc_rounds > 0 and 1 <= k <= irl.bc_hold_rounds)
     rl = forward_rl(state.frl, envs.train, irl.rl_steps, irl.rl_iterations, state.generator, visits,
-                    learn=k > 0)
+                    learn=k > 0, critic_only=irl.bc_rounds > 0 and 1 <= k <= irl.bc_hold_rounds)
     row.update({f"rl_{n}": v for n, v in rl.items()})
     t1 = time.perf_counter()
     base = (int(seed) * 1_000_003 + k) * 100

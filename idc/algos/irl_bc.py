@@ -82,8 +82,7 @@ def warm_start(frl, cfg, social_fn, progress=None) -> dict[str, float]:
     from idc.envs.nav_env import make_sim
     from idc.models.policy import log_std, mean_net
 
-    irl = cfg.irl
-    check_bc_config(irl)
+    irl = cfg.irl  # validated by check_bc_config in idc.stages.irl.run
     sims = [make_sim(learner_config(goed_replay_config(cfg, sc)), batch_size=int(irl.goed_envs), mode="adm",
                      social_fn=social_fn, seed=int(cfg.seed) + 7919 + j) for j, sc in enumerate(cfg.goed.scenes)]
     for s in sims:

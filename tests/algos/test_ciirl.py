@@ -207,11 +207,11 @@ def test_forward_rl_critic_only_holds_the_actor(cfg):
     """After a warm start (irl.bc_hold_rounds) the learner's actor is held and only the critic learns."""
     net = RewardNet(observation.SOCIAL_LAYOUT.names, observation.SOCIAL_LAYOUT.version, seed=0)
     frl = ciirl.make_forward_rl(cfg, seed=1)
-    frl.critic_only = True
     actor0 = [p.detach().clone() for p in frl.actor.parameters()]
     critic0 = [p.detach().clone() for p in frl.critic.parameters()]
     envs = [_te_env(cfg, 3, ciirl.reward_fn(net), seed=s) for s in (1, 2)]
-    out = ciirl.forward_rl(frl, envs, steps=6, iterations=2, generator=torch.Generator().manual_seed(0))
+    out = ciirl.forward_rl(frl, envs, steps=6, iterations=2, generator=torch.Generator().manual_seed(0),
+                           critic_only=True)
     assert np.isfinite(out["value_loss"])
     assert all(torch.equal(a, b) for a, b in zip(actor0, frl.actor.parameters()))
     assert any(not torch.equal(a, b) for a, b in zip(critic0, frl.critic.parameters()))
