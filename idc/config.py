@@ -146,6 +146,7 @@ class EnvConfig:
     batch_size: int = 8
     control_dt: float = 0.02
     decision_steps: int = 1
+    increment_scale: Optional[float] = None  # FMWR torque increment per decision = increment_scale x dtau_max x a
     adm_decision_dt: float = 0.4
     ped_dt: float = 0.05
     rk4_substeps: int = 4
@@ -173,6 +174,8 @@ class RewardConfig:
     c_coll: float = 10.0
     c_com: float = 10.0
     c_disc: float = 0.0
+    c_acc: float = 0.0
+    a_comfort: float = 0.3
     F_eps: float = 1.0
     v_pref: float = 1.3
     d_act: float = 3.0
@@ -475,6 +478,8 @@ def _validate(cfg: Config) -> None:
     """Semantic checks a schema cannot express."""
     if cfg.env.decision_steps < 1:
         raise ConfigError("env.decision_steps must be >= 1")
+    if cfg.env.increment_scale is not None and not cfg.env.increment_scale > 0:
+        raise ConfigError(f"env.increment_scale must be > 0 or null, got {cfg.env.increment_scale}")
     for name in ("control_dt", "ped_dt", "adm_decision_dt"):
         if getattr(cfg.env, name) <= 0:
             raise ConfigError(f"env.{name} must be > 0")
@@ -482,6 +487,8 @@ def _validate(cfg: Config) -> None:
         raise ConfigError("env.batch_size must be >= 1")
     if len(cfg.scene.polygon) < 3:
         raise ConfigError(f"scene.polygon of scene '{cfg.scene.name}' needs at least 3 vertices")
+    if not 0 < cfg.reward.a_comfort < float("inf"):
+        raise ConfigError(f"reward.a_comfort must be > 0 (m/s²), got {cfg.reward.a_comfort}")
     if cfg.sim.episodes < 1 or cfg.sim.batch_size < 1:
         raise ConfigError("sim.episodes and sim.batch_size must be >= 1")
     unknown = [s for s in cfg.goed.scenes if s not in cfg.data.dt]

@@ -2,6 +2,7 @@
 batch_size: 8
 control_dt: 0.02       # FMWR control step [s]
 decision_steps: 1      # FMWR decision period = decision_steps x control_dt (increments scaled by the same factor)
+increment_scale: null  # FMWR torque increment per decision = increment_scale x robot.dtau_max x action (null: decision_steps)
 adm_decision_dt: 0.4   # point-mass decision period [s]
 ped_dt: 0.05           # pedestrian update period [s]
 rk4_substeps: 4

@@ -10,7 +10,9 @@ c_psi: 0.01
 c_sq: 0.005
 c_coll: 10.0
 c_com: 10.0
-c_disc: 0.0
+c_disc: 0.0            # optional intimate-zone penalty (MODEL.md §7.4), off as in the paper
+c_acc: 0.0             # optional ride-comfort penalty (not in the paper): -c_acc per a_comfort of |a| above a_comfort,
+a_comfort: 0.3         # m/s², per decision (rewards.comfort_penalty; docs/DEVIATIONS.md "RL"); off as in the paper
 F_eps: 1.0
 v_pref: 1.3
 d_act: 3.0

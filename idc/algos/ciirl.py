@@ -109,7 +109,7 @@ def learner_config(cfg, t_max: float | None = None):
     """Copy of ``cfg`` with the IRL learner's reward: R_θ (c_s = 1), −``irl.collision_penalty`` on collision,
     no completion bonus (the goal is absorbing with zero reward), no other terms; a point-mass robot of
     radius ``irl.learner_radius`` (§8.7)."""
-    rw = dataclasses.replace(cfg.reward, social=True, c_s=1.0, c_com=0.0, c_disc=0.0, force=False,
+    rw = dataclasses.replace(cfg.reward, social=True, c_s=1.0, c_com=0.0, c_disc=0.0, c_acc=0.0, force=False,
                              c_coll=float(cfg.irl.collision_penalty))
     robot = dataclasses.replace(cfg.robot, kind=type(cfg.robot.kind)("point_mass"),
                                 radius=float(cfg.irl.learner_radius))

@@ -390,7 +390,8 @@ class Trainer:
 
     def settings(self) -> dict:
         s = self.env.sim.s
-        return {"yaw_mode": s.yaw_mode, "decision_steps": s.decision_steps, "control_dt": s.control_dt,
+        return {"yaw_mode": s.yaw_mode, "decision_steps": s.decision_steps, "increment_scale": s.increment_scale,
+                "control_dt": s.control_dt,
                 "adm_decision_dt": s.adm_decision_dt, "guidance": s.guidance}
 
     def start_collector(self) -> None:

@@ -41,7 +41,7 @@ def goal_pd_torque(sim, kp: float = 2.0, kv: float = 2.0, v_pref: float = 1.2, k
     # least-norm torques for the wrench: B(phi)^+ w = (J_b^+)^T R(phi)^T w (Eq. 7, §2.4), no per-env SVD
     tau_des = fmwr.world_to_body(q[:, 2], wrench) @ p.J_b_pinv
     tau_des = tau_des + fmwr.wheel_friction(p, fmwr.wheel_speeds(p, q[:, 2], qd))
-    step = p.dtau_max * sim.s.decision_steps
+    step = p.dtau_max * sim.s.torque_step
     return np.clip((tau_des - sim.tau) / step, -1.0, 1.0)
 
 

@@ -34,15 +34,16 @@ def settings(cfg, batch_size: int | None = None, mode: str | None = None) -> Nav
     e, rw = cfg.env, cfg.reward
     weights = rewards.RewardWeights(
         c_s=rw.c_s if rw.social else 0.0, c_f=rw.c_f if rw.force else 0.0, c_o=rw.c_o, c_psi=rw.c_psi,
-        c_sq=rw.c_sq, c_coll=rw.c_coll, c_com=rw.c_com, c_disc=rw.c_disc)
+        c_sq=rw.c_sq, c_coll=rw.c_coll, c_com=rw.c_com, c_disc=rw.c_disc, c_acc=rw.c_acc)
     return NavSettings(
         mode=mode or ("adm" if cfg.robot.kind.value == "point_mass" else "idc"),
         batch_size=batch_size or e.batch_size, control_dt=e.control_dt, decision_steps=e.decision_steps,
+        increment_scale=e.increment_scale,
         adm_decision_dt=e.adm_decision_dt, ped_dt=e.ped_dt, rk4_substeps=e.rk4_substeps,
         yaw_mode=e.yaw_mode.value, guidance=e.guidance.value, goal_eps=e.goal_eps, r_ped=e.r_ped, task=e.task.value,
         start=tuple(cfg.scene.start), goal=tuple(cfg.scene.goal), min_task_distance=e.min_task_distance,
         t_max=e.t_max if e.t_max is not None else cfg.scene.t_max, force_variant=rw.force_variant.value,
-        F_eps=rw.F_eps, v_pref=rw.v_pref, d_act=rw.d_act, weights=weights,
+        F_eps=rw.F_eps, v_pref=rw.v_pref, d_act=rw.d_act, a_comfort=rw.a_comfort, weights=weights,
         respawn_avoid_robot=cfg.crowd.respawn_avoid_robot)
 
 

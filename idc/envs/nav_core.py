@@ -43,6 +43,7 @@ class NavSettings:
     batch_size: int = 8
     control_dt: float = 0.02
     decision_steps: int = 1
+    increment_scale: float | None = None  # Δτ per decision = increment_scale·Δτ_max·a (None: decision_steps)
     adm_decision_dt: float = 0.4
     ped_dt: float = 0.05
     rk4_substeps: int = 4
@@ -59,6 +60,7 @@ class NavSettings:
     F_eps: float = 1.0
     v_pref: float = 1.3
     d_act: float = 3.0
+    a_comfort: float = 0.3  # m/s², the comfort term's limit (weights.c_acc > 0 turns it on)
     respawn_avoid_robot: bool = False  # respawned walkers keep clear of the robot (the crowd then depends on it)
     weights: rewards.RewardWeights = field(default_factory=rewards.RewardWeights)
 
@@ -70,11 +72,17 @@ class NavSettings:
         return self.decision_steps
 
     @property
+    def torque_step(self) -> float:
+        """Increments per decision, in units of Δτ_max: ``increment_scale``, or by default ``decision_steps``
+        (the 50 N·m/s rate limit of 0.02 s decisions kept at every control step)."""
+        return float(self.decision_steps if self.increment_scale is None else self.increment_scale)
+
+    @property
     def decision_dt(self) -> float:
         return self.substeps * self.control_dt
 
 
-TERMS = ("force", "avoidance", "yaw", "squeeze", "collision", "completion", "discomfort", "social")
+TERMS = ("force", "avoidance", "yaw", "squeeze", "collision", "completion", "discomfort", "comfort", "social")
 LOG_KEYS = {  # per-step records for evaluation and plots: name -> width
     "pose": 3,  # x, y, phi [m, m, rad]
     "velocity": 3,  # xdot, ydot, phidot (world frame) [m/s, rad/s]
@@ -224,11 +232,11 @@ class NavSim:
         vel_before = self.qd[:, :2].copy()
         collided = np.zeros(self.B, dtype=bool)
         if s.mode == "idc":
-            # a decision of k control steps sets a target k increments away; the torque ramps to it linearly,
-            # so the rate limit dtau_max per control step (50 N m/s) holds at every control step, and the
-            # ramp (a convex combination of two yaw-free torques) stays yaw-free in project mode
+            # a decision of k control steps sets a target torque_step (default k) increments away; the torque
+            # ramps to it linearly, so the rate limit dtau_max per control step (50 N m/s) holds at every control
+            # step, and the ramp (a convex combination of two yaw-free torques) stays yaw-free in project mode
             tau_from = self.tau.copy()
-            tau_to = fmwr.update_torque(self.robot, self.tau, act, increment_scale=float(s.decision_steps),
+            tau_to = fmwr.update_torque(self.robot, self.tau, act, increment_scale=s.torque_step,
                                         yaw_mode=s.yaw_mode)
             tau_to[~run] = tau_from[~run]
         else:
@@ -295,6 +303,9 @@ class NavSim:
         if s.weights.c_disc > 0:
             dist = np.hypot(ped_pos[..., 0] - pos[:, None, 0], ped_pos[..., 1] - pos[:, None, 1])
             raw["discomfort"] = rewards.discomfort_penalty(dist - self.robot.radius - s.r_ped, ped_mask)
+        accel = (vel - vel_before) / s.decision_dt
+        if s.weights.c_acc > 0:
+            raw["comfort"] = rewards.comfort_penalty(accel, s.a_comfort)
         social_feats = None
         if self.social_fn is not None:
             social_feats = observation.normalise_social(observation.social_features(
@@ -313,7 +324,6 @@ class NavSim:
         self.outcome[truncated] = 3
         self.done |= terminated | truncated
 
-        accel = (vel - vel_before) / s.decision_dt
         obs = self._observe(pos, vel, boundary, ped_pos, ped_vel, ped_mask, near_idx, target)
         log = self._log(near_dist, wrench, accel)
         return {"obs": obs, "reward": total, "terms": weighted, "raw_terms": raw, "terminated": terminated,

@@ -5,8 +5,8 @@ tensors and declares the specs. Keys of a step's output (all with batch shape ``
 
 * ``observation`` (B, 30 | 33 | 24) float32: the normalised policy state (MODEL.md §5.1 / §5.2);
 * ``reward`` (B, 1); ``done``, ``terminated``, ``truncated`` (B, 1) bool — a time-out is a truncation;
-* ``terms`` (B, 8): every weighted reward term, columns named by :data:`TERMS` (``force``, ``avoidance``,
-  ``yaw``, ``squeeze``, ``collision``, ``completion``, ``discomfort``, ``social``);
+* ``terms`` (B, 9): every weighted reward term, columns named by :data:`TERMS` (``force``, ``avoidance``,
+  ``yaw``, ``squeeze``, ``collision``, ``completion``, ``discomfort``, ``comfort``, ``social``);
 * ``log`` (B, 26): what evaluation needs per step, columns named by :data:`LOG_COLUMNS` (pose, velocity,
   acceleration, torque, wheel speed, driving force, distances to the 4 nearest pedestrians, time, and the
   outcome code 0 running, 1 goal, 2 collision, 3 time-out). :func:`unpack` turns either back into named
@@ -42,7 +42,7 @@ _LOG_SLICES["outcome"] = slice(_i, _i + 1)
 
 
 def unpack(packed, kind: str = "log") -> dict:
-    """Named views of a packed ``log`` (..., 26) or ``terms`` (..., 8) array or tensor."""
+    """Named views of a packed ``log`` (..., 26) or ``terms`` (..., 9) array or tensor."""
     if kind == "terms":
         return {name: packed[..., j] for j, name in enumerate(TERMS)}
     return {name: packed[..., sl] for name, sl in _LOG_SLICES.items()}

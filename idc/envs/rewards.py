@@ -39,6 +39,7 @@ __all__ = [
     "collision",
     "collision_reward",
     "combine",
+    "comfort_penalty",
     "completion_reward",
     "discomfort_penalty",
     "distance_weight",
@@ -320,6 +321,22 @@ def discomfort_penalty(clearance, mask, zone: float = 0.5) -> np.ndarray:
     return -np.where(m, p, 0.0).sum(axis=-1)
 
 
+def comfort_penalty(accel, a_comfort: float = 0.3, cap: float = 10.0) -> np.ndarray:
+    """Optional ride-comfort penalty (not in the paper; docs/DEVIATIONS.md "RL"): −clip((‖a‖ − a_c)/a_c, 0, cap).
+
+    accel: (B, 2) the robot's mean acceleration over the last decision, Δv/Δt_decision (m/s²), for either
+    robot (the FMWR's follows from its torques, the point mass's from its velocity step). Zero up to the
+    comfort limit ``a_comfort`` (m/s²), then −1 per a_c above it, at most −``cap`` (a non-finite acceleration
+    counts as the cap).
+    """
+    if not (np.isfinite(a_comfort) and a_comfort > 0):
+        raise ValueError(f"comfort_penalty: a_comfort must be finite and > 0 (m/s²), got {a_comfort}")
+    a = _f(accel)
+    with np.errstate(over="ignore", invalid="ignore"):
+        n = np.nan_to_num(np.hypot(a[..., 0], a[..., 1]), nan=np.inf)
+        return -np.clip((n - a_comfort) / a_comfort, 0.0, cap)
+
+
 # --------------------------------------------------------------------------------------------------------
 # Weights and total, Eqs. (24)-(25)
 # --------------------------------------------------------------------------------------------------------
@@ -334,6 +351,7 @@ TERM_WEIGHT_FIELDS: dict[str, str] = {
     "collision": "c_coll",
     "completion": "c_com",
     "discomfort": "c_disc",
+    "comfort": "c_acc",
 }
 
 
@@ -352,6 +370,7 @@ class RewardWeights:
     c_coll: float = 10.0
     c_com: float = 10.0
     c_disc: float = 0.0
+    c_acc: float = 0.0
 
     def __post_init__(self):
         for k, v in asdict(self).items():

@@ -172,7 +172,7 @@ def torque_increments(p: SFRobotParams, sim) -> np.ndarray:
     wrench = np.concatenate([F, Mz[:, None]], axis=1)
     tau_des = wrench_to_torques(rob, sim.q[:, 2], wrench)
     tau_des = tau_des + fmwr.wheel_friction(rob, fmwr.wheel_speeds(rob, sim.q[:, 2], sim.qd))
-    return np.clip((tau_des - sim.tau) / (rob.dtau_max * sim.s.decision_steps), -1.0, 1.0)
+    return np.clip((tau_des - sim.tau) / (rob.dtau_max * sim.s.torque_step), -1.0, 1.0)
 
 
 def velocity_commands(p: SFRobotParams, sim) -> np.ndarray:

@@ -22,7 +22,7 @@ Checkpoint (:func:`save_policy` / :func:`load_policy`): a plain dict readable by
 ``torch.load(weights_only=True)`` with ``kind = "idc.policy"``: actor and critic state dicts, the optimizer
 state (for resume), the observation layout (:meth:`idc.envs.observation.FeatureLayout.to_dict`), the action
 mode ("idc" | "adm"), the env settings the policy was trained with (``yaw_mode``, ``decision_steps``,
-``control_dt``, ``adm_decision_dt``), the resolved config dict and the git commit. Any problem with a file
+``increment_scale``, ``control_dt``, ``adm_decision_dt``, ``guidance``), the resolved config dict and the git commit. Any problem with a file
 (missing, unreadable, of another kind, another layout) raises :class:`CheckpointError` (one line, naming the
 file); it is the same class as :mod:`idc.models.reward_net`'s.
 """
@@ -62,7 +62,7 @@ __all__ = [
 
 CHECKPOINT_KIND = "idc.policy"
 CHECKPOINT_FORMAT = 1
-SETTING_KEYS = ("yaw_mode", "decision_steps", "control_dt", "adm_decision_dt", "guidance")
+SETTING_KEYS = ("yaw_mode", "decision_steps", "increment_scale", "control_dt", "adm_decision_dt", "guidance")
 DEFAULT_HIDDEN: tuple[int, ...] = (128, 128, 128)
 DEFAULT_INIT_LOG_STD = math.log(0.3)
 
@@ -147,6 +147,7 @@ def save_policy(path: str | os.PathLike[str], actor: ProbabilisticActor, critic:
     """
     if mode not in ("idc", "adm"):
         raise ValueError(f"mode must be 'idc' or 'adm', got {mode!r}")
+    settings = {"increment_scale": None, **settings}  # optional: None = the default (decision_steps)
     missing = [k for k in SETTING_KEYS if k not in settings]
     if missing:
         raise ValueError(f"settings lack {missing}")
@@ -276,6 +277,7 @@ def load_policy(path: str | os.PathLike[str], expected_layout: FeatureLayout | d
     actor.eval()
     critic.eval()
     return LoadedPolicy(actor=actor, critic=critic, mode=str(p["mode"]), layout=layout,
-                        settings=dict(p["settings"]), config=dict(p.get("config") or {}),
+                        settings={"increment_scale": None, **dict(p["settings"])},  # older files: the default
+                        config=dict(p.get("config") or {}),
                         git_commit=str(p.get("git_commit", "unknown")), optimizer_state=p.get("optimizer"),
                         path=path)

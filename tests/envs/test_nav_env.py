@@ -93,22 +93,29 @@ def test_observation_shape_and_padding_with_fewer_than_four_pedestrians(n_ped):
     assert np.allclose(block[:, n_ped:, 2:], 0.0)
 
 
-@pytest.mark.parametrize("steps, yaw_mode", [(1, "project"), (5, "project"), (1, "none")])
-def test_torque_rate_never_exceeds_50_nm_per_s(steps, yaw_mode):
-    sim = make_sim(cfg(f"env.decision_steps={steps}", f"env.yaw_mode={yaw_mode}", "scene.n_pedestrians=0"),
-                   batch_size=8)
+@pytest.mark.parametrize("steps, yaw_mode, scale, limit", [
+    (1, "project", "null", 50.0), (5, "project", "null", 50.0), (1, "none", "null", 50.0),
+    (5, "none", 1, 10.0),  # env.increment_scale=1: dtau_max = 1 N m per 0.1 s decision
+])
+def test_torque_rate_never_exceeds_its_bound(steps, yaw_mode, scale, limit):
+    sim = make_sim(cfg(f"env.decision_steps={steps}", f"env.yaw_mode={yaw_mode}", "scene.n_pedestrians=0",
+                       f"env.increment_scale={scale}"), batch_size=8)
     sim.reset()
     rng = np.random.default_rng(0)
     tau = sim.tau.copy()
+    peak = 0.0
     for _ in range(200):
         sim.step(np.sign(rng.uniform(-1, 1, (8, 4))))  # bang-bang: the worst case
         rate = np.abs(sim.tau - tau) / sim.s.decision_dt
-        assert rate.max() <= 50.0 + 1e-9
+        assert rate.max() <= limit + 1e-9
+        peak = max(peak, rate.max())
         assert np.abs(sim.tau).max() <= sim.robot.tau_max + 1e-12
         tau = sim.tau.copy()
         if sim.done.any():
             sim.reset(np.flatnonzero(sim.done))
             tau = sim.tau.copy()
+    if yaw_mode == "none":  # unprojected bang-bang increments reach the bound (no torque saturation at rest)
+        assert peak == pytest.approx(limit)
 
 
 def test_project_mode_holds_the_heading():
@@ -304,3 +311,22 @@ def test_random_walk_respawns_keep_clear_of_the_moving_robot(avoid):
 
 def test_social_force_crowd_stays_independent_of_the_robot():
     assert not make_sim(cfg("crowd=social_force"), batch_size=1).s.respawn_avoid_robot
+
+
+@pytest.mark.parametrize("robot", ["fmwr", "point_mass"])
+def test_comfort_term_penalises_the_acceleration_above_the_limit(robot):
+    # full-throttle actions from rest accelerate well above 0.3 m/s²: the term is -(|a| - a_c)/a_c x c_acc,
+    # with |a| the logged acceleration of the decision; off (exactly 0) when c_acc = 0, the paper's reward
+    on = make_sim(cfg(f"robot={robot}", "reward.c_acc=0.5", "reward.a_comfort=0.3", "reward.social=false"),
+                  batch_size=2, seed=1)
+    off = make_sim(cfg(f"robot={robot}", "reward.social=false"), batch_size=2, seed=1)
+    for sim in (on, off):
+        sim.reset()
+    act = np.ones((2, on.act_dim))  # FMWR: equal torque increments on all wheels, a push along x; point
+    for _ in range(5 if robot == "fmwr" else 1):  # mass: one velocity step from rest to full speed
+        out_on, out_off = on.step(act), off.step(act)
+    a = np.hypot(*out_on["log"]["acceleration"].T)
+    assert np.all(a > 0.6)
+    np.testing.assert_allclose(out_on["terms"]["comfort"], -0.5 * np.clip((a - 0.3) / 0.3, 0, 10), rtol=1e-9)
+    assert np.all(out_off["terms"]["comfort"] == 0.0)
+    np.testing.assert_allclose(out_on["reward"] - out_on["terms"]["comfort"], out_off["reward"], rtol=1e-9, atol=1e-12)

@@ -203,6 +203,13 @@ class TestRegularisers:
         m = np.array([[True, True, True, False]])
         np.testing.assert_allclose(R.discomfort_penalty(c, m), [-(0.5 + 0 + 1)])
 
+    def test_comfort_is_zero_up_to_the_limit_then_linear_and_capped(self):
+        acc = a([0.0, 0.0], [0.3, 0.0], [0.0, -0.45], [0.36, 0.48], [30.0, 0.0], [np.nan, 0.0])
+        np.testing.assert_allclose(R.comfort_penalty(acc, 0.3), [0, 0, -0.5, -1.0, -10.0, -10.0])
+        np.testing.assert_allclose(R.comfort_penalty(acc, 0.3, cap=2.0)[4], -2.0)
+        with pytest.raises(ValueError, match="a_comfort"):
+            R.comfort_penalty(acc, 0.0)
+
 
 # ---------------------------------------------------------------------------------------------- weights
 
@@ -212,7 +219,7 @@ class TestCombine:
         w = R.RewardWeights()
         assert w.by_term() == {
             "social": 1.0, "force": 0.05, "avoidance": 0.01, "yaw": 0.01, "squeeze": 0.005,
-            "collision": 10.0, "completion": 10.0, "discomfort": 0.0,
+            "collision": 10.0, "completion": 10.0, "discomfort": 0.0, "comfort": 0.0,
         }  # fmt: skip
         assert dataclasses.replace(w, c_f=0.0).c_f == 0.0
         with pytest.raises(dataclasses.FrozenInstanceError):
@@ -307,6 +314,7 @@ def test_all_terms_finite_and_bounded(s, scaled):
         dp = s["pos"][:, None, :] - s["ped_pos"]
         clearance = np.hypot(dp[..., 0], dp[..., 1]) - 0.61
     _bounded(R.discomfort_penalty(clearance, s["mask"]), -K, 0, B)
+    _bounded(R.comfort_penalty(s["vel"], 0.3), -10, 0, B)
     hit = R.collision(s["pos"], s["ped_pos"], s["mask"], s["boundary"])
     done = R.goal_reached(s["pos"], s["goal"])
     assert hit.dtype == bool and hit.shape == (B,) and done.shape == (B,)

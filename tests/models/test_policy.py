@@ -48,7 +48,7 @@ def test_actor_head_matches_section_9():
 def test_save_load_round_trip(tmp_path):
     path, actor, _critic = _saved(tmp_path)
     lp = pol.load_policy(path, expected_layout=IDC_LAYOUT)
-    assert lp.mode == "idc" and lp.layout == IDC_LAYOUT and lp.settings == SETTINGS
+    assert lp.mode == "idc" and lp.layout == IDC_LAYOUT and lp.settings == {**SETTINGS, "increment_scale": None}
     assert lp.config == {"algo": {"lr": 1e-3}} and lp.git_commit == "abc" and lp.optimizer_state is not None
     obs = np.random.default_rng(0).normal(size=(5, 30)) * 3
     a = lp.act(obs)
@@ -59,6 +59,19 @@ def test_save_load_round_trip(tmp_path):
     assert torch.get_num_threads() >= 1  # act restores the thread count it changed
     with pytest.raises(ValueError, match=r"\(B, 30\)"):
         lp.act(np.zeros((2, 24)))
+
+
+def test_increment_scale_is_kept_and_applied_by_eval(tmp_path):
+    from idc.config import load_config
+    from idc.eval.policies import apply_settings
+
+    actor, critic = pol.make_actor(IDC_LAYOUT.dim, 4), pol.make_critic(IDC_LAYOUT.dim)
+    path = pol.save_policy(tmp_path / "p.pt", actor, critic, layout=IDC_LAYOUT, mode="idc",
+                           settings={**SETTINGS, "decision_steps": 5, "increment_scale": 1.0}, config={})
+    lp = pol.load_policy(path, expected_layout=IDC_LAYOUT)
+    assert lp.settings["increment_scale"] == 1.0 and lp.settings["decision_steps"] == 5
+    env = apply_settings(load_config(["tracking.enabled=false"]), lp.settings).env
+    assert env.increment_scale == 1.0 and env.decision_steps == 5
 
 
 def test_adm_policy_round_trip(tmp_path):
