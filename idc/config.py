@@ -196,6 +196,8 @@ class RlConfig:
     bc_rounds: int = 1  # DAgger rounds of bc_frames each: 1 = plain behaviour cloning of the teacher
     bc_teacher: Optional[str] = None  # warm start by imitating: null (none) | goal_pd | social_force (sf_robot.py)
     bc_teacher_params: Dict[str, float] = field(default_factory=dict)  # social_force teacher: SFRobotParams overrides
+    bc_launch_time: float = 0.0  # DAgger: states in the first bc_launch_time s of an episode (the launch from rest)
+    bc_launch_weight: float = 1.0  # weigh this many times as much in the imitation loss (1 or time 0: unweighted)
     critic_warmup: int = 0  # first iterations update only the critic (after a warm start)
     keep_best: bool = False  # policy.pt = the evaluated iterate with the best eval completion (then TAR); last.pt = last
     init_policy: Optional[str] = None  # warm start (curriculum): actor+critic weights from this policy.pt

@@ -38,12 +38,12 @@
 #    better iterate instead of the §9 loss criterion (meaningless with normalised advantages).
 #  * peak |a|: IDC-SRAN's peak is its launch from rest (93 % / 83 % of the episodes peak in the first 2 s, at
 #    ~0.57 m/s² for ~2 s; later |a| stays below 0.3), and the DAgger student launches ~1.5x harder than its teacher's
-#    cap before any PPO step. Tried against it (80 iterations each, TAR-eval peak |a| of the selected iterate and
-#    its eval completion; training eval seeds, not idc eval's): reward.c_acc=0.05 (comfort term) 0.63, 98 %;
-#    env.increment_scale=1 (1 N m per decision instead of 5) 0.60-0.65, 95-97 %; teacher a_max 0.3 (v0 0.9)
-#    with c_acc 0.05: 0.45, 99 %; a_max 0.3 + increment_scale 1: 0.46-0.50, 92-98 %; the same + c_acc 0.1: 0.46-0.49,
-#    91-97 %. Neither the comfort term nor the finer increment moved the launch; the teacher's cap did, by ~1.5x
-#    its own change. None reaches the 10 % target (~0.34 m/s² against ADM-RL's 3.4), so the recipe is unchanged.
+#    cap before any PPO step. Tried against it (80 iterations each; the selected iterate's peak |a| and completion
+#    on the 100 TAR-eval episodes, seeds that idc eval never uses): reward.c_acc=0.05 (comfort term) 0.63, 98 %;
+#    env.increment_scale=1 (1 N m per decision instead of 5) 0.60, 97 %; teacher a_max 0.3 (v0 0.9) with c_acc
+#    0.05: 0.46, 99 %; a_max 0.3 + increment_scale 1: 0.50, 98 %; the same + c_acc 0.1: 0.46, 97 % (reward.force=
+#    false: 0.52, 96 %). Neither the comfort term nor the finer increment moved the launch; the teacher's cap did,
+#    by about its own change. None reaches the 10 % target (~0.34 m/s² against ADM-RL's 3.4), so the recipe is unchanged.
 # Yaw is held by projecting increments on the yaw-free subspace (env.yaw_mode=project, the default).
 defaults:
   - /algo/ppo@algo

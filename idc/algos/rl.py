@@ -390,9 +390,7 @@ class Trainer:
 
     def settings(self) -> dict:
         s = self.env.sim.s
-        return {"yaw_mode": s.yaw_mode, "decision_steps": s.decision_steps, "increment_scale": s.increment_scale,
-                "control_dt": s.control_dt,
-                "adm_decision_dt": s.adm_decision_dt, "guidance": s.guidance}
+        return {k: getattr(s, k) for k in pol.SETTING_KEYS}
 
     def start_collector(self) -> None:
         if self.collector is None:
@@ -591,9 +589,20 @@ def pretrain_bc(cfg, nets: pol.PolicyNets, social_fn=None, progress=None) -> dic
     round the actor mean tanh(MLP(s)) is fitted to all labels so far (MSE) and the critic to the discounted
     returns of the rollouts (gamma = ``algo.gamma``; unfinished tails bootstrapped with 0), ``rl.bc_epochs``
     passes of Adam (lr 1e-3) over minibatches of 512 (the loop is :func:`idc.algos.dagger.dagger`, shared with
-    the IRL learner's warm start). Returns the final losses and per-round completion."""
+    the IRL learner's warm start). With ``rl.bc_launch_time`` > 0 the states of each episode's first
+    ``rl.bc_launch_time`` seconds (the launch from rest) weigh ``rl.bc_launch_weight`` times as much in the
+    actor's loss. Returns the final losses and per-round completion."""
     from idc.algos.dagger import dagger
 
+    lt, lw = float(cfg.rl.bc_launch_time), float(cfg.rl.bc_launch_weight)
+    if not (math.isfinite(lt) and lt >= 0):
+        raise IdcError(f"rl.bc_launch_time must be a finite number of seconds >= 0, got {cfg.rl.bc_launch_time!r}")
+    if not (math.isfinite(lw) and lw > 0):
+        raise IdcError(f"rl.bc_launch_weight must be a finite number > 0, got {cfg.rl.bc_launch_weight!r}")
+    weight = None
+    if lt > 0 and lw != 1.0:
+        def weight(s):
+            return np.where(np.asarray(s.t) < lt, lw, 1.0)
     teacher = bc_teacher(cfg)
     B = cfg.algo.num_envs
     sim = make_batch_sim(cfg, B, social_fn=social_fn, seed=cfg.seed + 7919)
@@ -602,7 +611,8 @@ def pretrain_bc(cfg, nets: pol.PolicyNets, social_fn=None, progress=None) -> dic
     res = dagger([sim], pol.mean_net(nets.actor), nets.critic.module,
                  (lambda s: split(teacher)) if split is not None else teacher,
                  rounds=cfg.rl.bc_rounds, steps=cfg.rl.bc_frames // B, epochs=cfg.rl.bc_epochs, lr=1e-3,
-                 gamma=cfg.algo.gamma, generator=torch.Generator().manual_seed(cfg.seed), progress=progress)
+                 gamma=cfg.algo.gamma, generator=torch.Generator().manual_seed(cfg.seed), progress=progress,
+                 weight=weight)
     n = max(1, cfg.rl.bc_rounds)
     return {"bc_action_mse": res["action_mse"], "bc_value_mse": res["value_mse"], "bc_frames": int(res["frames"]),
             "bc_pd_completion": res["success_0"], "bc_rounds": n,

@@ -63,6 +63,8 @@ __all__ = [
 CHECKPOINT_KIND = "idc.policy"
 CHECKPOINT_FORMAT = 1
 SETTING_KEYS = ("yaw_mode", "decision_steps", "increment_scale", "control_dt", "adm_decision_dt", "guidance")
+#: settings a file may lack (written by an older idc), with the value that reproduces its behaviour
+OPTIONAL_SETTINGS = {"increment_scale": None}
 DEFAULT_HIDDEN: tuple[int, ...] = (128, 128, 128)
 DEFAULT_INIT_LOG_STD = math.log(0.3)
 
@@ -147,7 +149,7 @@ def save_policy(path: str | os.PathLike[str], actor: ProbabilisticActor, critic:
     """
     if mode not in ("idc", "adm"):
         raise ValueError(f"mode must be 'idc' or 'adm', got {mode!r}")
-    settings = {"increment_scale": None, **settings}  # optional: None = the default (decision_steps)
+    settings = {**OPTIONAL_SETTINGS, **settings}
     missing = [k for k in SETTING_KEYS if k not in settings]
     if missing:
         raise ValueError(f"settings lack {missing}")
@@ -277,7 +279,7 @@ def load_policy(path: str | os.PathLike[str], expected_layout: FeatureLayout | d
     actor.eval()
     critic.eval()
     return LoadedPolicy(actor=actor, critic=critic, mode=str(p["mode"]), layout=layout,
-                        settings={"increment_scale": None, **dict(p["settings"])},  # older files: the default
+                        settings={**OPTIONAL_SETTINGS, **dict(p["settings"])},
                         config=dict(p.get("config") or {}),
                         git_commit=str(p.get("git_commit", "unknown")), optimizer_state=p.get("optimizer"),
                         path=path)
