@@ -55,26 +55,36 @@ def _clean(v):
 
 
 def _summary(tr, stop: str, wall: float) -> dict:
+    """metrics.json's training figures. With ``algo.max_iterations=0`` (a warm start only) there are no
+    iterations: the per-iteration figures are null and the warm start's evaluation (``warm_*``) says it all."""
     import pandas as pd
 
     df = pd.DataFrame(tr.curves)
-    ev = df.dropna(subset=["tar"])
+    ev = df.dropna(subset=["tar"]) if "tar" in df else df
     last = ev.iloc[-1] if len(ev) else None
     tail = ev.tail(10)
+
+    def col_mean(name):
+        return _clean(float(df[name].mean())) if name in df and len(df) else None
+
+    def col_last(name):
+        return _clean(float(df[name].iloc[-1])) if name in df and len(df) else None
+
+    def at_last(name):
+        return _clean(float(last[name])) if last is not None else None
+
     m = {
         "iterations": int(tr.iteration), "frames": int(tr.frames), "stop_reason": stop,
         "converged_iteration": tr.converged_at, "wall_time_s": wall,
-        "fps_mean": float(df["fps"].mean()), "train_fps_mean": float(df["train_fps"].mean()),
-        "collect_fps_mean": float(df["collect_fps"].mean()),
-        "final_tar": _clean(float(last["tar"])) if last is not None else None,
-        "final_completion": _clean(float(last["eval_completion"])) if last is not None else None,
-        "final_collision": _clean(float(last["eval_collision"])) if last is not None else None,
-        "final_timeout": _clean(float(last["eval_timeout"])) if last is not None else None,
-        "final_peak_acc": _clean(float(last["eval_peak_acc"])) if last is not None else None,
+        "fps_mean": col_mean("fps"), "train_fps_mean": col_mean("train_fps"),
+        "collect_fps_mean": col_mean("collect_fps"),
+        "final_tar": at_last("tar"), "final_completion": at_last("eval_completion"),
+        "final_collision": at_last("eval_collision"), "final_timeout": at_last("eval_timeout"),
+        "final_peak_acc": at_last("eval_peak_acc"),
         "best_completion": _clean(float(ev["eval_completion"].max())) if len(ev) else None,
         "tar_std_last10": _clean(float(tail["tar"].std())) if len(tail) > 1 else None,
-        "final_loss_policy": float(df["loss_policy"].iloc[-1]),
-        "final_loss_value": float(df["loss_value"].iloc[-1]),
+        "final_loss_policy": col_last("loss_policy"),
+        "final_loss_value": col_last("loss_value"),
     }
     return m
 
@@ -212,12 +222,15 @@ def run(cfg: Config) -> StageResult:
                            if isinstance(v, (int, float)) and not isinstance(v, bool)})
         mlrun.log_artifacts(dest)
     fmt = lambda v, f: "n/a" if v is None else format(v, f)
+    pre = "final" if tr.iteration > 0 or "warm_tar" not in metrics else "warm_"
+    key = (lambda k: f"final_{k}") if pre == "final" else (lambda k: f"warm_{'eval_' if k != 'tar' else ''}{k}")
     msg = (f"idc rl train: {dest.name}: {tr.iteration} iterations, {tr.frames:,} frames in {wall:.1f} s "
-           f"({metrics['fps_mean']:,.0f} frames/s), stopped: {stop}"
+           f"({fmt(metrics['fps_mean'], ',.0f')} frames/s), stopped: {stop}"
            f"{'' if tr.converged_at is None else f' (criterion met at iteration {tr.converged_at})'}\n"
-           f"  final evaluation ({a.eval_episodes} episodes, mean action): TAR {fmt(metrics['final_tar'], '.2f')}, "
-           f"completion {fmt(metrics['final_completion'], '.0%')}, collision {fmt(metrics['final_collision'], '.0%')}, "
-           f"time-out {fmt(metrics['final_timeout'], '.0%')}")
+           f"  {'final' if pre == 'final' else 'warm-start'} evaluation ({a.eval_episodes} episodes, mean action): "
+           f"TAR {fmt(metrics[key('tar')], '.2f')}, completion {fmt(metrics[key('completion')], '.0%')}, "
+           f"collision {fmt(metrics[key('collision')], '.0%')}, time-out {fmt(metrics[key('timeout')], '.0%')}, "
+           f"peak |a| {fmt(metrics[key('peak_acc')], '.2f')} m/s²")
     return StageResult("rl", outputs, {f"rl/{k}": v for k, v in metrics.items()
                                        if isinstance(v, (int, float)) and not isinstance(v, bool)}, msg)
 

@@ -60,6 +60,23 @@ def test_quick_profile_smoke(tmp_path, variant, name, mode, act_dim):
     assert "idc rl train" in res.message and name in res.message
 
 
+def test_zero_iterations_is_a_warm_start_only_run(tmp_path):
+    """algo.max_iterations=0 with a DAgger warm start: the warm-started policy is evaluated and written, the
+    per-iteration figures are null (it crashed on the empty curves once)."""
+    cfg = _cfg(tmp_path, "algo.max_iterations=0", "rl.bc_teacher=social_force", "rl.bc_frames=40",
+               "rl.bc_rounds=2", "rl.bc_epochs=1", "rl.keep_best=true", "rl.bc_launch_time=1",
+               "rl.bc_launch_weight=3")
+    res = stage.run(cfg)
+    dest = tmp_path / "outputs" / "rl" / "idc_sran-eth-random_walk"
+    metrics = json.loads((dest / "metrics.json").read_text())
+    assert metrics["iterations"] == 0 and metrics["frames"] == 0 and metrics["selected_iteration"] == 0
+    assert metrics["final_tar"] is None and metrics["fps_mean"] is None
+    assert np.isfinite(metrics["warm_tar"]) and 0 <= metrics["warm_eval_completion"] <= 1
+    assert metrics["bc_rounds"] == 2
+    assert load_policy(dest / "policy.pt").mode == "idc"
+    assert "warm-start evaluation" in res.message and "peak |a|" in res.message
+
+
 def test_run_names():
     c = load_config(["algo=ppo", "++rl.tag=fast"])
     assert stage.run_name(c) == "idc_sran-eth-random_walk-ppo-fast"
