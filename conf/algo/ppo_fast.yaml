@@ -15,15 +15,15 @@
 #  * warm start by DAgger imitation of the social-force robot (rl.bc_teacher=social_force, 8 rounds of 40k
 #    decisions): plain behaviour cloning reached 5 % (it drifts off the teacher's states), DAgger 95-97 %.
 #    The teacher (rl.bc_teacher_params, idc/envs/sf_robot.py) reacts earlier than the HFV crowd (range
-#    B = 0.2 m instead of 0.08 m), cruises at v0 = 0.9 m/s, commands at most a_max = 0.4 m/s² and, within
+#    B = 0.2 m instead of 0.08 m), cruises at v0 = 0.9 m/s, commands at most a_max (0.27 m/s², below) and, within
 #    wall_guard = 2.5 m of a wall, limits its speed toward it to what it can stop. Measured on 100 fixed-task
 #    episodes per scene (0.1 s decisions, eval.seed=7000, not the idc eval seeds), completion scenes 1 / 2 and
 #    peak |a| at 0.4 s: the previous teacher (a_max 1, v0 1.2, wall_guard 1) 88 / 88 %, 0.98 m/s²; a_max 1,
 #    v0 0.9, guard 1.5: 97 / 98 %; a_max 0.7, v0 0.9, guard 2: 98 / 98 %, 0.69; a_max 0.5: 97 / 94 %, 0.49;
-#    a_max 0.4, v0 0.9, guard 2.5 (this): 100 / 95 %, 0.39; a_max 0.3, v0 0.7: 99 / 90 %, 0.30; a_max 0.4 at
+#    a_max 0.4, v0 0.9, guard 2.5: 100 / 95 %, 0.39; a_max 0.3, v0 0.7: 99 / 90 %, 0.30; a_max 0.4 at
 #    v0 1.2 (40 episodes): 80 / 60 %. A slower cruise lets a gentle robot brake and dodge in time. Earlier
-#    (40 episodes, v0 1.2): HFV parameters 68 / 88 %, B 0.5 95 / 55 %. The RL students of this teacher reach
-#    94 / 96 % in idc eval with a peak of 0.58 m/s² (the previous teacher's: 93 / 88 %, 1.09-1.22 m/s²);
+#    (40 episodes, v0 1.2): HFV parameters 68 / 88 %, B 0.5 95 / 55 %. The RL students of the 0.4 m/s² teacher
+#    reached 94 / 96 % in idc eval with a peak of 0.58 m/s² (the 1 m/s² teacher's: 93 / 88 %, 1.09-1.22 m/s²);
 #  * R_f's reference speed reward.v_pref = 0.9 m/s, the teacher's cruise;
 #  * training in scene 1 and scene 2 at once (env.train_scenes, 30 envs each): trained in scene 1 alone, a
 #    policy with 93 % there reached 68 % in scene 2;
@@ -36,14 +36,23 @@
 #    (rl.keep_best; last.pt is the last); with 40 episodes the selected iterate scored 95 % there and 81 % /
 #    92 % in idc eval, so selection needs the larger set; stop after rl.patience (4) evaluations without a
 #    better iterate instead of the §9 loss criterion (meaningless with normalised advantages).
-#  * peak |a|: IDC-SRAN's peak is its launch from rest (93 % / 83 % of the episodes peak in the first 2 s, at
-#    ~0.57 m/s² for ~2 s; later |a| stays below 0.3), and the DAgger student launches ~1.5x harder than its teacher's
-#    cap before any PPO step. Tried against it (80 iterations each; the selected iterate's peak |a| and completion
-#    on the 100 TAR-eval episodes, seeds that idc eval never uses): reward.c_acc=0.05 (comfort term) 0.63, 98 %;
-#    env.increment_scale=1 (1 N m per decision instead of 5) 0.60, 97 %; teacher a_max 0.3 (v0 0.9) with c_acc
-#    0.05: 0.46, 99 %; a_max 0.3 + increment_scale 1: 0.50, 98 %; the same + c_acc 0.1: 0.46, 97 % (reward.force=
-#    false: 0.52, 96 %). Neither the comfort term nor the finer increment moved the launch; the teacher's cap did,
-#    by about its own change. None reaches the 10 % target (~0.34 m/s² against ADM-RL's 3.4), so the recipe is unchanged.
+#  * smoothness (issue 6: IDC-SRAN's peak |a| at most 10 % of ADM-RL's, ~0.32 m/s²): the teacher commands at
+#    most a_max = 0.27 m/s² (not 0.4); the first 3 s of every episode, the launch from rest, weigh 5x in the
+#    DAgger loss (rl.bc_launch_time / bc_launch_weight); one decision moves a torque by at most 1 N m
+#    (env.increment_scale=1, the literal MODEL.md §4 increment; 5 before), so the exploration noise (std 0.15)
+#    moves it 5x less; and a ride-comfort term (reward.c_acc=0.1 per a_comfort = 0.27 m/s² above 0.27 m/s²)
+#    keeps PPO from launching harder than the teacher. Why, measured (run-averaged peak |a| at 0.4 s in idc eval,
+#    IDC-SRAN, 100 episodes per scene): the peak was the launch from rest (93 % / 83 % of the episodes peak in
+#    the first 2 s), and the student launched ~1.5x harder than its teacher (0.4 m/s² teacher: 0.58 m/s²,
+#    17 % / 18.5 % of ADM-RL): its launch torque was ~0.1 N m too high, a 2 % error on the 5 N m action scale
+#    that the unweighted loss, dominated by the rest of the episode, does not see. The 3 s x 5 weighting brought
+#    the student's launch within ~0.04 m/s² of a 0.3 m/s² teacher (DAgger only: 0.36 / 0.33 m/s², 10.5 % /
+#    10.6 %, 93 / 89 % completion; 20x: 80 % TAR-eval completion). PPO then pushed the launch up again
+#    (0.3 teacher, 5 N m increments: 0.40 / 0.37, 11.8 %, 96 / 97 %; 0.27: 10.9 % / 12.9 %, 99 / 100 %); with
+#    1 N m increments and c_acc 0.1 at a_comfort 0.3 it stayed (0.27: 10.0 % / 9.9 %, 93 / 94 %; 0.25: 8.8 % /
+#    9.6 % but 85 % in scene 2), and at a_comfort 0.27 (this) 9.7 % / 9.7 %, 93 / 96 %. Without the launch
+#    weighting (session 5, TAR-eval peaks): c_acc 0.05 alone 0.63; increment_scale 1 alone 0.60; a 0.3 teacher
+#    0.46-0.50 with either: neither the comfort term nor the finer increment moved the launch then.
 # Yaw is held by projecting increments on the yaw-free subspace (env.yaw_mode=project, the default).
 defaults:
   - /algo/ppo@algo
@@ -64,6 +73,7 @@ crowd:
   robot_visible: true
 env:
   decision_steps: 5
+  increment_scale: 1
   guidance: route
   train_scenes: [eth, corridor]
 reward:
@@ -71,10 +81,14 @@ reward:
   v_pref: 0.9
   c_f: 0.01
   c_s: 0.1
+  c_acc: 0.1
+  a_comfort: 0.27
 rl:
   tag: fast
   bc_teacher: social_force
-  bc_teacher_params: {B: 0.2, a_max: 0.4, wall_guard: 2.5, v0: 0.9}
+  bc_teacher_params: {B: 0.2, a_max: 0.27, wall_guard: 2.5, v0: 0.9}
+  bc_launch_time: 3.0
+  bc_launch_weight: 5.0
   bc_frames: 40000
   bc_rounds: 8
   bc_epochs: 10

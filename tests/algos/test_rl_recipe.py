@@ -139,3 +139,14 @@ def test_eval_task_overrides_the_training_task(tmp_path):
     assert tr.env.sim.s.task == "random" and tr.eval_sim.s.task == "fixed"
     with pytest.raises(IdcError, match="rl.eval_task"):
         rl.make_trainer(_cfg(tmp_path, "rl.eval_task=sometimes"))
+
+
+def test_adm_fast_keeps_the_point_mass_baseline_free_of_the_torque_robots_smoothness_keys(tmp_path):
+    cfg = load_config([f"paths.root={tmp_path}", "algo=adm_fast"])
+    assert cfg.reward.c_acc == 0.0 and cfg.rl.bc_launch_time == 0.0 and cfg.env.increment_scale is None
+    # the teacher's acceleration cap shapes only the torque robot's commands, not the point mass's
+    sim = make_sim(load_config([f"paths.root={tmp_path}", "algo=adm_fast", "env.task=fixed"]), batch_size=2, seed=0)
+    sim.reset()
+    a = sf_robot.velocity_commands(sf_robot.SFRobotParams(a_max=0.27, v0=0.9), sim)
+    b = sf_robot.velocity_commands(sf_robot.SFRobotParams(a_max=0.4, v0=0.9), sim)
+    np.testing.assert_array_equal(a, b)

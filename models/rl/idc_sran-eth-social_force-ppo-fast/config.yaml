@@ -1,9 +1,9 @@
 seed: 0
 profile_name: paper
 paths:
-  root: /tmp/r6/a
-  data: /tmp/r6/a/data
-  outputs: /tmp/r6/a/outputs
+  root: /tmp/s6/h1
+  data: /tmp/s6/h1/data
+  outputs: /tmp/s6/h1/outputs
   models: /work/main/models
 sim:
   controller: goal_pd
@@ -77,6 +77,7 @@ env:
   batch_size: 8
   control_dt: 0.02
   decision_steps: 5
+  increment_scale: 1.0
   adm_decision_dt: 0.4
   ped_dt: 0.05
   rk4_substeps: 4
@@ -103,6 +104,8 @@ reward:
   c_coll: 10.0
   c_com: 10.0
   c_disc: 0.0
+  c_acc: 0.1
+  a_comfort: 0.27
   F_eps: 1.0
   v_pref: 0.9
   d_act: 3.0
@@ -175,7 +178,7 @@ irl:
   torch_threads: 1
   bc_rounds: 0
   bc_frames: 6000
-  bc_epochs: 10
+  bc_epochs: 30
   bc_lr: 0.001
   bc_log_std: null
   bc_hold_rounds: 0
@@ -194,12 +197,12 @@ eval:
   - goal_pd
   - social_force
   policy_paths:
-    idc_sran: /tmp/r6/a/outputs/rl/idc_sran-eth-social_force-ppo-fast/policy.pt
-    idc: /tmp/r6/a/outputs/rl/idc-eth-social_force-ppo-fast/policy.pt
-    adm_rl: /tmp/r6/a/outputs/rl/adm_rl-eth-social_force-ppo-fast/policy.pt
-    idc_sran_paper: /tmp/r6/a/outputs/rl/idc_sran-eth-random_walk/policy.pt
-    idc_paper: /tmp/r6/a/outputs/rl/idc-eth-random_walk/policy.pt
-    adm_rl_paper: /tmp/r6/a/outputs/rl/adm_rl-eth-random_walk/policy.pt
+    idc_sran: /tmp/s6/h1/outputs/rl/idc_sran-eth-social_force-ppo-fast/policy.pt
+    idc: /tmp/s6/h1/outputs/rl/idc-eth-social_force-ppo-fast/policy.pt
+    adm_rl: /tmp/s6/h1/outputs/rl/adm_rl-eth-social_force-ppo-fast/policy.pt
+    idc_sran_paper: /tmp/s6/h1/outputs/rl/idc_sran-eth-random_walk/policy.pt
+    idc_paper: /tmp/s6/h1/outputs/rl/idc-eth-random_walk/policy.pt
+    adm_rl_paper: /tmp/s6/h1/outputs/rl/adm_rl-eth-random_walk/policy.pt
   crowd: social_force
   task: fixed
   workers: 0
@@ -224,7 +227,7 @@ goed:
   val_fraction: 0.2
   seed: 0
 data:
-  source: https://raw.githubusercontent.com/StanfordASL/Trajectron-plus-plus/1031c7bd1a444273af378c1ec1dcca907ba59830/experiments/pedestrians/raw/raw
+  source: /work/shared/data/eth_ucy
   dt:
     zara01: 0.4
     zara02: 0.4
@@ -246,9 +249,11 @@ rl:
   bc_teacher: social_force
   bc_teacher_params:
     B: 0.2
-    a_max: 0.4
+    a_max: 0.27
     wall_guard: 2.5
     v0: 0.9
+  bc_launch_time: 3.0
+  bc_launch_weight: 5.0
   critic_warmup: 15
   keep_best: true
   init_policy: null
