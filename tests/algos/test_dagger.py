@@ -47,7 +47,8 @@ def _fit(weight):
     sim.reset()
     dagger([sim], student, None, _teacher, rounds=1, steps=20, epochs=300, lr=0.05, gamma=0.9,
            generator=torch.Generator().manual_seed(0), batch=64, weight=weight)
-    return float(student(torch.ones(1, 1)))
+    with torch.no_grad():
+        return float(student(torch.ones(1, 1)))
 
 
 def test_unweighted_dagger_fits_the_plain_mean_of_the_labels():
