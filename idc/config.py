@@ -489,6 +489,10 @@ def _validate(cfg: Config) -> None:
         raise ConfigError("env.batch_size must be >= 1")
     if len(cfg.scene.polygon) < 3:
         raise ConfigError(f"scene.polygon of scene '{cfg.scene.name}' needs at least 3 vertices")
+    if not 0 <= cfg.rl.bc_launch_time < float("inf"):
+        raise ConfigError(f"rl.bc_launch_time must be a finite number of seconds >= 0, got {cfg.rl.bc_launch_time}")
+    if not 0 < cfg.rl.bc_launch_weight < float("inf"):
+        raise ConfigError(f"rl.bc_launch_weight must be a finite number > 0, got {cfg.rl.bc_launch_weight}")
     if not 0 < cfg.reward.a_comfort < float("inf"):
         raise ConfigError(f"reward.a_comfort must be > 0 (m/s²), got {cfg.reward.a_comfort}")
     if cfg.sim.episodes < 1 or cfg.sim.batch_size < 1:

@@ -594,11 +594,7 @@ def pretrain_bc(cfg, nets: pol.PolicyNets, social_fn=None, progress=None) -> dic
     actor's loss. Returns the final losses and per-round completion."""
     from idc.algos.dagger import dagger
 
-    lt, lw = float(cfg.rl.bc_launch_time), float(cfg.rl.bc_launch_weight)
-    if not (math.isfinite(lt) and lt >= 0):
-        raise IdcError(f"rl.bc_launch_time must be a finite number of seconds >= 0, got {cfg.rl.bc_launch_time!r}")
-    if not (math.isfinite(lw) and lw > 0):
-        raise IdcError(f"rl.bc_launch_weight must be a finite number > 0, got {cfg.rl.bc_launch_weight!r}")
+    lt, lw = float(cfg.rl.bc_launch_time), float(cfg.rl.bc_launch_weight)  # checked by idc.config._validate
     weight = None
     if lt > 0 and lw != 1.0:
         def weight(s):

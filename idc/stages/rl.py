@@ -64,11 +64,11 @@ def _summary(tr, stop: str, wall: float) -> dict:
     last = ev.iloc[-1] if len(ev) else None
     tail = ev.tail(10)
 
-    def col_mean(name):
-        return _clean(float(df[name].mean())) if name in df and len(df) else None
+    def col_mean(name):  # an empty frame (no iterations) has no columns
+        return _clean(float(df[name].mean())) if name in df else None
 
     def col_last(name):
-        return _clean(float(df[name].iloc[-1])) if name in df and len(df) else None
+        return _clean(float(df[name].iloc[-1])) if name in df else None
 
     def at_last(name):
         return _clean(float(last[name])) if last is not None else None
@@ -222,15 +222,17 @@ def run(cfg: Config) -> StageResult:
                            if isinstance(v, (int, float)) and not isinstance(v, bool)})
         mlrun.log_artifacts(dest)
     fmt = lambda v, f: "n/a" if v is None else format(v, f)
-    pre = "final" if tr.iteration > 0 or "warm_tar" not in metrics else "warm_"
-    key = (lambda k: f"final_{k}") if pre == "final" else (lambda k: f"warm_{'eval_' if k != 'tar' else ''}{k}")
+    names = ("completion", "collision", "timeout", "peak_acc")
+    if tr.iteration == 0 and "warm_tar" in metrics:  # a warm start only: its evaluation is the result
+        label, ev = "warm-start", {"tar": metrics["warm_tar"], **{k: metrics[f"warm_eval_{k}"] for k in names}}
+    else:
+        label, ev = "final", {k: metrics[f"final_{k}"] for k in ("tar", *names)}
     msg = (f"idc rl train: {dest.name}: {tr.iteration} iterations, {tr.frames:,} frames in {wall:.1f} s "
            f"({fmt(metrics['fps_mean'], ',.0f')} frames/s), stopped: {stop}"
            f"{'' if tr.converged_at is None else f' (criterion met at iteration {tr.converged_at})'}\n"
-           f"  {'final' if pre == 'final' else 'warm-start'} evaluation ({a.eval_episodes} episodes, mean action): "
-           f"TAR {fmt(metrics[key('tar')], '.2f')}, completion {fmt(metrics[key('completion')], '.0%')}, "
-           f"collision {fmt(metrics[key('collision')], '.0%')}, time-out {fmt(metrics[key('timeout')], '.0%')}, "
-           f"peak |a| {fmt(metrics[key('peak_acc')], '.2f')} m/s²")
+           f"  {label} evaluation ({a.eval_episodes} episodes, mean action): TAR {fmt(ev['tar'], '.2f')}, "
+           f"completion {fmt(ev['completion'], '.0%')}, collision {fmt(ev['collision'], '.0%')}, "
+           f"time-out {fmt(ev['timeout'], '.0%')}, peak |a| {fmt(ev['peak_acc'], '.2f')} m/s²")
     return StageResult("rl", outputs, {f"rl/{k}": v for k, v in metrics.items()
                                        if isinstance(v, (int, float)) and not isinstance(v, bool)}, msg)
 

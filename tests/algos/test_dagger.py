@@ -6,11 +6,9 @@ import numpy as np
 import pytest
 import torch
 
-from idc.algos import rl
 from idc.algos.dagger import dagger
 from idc.config import load_config
 from idc.errors import IdcError
-from idc.models import policy as pol
 
 
 class _Clock:
@@ -67,7 +65,6 @@ def test_weights_of_one_give_the_unweighted_fit():
 @pytest.mark.parametrize("key,val", [("bc_launch_weight", "0"), ("bc_launch_weight", "nan"),
                                      ("bc_launch_time", "-1")])
 def test_bad_launch_weighting_is_a_clear_error(tmp_path, key, val):
-    cfg = load_config([f"paths.root={tmp_path}", "tracking.enabled=false", "reward.social=false", "algo=a2c",
-                       "algo.num_envs=2", "rl.bc_frames=20", "rl.bc_teacher=social_force", f"rl.{key}={val}"])
-    with pytest.raises(IdcError, match=f"rl.{key}"):
-        rl.pretrain_bc(cfg, pol.make_policy(cfg, 30, 4, seed=0))
+    with pytest.raises(IdcError, match=f"rl.{key}"):  # at load time, before any simulator is built
+        load_config([f"paths.root={tmp_path}", "tracking.enabled=false", "rl.bc_frames=20",
+                     "rl.bc_teacher=social_force", f"rl.{key}={val}"])
