@@ -32,8 +32,9 @@ pipeline: venv
 	$(IDC) pipeline profile=$(PROFILE)
 	@echo; cat outputs/eval/table.md
 
+# pytest-xdist: one worker per core (at most 4), a test file's tests on one worker (module fixtures run once)
 test: venv
-	$(BIN)/pytest -q
+	$(BIN)/pytest -q -n auto --maxprocesses=4 --dist loadfile
 
 lint: venv
 	$(BIN)/ruff check idc tests bench
