@@ -238,7 +238,7 @@ class IrlConfig:
     lr: float = 5.0e-5
     weight_decay: float = 1.0e-4
     hidden: List[int] = field(default_factory=lambda: [128, 128, 128])
-    reward_steps: int = 10  # reward (MaxEnt) Adam steps per round
+    reward_steps: int = 40  # reward (MaxEnt) Adam steps per round
     batch: int = 512
     rl_iterations: int = 5  # A2C updates per IRL round (MODEL.md §8.7 step 1)
     rl_steps: int = 50  # decisions per env per A2C update
@@ -248,7 +248,7 @@ class IrlConfig:
     sample_te: int = 8
     te_t_max: float = 40.0  # s, TE episode time-out for the IRL learner
     collision_penalty: float = 10.0
-    learner_radius: float = 0.15  # m, the point-mass learner's body radius (contact at 0.15 + r_ped)
+    learner_radius: float = 0.0  # m, the point-mass learner's body radius (contact at radius + r_ped)
     sample_max_steps: int = 150  # cap on a sampled episode's length (decisions)
     rl_lr: float = 3.0e-4
     rl_weight_decay: float = 1.0e-4
@@ -268,11 +268,11 @@ class IrlConfig:
     auc_max_rows: int = 0  # held-out AUC: 0 = every validation step
     reward_init_bias: float = 1.0  # initial bias of g_theta's output: R_theta starts near -0.12 everywhere
     torch_threads: int = 1  # intra-op threads during training (small MLPs; 0 = leave torch's default)
-    bc_rounds: int = 0  # DAgger warm start of the learner before round 1 (idc.algos.irl_bc); 0 = off
+    bc_rounds: int = 4  # DAgger warm start of the learner before round 1 (idc.algos.irl_bc); 0 = off
     bc_frames: int = 6000  # decisions per DAgger round (GOED-replay envs, train split)
     bc_epochs: int = 30  # passes over the DAgger labels after each DAgger round
     bc_lr: float = 1.0e-3  # Adam lr of the warm start
-    bc_log_std: Optional[float] = None  # actor log sigma after the warm start (None: keep irl.init_log_std)
+    bc_log_std: Optional[float] = -2.302585092994046  # actor log sigma after the warm start (None: keep irl.init_log_std)
     bc_hold_rounds: int = 0  # rounds 1..bc_hold_rounds after the warm start train the critic only
     reward_path: Optional[str] = None  # idc irl score: reward file (default outputs/irl/<scene>/reward.pt)
     score_dt: Optional[float] = None  # idc irl score: sampling interval [s] (default: from data.dt by name)

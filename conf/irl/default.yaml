@@ -3,10 +3,10 @@ rounds: 480               # outer IRL rounds (A23)
 lr: 5.0e-5                # reward net Adam [Q]
 weight_decay: 1.0e-4      # L2 inside Adam (A29) [Q]
 hidden: [128, 128, 128]   # g_theta hidden layers (A28)
-reward_steps: 10          # reward updates per round. Measured at profile=paper: 100 with the warm start below gives GOED
-                          # loss 0.32 / AUC 0.86 at 60 rounds (10 without it: 0.41 / 0.77), but over 480 rounds GOED
-                          # 0.17 with the AUC falling from 0.86 (round 300) to 0.68; 40: GOED 0.20, AUC 0.74. The
-                          # shipped reward (10 steps, no warm start): GOED 0.26, AUC 0.78. See docs/DEVIATIONS.md
+reward_steps: 40          # reward updates per round [P] (§8.7: 10). Measured at profile=paper with the warm start below:
+                          # 100 gives GOED loss 0.32 / AUC 0.86 at 60 rounds but over 480 rounds AUC 0.68 (the reward
+                          # over-fits later learners); 10 without a warm start (the shipped reward): GOED 0.26, AUC 0.78.
+                          # See docs/DEVIATIONS.md
 batch: 512                # expert and policy states per reward update
 reward_init_bias: 1.0     # initial output bias of g_theta [P]: R starts at 0.5(tanh(1)-1) = -0.12, so that an
                           # expert-length walk to the goal costs less than the -10 of a collision
@@ -17,8 +17,8 @@ rl_steps: 50              # decisions per env per update
 goed_envs: 21             # GOED-replay envs per goed.scenes entry: 2 x 21 x 50 = 2100 decisions (70 %)
 te_envs: 18               # TE envs (scene/crowd groups): 18 x 50 = 900 decisions (30 %)
 collision_penalty: 10.0   # -10 on collision; the goal is absorbing with zero reward
-learner_radius: 0.15      # m [P]: a pedestrian-sized learner; contact at 0.15 + env.r_ped = 0.40 m centre distance
-                          # (2 % of GOED steps are closer; with the robot's 0.36 m, 24 % would be "collisions")
+learner_radius: 0.0       # m [P]: contact at env.r_ped = 0.25 m centre distance, which 0.23 % of GOED steps are closer
+                          # than (at 0.15 m, i.e. 0.40 m, 2.1 %; with the robot's 0.36 m, 24 % would be "collisions")
 rl_lr: 3.0e-4             # [P] deviation from 1e-4: at 1e-4 the learner had not moved after 25 rounds; at 1e-3
                           # its mean saturated (tanh -> +-1) within 5 rounds and it rushed into collisions
 rl_weight_decay: 1.0e-4
@@ -53,10 +53,13 @@ score_dt: null            # idc irl score: seconds per frame step (null: data.dt
 # tracks (GOED-replay, train split), after round 0's measurement (the untrained baseline) and before round 1;
 # idc.algos.irl_bc, docs/DEVIATIONS.md. 60 rounds at profile=paper with 100 reward steps: GOED loss 0.38 right after
 # it (round 1; without: 0.96), 0.32 at round 60 (without, 10 reward steps: 0.41); held-out AUC 0.86 (0.77)
-bc_rounds: 0              # DAgger rounds (0 = off; 4 measured above): round 0 rolls out the teacher, later the student
+bc_rounds: 4              # DAgger rounds (0 = off): round 0 rolls out the teacher, later the student
 bc_frames: 6000           # decisions per DAgger round (2 scenes x irl.goed_envs envs)
 bc_epochs: 30             # passes over all labels so far after each DAgger round (3 rounds x 10: action MSE 0.09; 4 x 30: 0.07)
 bc_lr: 1.0e-3             # Adam lr of the warm start
-bc_log_std: null          # actor log sigma after the warm start (null: keep init_log_std)
+bc_log_std: -2.302585092994046  # actor log sigma after the warm start, log 0.1 (null: keep init_log_std): the learner's
+                          # velocity noise is 0.15 m/s per axis instead of 0.45 (GOED loss 0.28 vs 0.36 at rounds 20-39)
+                          # With these defaults, 480 rounds at profile=paper: GOED loss 0.235 (min 0.132), TE 0.498,
+                          # held-out AUC 0.789 (previous defaults, the shipped reward: 0.262 / 0.779)
 bc_hold_rounds: 0         # rounds 1 ... bc_hold_rounds update the critic only (30 measured: GOED loss 0.40 while held,
                           # 0.45 at round 60, AUC 0.65 vs 0.75 without holding, at 10 reward steps)

@@ -26,6 +26,9 @@ irl:                   # IRL (idc irl train): the whole stage in a few seconds
   te_t_max: 12.0
   reward_steps: 2
   batch: 64
+  bc_rounds: 1         # a token DAgger warm start
+  bc_frames: 200
+  bc_epochs: 2
   checkpoint_every: 2
   auc_max_rows: 200
 eval:                  # evaluation (idc eval): a few episodes, one process, coarse GIFs
