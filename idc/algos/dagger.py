@@ -38,8 +38,9 @@ def dagger(sims: Sequence, mean: torch.nn.Module, critic: torch.nn.Module | None
     actor (None: actor only); one Adam (lr ``lr``) over both. ``progress(round, success, action_mse)`` is
     called after each round. ``weight(sim) -> (B,)`` (None: all 1) weighs each visited state's squared action
     error (the actor's loss is then the weighted mean, sum w e² / sum w; the critic's stays unweighted).
-    Returns ``action_mse`` / ``value_mse`` (last minibatch), ``frames`` (decisions rolled out in all) and per round ``success_<k>`` / ``collision_<k>`` of the episodes that ended in it
-    (``success_0`` is the teacher's own; NaN if none ended).
+    Returns ``action_mse`` / ``value_mse`` (last minibatch), ``frames`` (decisions rolled out in all) and per
+    round ``success_<k>`` / ``collision_<k>`` of the episodes that ended in it (``success_0`` is the teacher's
+    own; NaN if none ended).
     """
     T = max(1, int(steps))
     params = [*mean.parameters(), *(critic.parameters() if critic is not None else [])]
