@@ -138,6 +138,7 @@ class NavSim:
         self.ped_prev = np.zeros_like(crowd.pos)  # crowd positions one update earlier (for interpolation)
         self.done = np.ones(B, dtype=bool)
         self.outcome = np.zeros(B, dtype=np.int8)  # 0 running, 1 goal, 2 collision, 3 time-out
+        self.fast_adm = True  # mode adm: the fast path of a decision's motion (False: the reference loop)
         self.seed(seed)
 
     # ------------------------------------------------------------------------------------------ seeding
@@ -241,43 +242,14 @@ class NavSim:
             tau_to[~run] = tau_from[~run]
         else:
             v_cmd = point_mass.velocity_from_action(self.pm, act)
-        alive = run.copy()
-        peds = None  # pedestrians at the robot clock, refreshed after every control step
-        for j in range(s.substeps):
-            if not alive.any():
-                break
-            a_ids = np.flatnonzero(alive)
-            p_old = self.q[a_ids, :2].copy()
-            if s.mode == "idc":
-                w = (j + 1) / s.substeps
-                self.tau[a_ids] = tau_from[a_ids] + w * (tau_to[a_ids] - tau_from[a_ids])
-                q, qd = fmwr.step(self.robot, self.q[a_ids], self.qd[a_ids], self.tau[a_ids],
-                                  dt=s.control_dt, substeps=s.rk4_substeps)
-                self.q[a_ids], self.qd[a_ids] = q, qd
-            else:
-                self.qd[a_ids, :2] = v_cmd[a_ids]
-                self.q[a_ids, :2] += v_cmd[a_ids] * s.control_dt
-            self.t[a_ids] += s.control_dt
-            due = a_ids[self.t[a_ids] > self.ped_t[a_ids] + 1e-9]  # at an update instant: backward velocity
-            if due.size:
-                self._advance_crowd(due)
-            # contacts at this control instant
-            hit_wall, frac = self.scene.sweep_hits(p_old, self.q[a_ids, :2], self.robot.radius)
-            if hit_wall.any():  # stop at the contact point: the disc touches the wall, never passes it
-                w = a_ids[hit_wall]
-                self.q[w, :2] = p_old[hit_wall] + frac[hit_wall, None] * (self.q[w, :2] - p_old[hit_wall])
-            peds = self.pedestrians()
-            ped_pos, _, mask = peds
-            d = np.hypot(ped_pos[a_ids, :, 0] - self.q[a_ids, None, 0], ped_pos[a_ids, :, 1] - self.q[a_ids, None, 1])
-            hit_ped = np.any(mask[a_ids] & (d <= self.robot.radius + s.r_ped), axis=1)
-            hit = hit_wall | hit_ped
-            collided[a_ids[hit]] = True
-            reached = np.hypot(*(self.q[a_ids, :2] - self.goal[a_ids]).T) <= s.goal_eps
-            alive[a_ids[hit | reached]] = False
+        if s.mode == "adm" and self.fast_adm:
+            self._move_adm(run, v_cmd, collided)
+        else:
+            self._move_control_steps(run, (tau_from, tau_to) if s.mode == "idc" else v_cmd, collided)
         self.steps[run] += 1
 
         pos, vel = self.q[:, :2], self.qd[:, :2]
-        ped_pos, ped_vel, ped_mask = self.pedestrians() if peds is None else peds
+        ped_pos, ped_vel, ped_mask = self.pedestrians()
         near_idx, near_dist = observation.nearest_k(pos, ped_pos, ped_mask, 4)
         boundary = self.scene.ray_distances(pos)
         reached = (np.hypot(*(self.goal - pos).T) <= s.goal_eps) & ~collided
@@ -328,6 +300,106 @@ class NavSim:
         log = self._log(near_dist, wrench, accel)
         return {"obs": obs, "reward": total, "terms": weighted, "raw_terms": raw, "terminated": terminated,
                 "truncated": truncated, "outcome": self.outcome.copy(), "log": log}
+
+    def _move_control_steps(self, run: np.ndarray, motion, collided: np.ndarray) -> None:
+        """The reference motion of one decision: every control step moves the robot (RK4 for the FMWR with
+        the torque ramp ``motion`` = (tau_from, tau_to), or the velocity ``motion`` (B, 2) of the point
+        mass), advances the crowd when due and checks walls (swept), pedestrians and the goal. Marks
+        ``collided`` in place."""
+        s = self.s
+        if s.mode == "idc":
+            tau_from, tau_to = motion
+        else:
+            v_cmd = motion
+        alive = run.copy()
+        for j in range(s.substeps):
+            if not alive.any():
+                break
+            a_ids = np.flatnonzero(alive)
+            p_old = self.q[a_ids, :2].copy()
+            if s.mode == "idc":
+                w = (j + 1) / s.substeps
+                self.tau[a_ids] = tau_from[a_ids] + w * (tau_to[a_ids] - tau_from[a_ids])
+                q, qd = fmwr.step(self.robot, self.q[a_ids], self.qd[a_ids], self.tau[a_ids],
+                                  dt=s.control_dt, substeps=s.rk4_substeps)
+                self.q[a_ids], self.qd[a_ids] = q, qd
+            else:
+                self.qd[a_ids, :2] = v_cmd[a_ids]
+                self.q[a_ids, :2] += v_cmd[a_ids] * s.control_dt
+            self.t[a_ids] += s.control_dt
+            due = a_ids[self.t[a_ids] > self.ped_t[a_ids] + 1e-9]  # at an update instant: backward velocity
+            if due.size:
+                self._advance_crowd(due)
+            # contacts at this control instant
+            hit_wall, frac = self.scene.sweep_hits(p_old, self.q[a_ids, :2], self.robot.radius)
+            if hit_wall.any():  # stop at the contact point: the disc touches the wall, never passes it
+                w = a_ids[hit_wall]
+                self.q[w, :2] = p_old[hit_wall] + frac[hit_wall, None] * (self.q[w, :2] - p_old[hit_wall])
+            ped_pos, _, mask = self.pedestrians()
+            d = np.hypot(ped_pos[a_ids, :, 0] - self.q[a_ids, None, 0], ped_pos[a_ids, :, 1] - self.q[a_ids, None, 1])
+            hit_ped = np.any(mask[a_ids] & (d <= self.robot.radius + s.r_ped), axis=1)
+            hit = hit_wall | hit_ped
+            collided[a_ids[hit]] = True
+            reached = np.hypot(*(self.q[a_ids, :2] - self.goal[a_ids]).T) <= s.goal_eps
+            alive[a_ids[hit | reached]] = False
+
+    def _move_adm(self, run: np.ndarray, v_cmd: np.ndarray, collided: np.ndarray) -> None:
+        """:meth:`_move_control_steps` for the point mass, with the work that does not need the control-step
+        loop taken out of it: the move of a decision is one straight segment, so one swept wall query over
+        the whole segment finds the envs that can touch a wall this decision (only they are swept at every
+        control step), and the pedestrians' velocities are computed once per crowd update instead of at
+        every control step. Same order of crowd updates, random draws and contact checks, so the same
+        episodes (``tests/envs/test_adm_fast_path.py`` compares both paths)."""
+        s = self.s
+        J, dt = s.substeps, s.control_dt
+        ids = np.flatnonzero(run)
+        if ids.size == 0:
+            return
+        p0 = self.q[ids, :2]
+        # envs whose straight move of this decision can touch a wall; only they get the swept query of every
+        # control step (a contact inside one control step's segment is a contact of the whole segment)
+        near_wall = np.zeros(self.B, dtype=bool)
+        near_wall[ids] = self.scene.sweep_hits(p0, p0 + v_cmd[ids] * (J * dt), self.robot.radius)[0]
+        ped_vel = self._ped_velocity()
+        reach = self.robot.radius + s.r_ped
+        alive = run.copy()
+        for j in range(J):
+            if not alive.any():
+                break
+            a_ids = np.flatnonzero(alive)
+            w_ids = a_ids[near_wall[a_ids]]
+            p_old = self.q[w_ids, :2].copy()
+            self.qd[a_ids, :2] = v_cmd[a_ids]
+            self.q[a_ids, :2] += v_cmd[a_ids] * dt
+            self.t[a_ids] += dt
+            due = a_ids[self.t[a_ids] > self.ped_t[a_ids] + 1e-9]
+            if due.size:
+                self._advance_crowd(due)
+                ped_vel[due] = self._ped_velocity(due)
+            hit_wall = np.zeros(self.B, dtype=bool)
+            if w_ids.size:
+                hw, frac = self.scene.sweep_hits(p_old, self.q[w_ids, :2], self.robot.radius)
+                if hw.any():  # stop at the contact point: the disc touches the wall, never passes it
+                    w = w_ids[hw]
+                    self.q[w, :2] = p_old[hw] + frac[hw, None] * (self.q[w, :2] - p_old[hw])
+                    hit_wall[w] = True
+            pos = self.q[a_ids, :2]
+            lag = (self.ped_t[a_ids] - self.t[a_ids])[:, None, None]
+            ped_pos = self.crowd.pos[a_ids] - ped_vel[a_ids] * lag
+            d = np.hypot(ped_pos[..., 0] - pos[:, None, 0], ped_pos[..., 1] - pos[:, None, 1])
+            hit = np.any(self.crowd.active[a_ids] & (d <= reach), axis=1) | hit_wall[a_ids]
+            collided[a_ids[hit]] = True
+            reached = np.hypot(*(pos - self.goal[a_ids]).T) <= s.goal_eps
+            alive[a_ids[hit | reached]] = False
+
+    def _ped_velocity(self, ids: np.ndarray | None = None) -> np.ndarray:
+        """Pedestrian velocities (k, N, 2) between the last two crowd updates of envs ``ids`` (default all),
+        as :meth:`pedestrians` computes them."""
+        sel = slice(None) if ids is None else ids
+        step = self.crowd.pos[sel] - self.ped_prev[sel]
+        vel = step / self.s.ped_dt
+        jumped = np.einsum("bnk,bnk->bn", step, step) > (JUMP_SPEED * self.s.ped_dt) ** 2
+        return np.where(jumped[..., None], self.crowd.vel[sel], vel)
 
     # ------------------------------------------------------------------------------------------ views
     def observe(self) -> np.ndarray:
