@@ -65,6 +65,7 @@ stages:
       - idc/algos/dagger.py
       - idc/algos/irl_bc.py
       - idc/algos/irl_eval.py
+      - idc/algos/irl_workers.py
       - idc/algos/maxent.py
       - idc/algos/reward_loss.py
       - idc/algos/rl.py

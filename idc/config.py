@@ -236,6 +236,7 @@ class AlgoConfig:
 class IrlConfig:
     rounds: int = 480
     lr: float = 5.0e-5
+    lr_schedule: str = "constant"  # reward-net lr over the rounds: constant | cosine (to 0 at irl.rounds)
     weight_decay: float = 1.0e-4
     hidden: List[int] = field(default_factory=lambda: [128, 128, 128])
     reward_steps: int = 40  # reward (MaxEnt) Adam steps per round
@@ -268,6 +269,7 @@ class IrlConfig:
     auc_max_rows: int = 0  # held-out AUC: 0 = every validation step
     reward_init_bias: float = 1.0  # initial bias of g_theta's output: R_theta starts near -0.12 everywhere
     torch_threads: int = 1  # intra-op threads during training (small MLPs; 0 = leave torch's default)
+    workers: int = 1  # 1: the TE's envs (and one GOED sampling env) step in a second process; 0: all in one
     bc_rounds: int = 4  # DAgger warm start of the learner before round 1 (idc.algos.irl_bc); 0 = off
     bc_frames: int = 6000  # decisions per DAgger round (GOED-replay envs, train split)
     bc_epochs: int = 30  # passes over the DAgger labels after each DAgger round
@@ -480,6 +482,10 @@ def _validate(cfg: Config) -> None:
     """Semantic checks a schema cannot express."""
     if cfg.env.decision_steps < 1:
         raise ConfigError("env.decision_steps must be >= 1")
+    if cfg.irl.lr_schedule not in ("constant", "cosine"):
+        raise ConfigError(f"irl.lr_schedule must be constant or cosine, got {cfg.irl.lr_schedule!r}")
+    if cfg.irl.workers not in (0, 1):
+        raise ConfigError(f"irl.workers must be 0 or 1, got {cfg.irl.workers}")
     if cfg.env.increment_scale is not None and not cfg.env.increment_scale > 0:
         raise ConfigError(f"env.increment_scale must be > 0 or null, got {cfg.env.increment_scale}")
     for name in ("control_dt", "ped_dt", "adm_decision_dt"):

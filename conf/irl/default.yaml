@@ -1,6 +1,7 @@
 # MEDIRL / CIIRL (MODEL.md §8): reward net, forward-RL learner, sampling, monitor.
 rounds: 480               # outer IRL rounds (A23)
 lr: 5.0e-5                # reward net Adam [Q]
+lr_schedule: constant     # reward-net lr over the rounds [P]: constant (§8.7) | cosine (lr/2 (1 + cos(pi k/rounds)))
 weight_decay: 1.0e-4      # L2 inside Adam (A29) [Q]
 hidden: [128, 128, 128]   # g_theta hidden layers (A28)
 reward_steps: 40          # reward updates per round [P] (§8.7: 10). Measured at profile=paper with the warm start below:
@@ -11,6 +12,9 @@ batch: 512                # expert and policy states per reward update
 reward_init_bias: 1.0     # initial output bias of g_theta [P]: R starts at 0.5(tanh(1)-1) = -0.12, so that an
                           # expert-length walk to the goal costs less than the -10 of a collision
 torch_threads: 1          # intra-op threads while training (the nets are small; 0 = torch's default)
+workers: 1                # [P] 1: the TE's envs and one GOED sampling env step in a second process (idc.algos.irl_workers),
+                          # so two cores simulate at once; 0: every env in this process (not the same run: the worker
+                          # draws its actions from its own seeded stream)
 # step 1, forward RL: warm-started PPO (or A2C) of the ADM point mass on the current reward
 rl_iterations: 5          # learner updates (collect + optimise) per round
 rl_steps: 50              # decisions per env per update

@@ -31,6 +31,7 @@ irl:                   # IRL (idc irl train): the whole stage in a few seconds
   bc_epochs: 2
   checkpoint_every: 2
   auc_max_rows: 200
+  workers: 0           # a worker process takes longer to start than this whole loop
 eval:                  # evaluation (idc eval): a few episodes, one process, coarse GIFs
   repeats: 3
   batch_size: 3

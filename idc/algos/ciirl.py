@@ -194,7 +194,16 @@ def make_forward_rl(cfg, obs_dim: int = 24, act_dim: int = 2, seed: int = 0) -> 
                      float(c.algo.grad_clip), int(c.algo.epochs))
 
 
-def forward_rl(frl: ForwardRL, envs: Sequence[TaskNavEnv], steps: int, iterations: int,
+def _is_remote(env) -> bool:
+    return not isinstance(env, TaskNavEnv)  # an idc.algos.irl_workers.RemoteEnv
+
+
+def _draw_seed(generator: torch.Generator) -> int:
+    """A seed for a worker's torch RNG, from the loop's generator (checkpointed, so resumes repeat it)."""
+    return int(torch.randint(0, 2**62, (1,), generator=generator))
+
+
+def forward_rl(frl: ForwardRL, envs: Sequence, steps: int, iterations: int,
                generator: torch.Generator, visits: list[list[np.ndarray]] | None = None,
                learn: bool = True, critic_only: bool = False) -> dict[str, float]:
     """Step 1: ``iterations`` learner updates, each on ``steps`` decisions of every env of ``envs`` at once.
@@ -211,16 +220,30 @@ def forward_rl(frl: ForwardRL, envs: Sequence[TaskNavEnv], steps: int, iteration
     trained, for the monitor; row j is one env, a cluster of the unbiased estimator).
     ``learn=False`` only collects (round 0: the untrained policy's visitation, same sample size);
     ``critic_only=True`` optimises the critic alone, the actor held (right after a warm start).
+
+    Entries of ``envs`` may be :class:`idc.algos.irl_workers.RemoteEnv` (``irl.workers = 1``): their batches
+    are collected in the worker process, with the current actor's weights, while this process collects the
+    others; the update is the same.
     """
-    collectors = [Collector(env, frl.actor, frames_per_batch=env.batch_size[0] * steps,
-                            total_frames=env.batch_size[0] * steps * iterations, split_trajs=False,
-                            exploration_type=ExplorationType.RANDOM, auto_register_policy_transforms=False)
-                  for env in envs]
+    remote = [i for i, env in enumerate(envs) if _is_remote(env)]
+    collectors = {i: Collector(env, frl.actor, frames_per_batch=env.batch_size[0] * steps,
+                               total_frames=env.batch_size[0] * steps * iterations, split_trajs=False,
+                               exploration_type=ExplorationType.RANDOM, auto_register_policy_transforms=False)
+                  for i, env in enumerate(envs) if i not in remote}
+    for i in remote:  # the worker's collectors draw actions from seeds of the loop's generator
+        envs[i].begin_collect(steps, iterations, torch_seed=_draw_seed(generator))
+    for i in remote:
+        envs[i].end_collect_start()
+    iters = {i: iter(c) for i, c in collectors.items()}
     params = [p for g in frl.optim.param_groups for p in g["params"]]
     sums = {"policy_loss": 0.0, "value_loss": 0.0, "entropy": 0.0, "reward": 0.0}
-    n = 0
+    n, finished = 0, False
     try:
-        for batches in zip(*collectors, strict=True):
+        for _ in range(iterations):
+            for i in remote:  # the worker collects with the current actor while this process collects
+                envs[i].begin_next(frl.actor)
+            local = {i: next(it) for i, it in iters.items()}
+            batches = [envs[i].end_next() if i in remote else local[i] for i in range(len(envs))]
             if visits is not None:
                 for i, b in enumerate(batches):
                     # (B_i, steps, 4): the rows of one env stay together (a cluster of the monitor)
@@ -235,9 +258,15 @@ def forward_rl(frl: ForwardRL, envs: Sequence[TaskNavEnv], steps: int, iteration
                 data = torch.cat([b.reshape(-1) for b in batches], 0)
                 perm = torch.randperm(data.shape[0], generator=generator)
                 n += _minibatch_steps(frl, data, perm, params, sums, critic_only)
+        finished = True
     finally:
-        for c in collectors:
+        for c in collectors.values():
             c.shutdown(close_env=False)
+        if finished:  # after an error the worker is closed (IrlEnvs.close drains its pending answers)
+            for i in remote:
+                envs[i].begin_stop()
+            for i in remote:
+                envs[i].end_stop()
     k = n if n else math.nan
     return {"policy_loss": sums["policy_loss"] / k, "value_loss": sums["value_loss"] / k,
             "entropy": sums["entropy"] / k, "reward": sums["reward"] / max(iterations, 1)}
@@ -439,16 +468,30 @@ def expert_reference_l_sq(goed, expert_hist: np.ndarray, estimator: str = "plugi
 # ------------------------------------------------------------------------------------------ round
 @dataclass
 class IrlEnvs:
-    """Batched envs of the loop: training (forward RL) and sampling, E_G per GOED scene and the TE."""
+    """Batched envs of the loop: training (forward RL) and sampling, E_G per GOED scene and the TE. With
+    ``irl.workers = 1`` some of them are :class:`idc.algos.irl_workers.RemoteEnv` stand-ins for envs in
+    ``worker`` (:data:`REMOTE_ENVS`)."""
 
-    train_goed: list[TaskNavEnv]
-    train_te: TaskNavEnv
-    sample_goed: list[TaskNavEnv]
-    sample_te: TaskNavEnv
+    train_goed: list
+    train_te: object
+    sample_goed: list
+    sample_te: object
+    worker: object | None = None  # idc.algos.irl_workers.EnvWorker
 
     @property
-    def train(self) -> list[TaskNavEnv]:
+    def train(self) -> list:
         return [*self.train_goed, self.train_te]
+
+    def close(self) -> None:
+        if self.worker is not None:
+            self.worker.close()
+            self.worker = None
+
+
+# envs of the loop stepped in the worker process with irl.workers = 1: the TE (forward RL and sampling: per
+# decision its random walk costs about twice a GOED-replay env) and the last GOED scene's sampling env, which
+# balances the sampling step between the two processes (bench/bench_irl.py)
+REMOTE_ENVS = ("train_te", "sample_te", "sample_goed:-1")
 
 
 def goed_replay_config(cfg, scene: str):
@@ -461,17 +504,54 @@ def goed_replay_config(cfg, scene: str):
     return dataclasses.replace(cfg, scene=sub.scene, crowd=crowd)
 
 
-def make_irl_envs(cfg, social_fn) -> IrlEnvs:
-    """All envs of the loop for ``cfg`` (the TE is ``cfg``'s own scene and crowd, E_G one per
-    ``goed.scenes`` entry), with seeds derived from ``cfg.seed``."""
+def _env_name(cfg, name: str) -> str:
+    """``name`` with a negative GOED-scene index made positive (``sample_goed:-1`` → ``sample_goed:1``)."""
+    role, _, j = name.partition(":")
+    if j:
+        n = len(cfg.goed.scenes)
+        return f"{role}:{int(j) % n}"
+    return name
+
+
+def build_irl_env(cfg, name: str, social_fn) -> TaskNavEnv:
+    """The env ``name`` of the loop for ``cfg``: ``train_te``, ``sample_te`` (the TE: ``cfg``'s own scene and
+    crowd), ``train_goed:j`` or ``sample_goed:j`` (E_G of ``goed.scenes[j]``), with seeds derived from
+    ``cfg.seed`` (the same in the main and in a worker process)."""
     irl, s = cfg.irl, int(cfg.seed)
-    te_cfg = learner_config(cfg, t_max=irl.te_t_max)
-    g_cfgs = [learner_config(goed_replay_config(cfg, sc)) for sc in cfg.goed.scenes]
-    return IrlEnvs(
-        train_goed=[make_task_env(c, irl.goed_envs, social_fn, s + 11 + j) for j, c in enumerate(g_cfgs)],
-        train_te=make_task_env(te_cfg, irl.te_envs, social_fn, s + 7),
-        sample_goed=[make_task_env(c, irl.sample_goed, social_fn, s + 31 + j) for j, c in enumerate(g_cfgs)],
-        sample_te=make_task_env(te_cfg, irl.sample_te, social_fn, s + 29))
+    role, _, j = _env_name(cfg, name).partition(":")
+    if role in ("train_te", "sample_te"):
+        te_cfg = learner_config(cfg, t_max=irl.te_t_max)
+        return make_task_env(te_cfg, irl.te_envs if role == "train_te" else irl.sample_te, social_fn,
+                             s + 7 if role == "train_te" else s + 29)
+    if role in ("train_goed", "sample_goed") and j:
+        k = int(j)
+        g_cfg = learner_config(goed_replay_config(cfg, cfg.goed.scenes[k]))
+        return make_task_env(g_cfg, irl.goed_envs if role == "train_goed" else irl.sample_goed, social_fn,
+                             s + 11 + k if role == "train_goed" else s + 31 + k)
+    raise ValueError(f"unknown IRL env {name!r}")
+
+
+def make_irl_envs(cfg, social_fn, workers: int = 0) -> IrlEnvs:
+    """All envs of the loop for ``cfg`` (:func:`build_irl_env`). ``workers = 1`` starts one
+    :class:`idc.algos.irl_workers.EnvWorker` holding the envs of :data:`REMOTE_ENVS` (call
+    :meth:`IrlEnvs.close` when done); 0 keeps every env in this process."""
+    if workers not in (0, 1):
+        raise ValueError(f"irl.workers must be 0 or 1, got {workers}")
+    names = {"train_goed": [f"train_goed:{j}" for j in range(len(cfg.goed.scenes))], "train_te": "train_te",
+             "sample_goed": [f"sample_goed:{j}" for j in range(len(cfg.goed.scenes))], "sample_te": "sample_te"}
+    remote = {_env_name(cfg, n) for n in REMOTE_ENVS} if workers else set()
+    worker = None
+    if remote:
+        from idc.algos.irl_workers import EnvWorker, RemoteEnv
+
+        worker = EnvWorker(cfg, sorted(remote))
+
+    def get(n):
+        return RemoteEnv(worker, n) if n in remote else build_irl_env(cfg, n, social_fn)
+
+    return IrlEnvs(train_goed=[get(n) for n in names["train_goed"]], train_te=get(names["train_te"]),
+                   sample_goed=[get(n) for n in names["sample_goed"]], sample_te=get(names["sample_te"]),
+                   worker=worker)
 
 
 @dataclass
@@ -506,6 +586,20 @@ def _env_clusters(visits: Sequence[Sequence[np.ndarray]]) -> list[np.ndarray]:
     return [np.concatenate(list(v), axis=1) for v in visits if len(v)]
 
 
+def reward_lr(irl, k: int) -> float:
+    """The reward net's learning rate in round k: ``irl.lr`` (``irl.lr_schedule = constant``) or a cosine
+    from ``irl.lr`` at round 0 to 0 at round ``irl.rounds`` (``cosine``). A function of k alone, so a
+    resumed run follows the same schedule."""
+    from idc.errors import ConfigError
+
+    if irl.lr_schedule == "constant":
+        return float(irl.lr)
+    if irl.lr_schedule == "cosine":
+        frac = min(max(k / max(int(irl.rounds), 1), 0.0), 1.0)
+        return float(irl.lr) * 0.5 * (1.0 + math.cos(math.pi * frac))
+    raise ConfigError(f"irl.lr_schedule must be constant or cosine, got {irl.lr_schedule!r}")
+
+
 def irl_round(state: IrlState, envs: IrlEnvs, expert_feats: torch.Tensor, expert_hist: np.ndarray, irl,
               seed: int) -> dict[str, float]:
     """One CIIRL round (module docstring); round 0 collects without learning (the untrained policy sets the
@@ -522,6 +616,8 @@ def irl_round(state: IrlState, envs: IrlEnvs, expert_feats: torch.Tensor, expert
     t0 = time.perf_counter()
     for j, env in enumerate(envs.train):
         env.set_seed(int(seed) * 7919 + k * 101 + j)
+    if envs.worker is not None:  # the worker's envs compute R_θ(σ) with its copy of the net
+        envs.worker.load_reward(state.net)
     # after a DAgger warm start (irl.bc_rounds > 0) the actor is held for irl.bc_hold_rounds rounds while the
     # reward adapts to the cloned learner (the critic keeps learning); idc.algos.irl_bc
     rl = forward_rl(state.frl, envs.train, irl.rl_steps, irl.rl_iterations, state.generator, visits,
@@ -530,9 +626,14 @@ def irl_round(state: IrlState, envs: IrlEnvs, expert_feats: torch.Tensor, expert
     t1 = time.perf_counter()
     base = (int(seed) * 1_000_003 + k) * 100
     cap = int(irl.sample_max_steps)
-    goed = merge([sample_episodes(e, state.frl.actor, base + j, max_steps=cap)
-                  for j, e in enumerate(envs.sample_goed)])
-    te = sample_episodes(envs.sample_te, state.frl.actor, base + 99, max_steps=cap)
+    seeds = [(e, base + j) for j, e in enumerate(envs.sample_goed)] + [(envs.sample_te, base + 99)]
+    for e, sd in seeds:  # the worker samples while this process does
+        if _is_remote(e):
+            e.begin_sample(state.frl.actor, sd, cap, torch_seed=_draw_seed(state.generator))
+    got = {id(e): sample_episodes(e, state.frl.actor, sd, max_steps=cap) for e, sd in seeds if not _is_remote(e)}
+    got.update({id(e): e.end_sample() for e, _ in seeds if _is_remote(e)})
+    goed = merge([got[id(e)] for e in envs.sample_goed])
+    te = got[id(envs.sample_te)]
     t2 = time.perf_counter()
     n_g = len(envs.train_goed)
     est = irl.monitor_estimator
@@ -550,6 +651,9 @@ def irl_round(state: IrlState, envs: IrlEnvs, expert_feats: torch.Tensor, expert
                 "steps_goed": sg["episode_steps"], "steps_te": st["episode_steps"],
                 "monitor_states_goed": sg["monitor_states"], "monitor_states_te": st["monitor_states"]})
     policy = torch.as_tensor(np.concatenate([goed.features, te.features]), dtype=torch.float32)
+    row["reward_lr"] = reward_lr(irl, k)
+    for group in state.opt.param_groups:
+        group["lr"] = row["reward_lr"]
     row["maxent_loss"] = reward_update(state.net, state.opt, expert_feats, policy, generator=state.generator,
                                        steps=irl.reward_steps, batch=irl.batch)
     with torch.no_grad():

@@ -247,7 +247,7 @@ def run(cfg: Config) -> StageResult:
         if not ckpt.is_file():
             raise IdcError(f"{ckpt}: irl.resume=true but there is no checkpoint to resume from")
         rows = _load_checkpoint(ckpt, state, cfg)
-    envs = ciirl.make_irl_envs(cfg, ciirl.reward_fn(net))
+    envs = ciirl.make_irl_envs(cfg, ciirl.reward_fn(net), workers=int(irl.workers))
     first_round = state.round
     t_start = time.perf_counter()
     threads = torch.get_num_threads()
@@ -257,6 +257,7 @@ def run(cfg: Config) -> StageResult:
                 torch.set_num_threads(int(irl.torch_threads))
             rows = _train(cfg, state, envs, expert_feats, expert_hist, val, rows, ckpt, mlrun)
         finally:
+            envs.close()
             torch.set_num_threads(threads)
         wall = time.perf_counter() - t_start
         auc = irl_eval.heldout_auc(net, val, cfg.data.dt, max_rows=irl.auc_max_rows, seed=cfg.seed) \

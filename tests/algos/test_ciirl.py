@@ -215,3 +215,18 @@ def test_forward_rl_critic_only_holds_the_actor(cfg):
     assert np.isfinite(out["value_loss"])
     assert all(torch.equal(a, b) for a, b in zip(actor0, frl.actor.parameters()))
     assert any(not torch.equal(a, b) for a, b in zip(critic0, frl.critic.parameters()))
+
+
+def test_reward_lr_schedule():
+    from idc.algos.ciirl import reward_lr
+    from idc.errors import ConfigError
+
+    const = load_config(["irl.rounds=100", "irl.lr=1e-4"]).irl
+    assert [reward_lr(const, k) for k in (0, 50, 100)] == [1e-4, 1e-4, 1e-4]
+    cos = load_config(["irl.rounds=100", "irl.lr=1e-4", "irl.lr_schedule=cosine"]).irl
+    assert reward_lr(cos, 0) == 1e-4 and abs(reward_lr(cos, 50) - 5e-5) < 1e-12 and reward_lr(cos, 100) == 0.0
+    assert reward_lr(cos, 25) > reward_lr(cos, 26) > reward_lr(cos, 75)
+    with pytest.raises(ConfigError, match="irl.lr_schedule must be constant or cosine, got 'linear'"):
+        load_config(["irl.lr_schedule=linear"])
+    with pytest.raises(ConfigError, match="irl.workers must be 0 or 1, got 3"):
+        load_config(["irl.workers=3"])

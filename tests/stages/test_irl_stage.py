@@ -185,3 +185,49 @@ def test_missing_goed_is_a_clear_error(tmp_path):
 
     with pytest.raises(IdcError, match="idc goed build"):
         irl.run(_cfg(tmp_path))
+
+
+def test_env_worker_runs_are_a_function_of_the_seed_and_resume(goed_root, tmp_path):
+    """irl.workers=1 (the TE and one GOED sampling env in a child process): the worker holds the envs of
+    REMOTE_ENVS, and a run interrupted after round 1 and resumed repeats the uninterrupted run."""
+    from idc.algos import ciirl
+    from idc.algos.irl_workers import RemoteEnv
+    from idc.stages import irl
+
+    cfg = _cfg(goed_root, "irl.workers=1")
+    envs = ciirl.make_irl_envs(cfg, lambda f: np.zeros(len(f)), workers=1)
+    try:
+        assert isinstance(envs.train_te, RemoteEnv) and isinstance(envs.sample_te, RemoteEnv)
+        assert isinstance(envs.sample_goed[-1], RemoteEnv) and not isinstance(envs.sample_goed[0], RemoteEnv)
+        assert envs.train_te.B == cfg.irl.te_envs and envs.sample_goed[-1].B == cfg.irl.sample_goed
+        proc = envs.worker._proc
+    finally:
+        envs.close()
+    assert not proc.is_alive()
+
+    extra = ("irl.workers=1", "irl.bc_rounds=0", "irl.checkpoint_every=1")
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    full = irl.run(_cfg(_fresh_root(goed_root, tmp_path / "a"), "irl.rounds=2", *extra))
+    root = _fresh_root(goed_root, tmp_path / "b")
+    irl.run(_cfg(root, "irl.rounds=1", *extra))
+    res = irl.run(_cfg(root, "irl.rounds=2", "irl.resume=true", *extra))
+    a = pd.read_csv(res.outputs["curves"]).drop(columns=list(_TIMING), errors="ignore")
+    b = pd.read_csv(full.outputs["curves"]).drop(columns=list(_TIMING), errors="ignore")
+    pd.testing.assert_frame_equal(a, b)
+    assert a["steps_te"].gt(0).all()  # the worker's TE episodes were sampled
+
+
+def test_env_worker_errors_are_one_line(goed_root):
+    from idc.algos.irl_workers import EnvWorker, WorkerError
+
+    cfg = _cfg(goed_root)
+    with pytest.raises(WorkerError, match=r"building the envs: ValueError: unknown IRL env 'nope'"):
+        EnvWorker(cfg, ["nope"])
+    worker = EnvWorker(cfg, ["sample_te"])
+    worker._proc.kill()
+    worker._proc.join(10)
+    with pytest.raises(WorkerError, match="ended unexpectedly"):
+        worker.send("sample", name="sample_te", seed=0, max_steps=5, torch_seed=0)
+        worker.recv()
+    worker.close()
