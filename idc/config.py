@@ -236,7 +236,7 @@ class AlgoConfig:
 class IrlConfig:
     rounds: int = 480
     lr: float = 5.0e-5
-    lr_schedule: str = "constant"  # reward-net lr over the rounds: constant | cosine (to 0 at irl.rounds)
+    lr_schedule: str = "cosine"  # reward-net lr over the rounds: cosine (to 0 at irl.rounds) | constant
     weight_decay: float = 1.0e-4
     hidden: List[int] = field(default_factory=lambda: [128, 128, 128])
     reward_steps: int = 40  # reward (MaxEnt) Adam steps per round

@@ -1,7 +1,9 @@
 # MEDIRL / CIIRL (MODEL.md §8): reward net, forward-RL learner, sampling, monitor.
 rounds: 480               # outer IRL rounds (A23)
 lr: 5.0e-5                # reward net Adam [Q]
-lr_schedule: constant     # reward-net lr over the rounds [P]: constant (§8.7) | cosine (lr/2 (1 + cos(pi k/rounds)))
+lr_schedule: cosine       # reward-net lr over the rounds [P]: cosine (lr/2 (1 + cos(pi k/rounds))) | constant (§8.7). Cosine
+                          # held the held-out AUC at 0.83-0.84 from round 80 to 480 (0.838 at 480); constant fell from 0.85
+                          # to 0.79 after round 300. docs/DEVIATIONS.md
 weight_decay: 1.0e-4      # L2 inside Adam (A29) [Q]
 hidden: [128, 128, 128]   # g_theta hidden layers (A28)
 reward_steps: 40          # reward updates per round [P] (§8.7: 10). Measured at profile=paper with the warm start below:

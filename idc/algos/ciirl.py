@@ -42,6 +42,10 @@ own velocity is the ``velocity`` column of the step log ÷ 1.5 m/s. The descript
 goal distance and the episode's initial distance; :class:`TaskNavEnv` adds the episode's (start, goal) as a
 ``task`` key for that. Nothing here loops over single envs; the only Python loops are over iterations,
 minibatches and environments.
+
+With ``irl.workers = 1`` (the default) the envs of :data:`REMOTE_ENVS` step in a worker process
+(:mod:`idc.algos.irl_workers`) while this process steps the others, so steps 1 and 2 use two cores; the
+updates, the monitor and the reward stay here.
 """
 
 from __future__ import annotations

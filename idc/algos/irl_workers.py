@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import contextlib
 import multiprocessing as mp
+import signal
 import traceback
 from typing import Any
 
@@ -40,7 +41,9 @@ class WorkerError(IdcError):
 # ------------------------------------------------------------------------------------------ child side
 def _serve(conn, cfg, names: list[str]) -> None:  # pragma: no cover - runs in the child process
     """The child's loop: build the envs ``names`` of ``cfg`` (:func:`idc.algos.ciirl.build_irl_env`), then
-    answer requests until ``close``. Errors are sent back as one line; the child keeps serving."""
+    answer requests until ``close``. Errors are sent back as one line; the child keeps serving. Ctrl-C is
+    the main process's to handle (it closes the child), so the child ignores SIGINT."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     torch.set_num_threads(1)
     from torchrl.collectors import Collector
     from torchrl.envs.utils import ExplorationType
@@ -127,11 +130,18 @@ class EnvWorker:
         self._pending = 0
         self.batch_sizes: dict[str, int] = self._answer()
 
+    def _died(self) -> str:
+        msg = f"irl worker process ended unexpectedly (exit code {self._proc.exitcode})"
+        if "batch_sizes" not in self.__dict__:  # it died before its first answer
+            msg += ("; a Python script that runs the IRL stage with irl.workers=1 must start it under "
+                    "'if __name__ == \"__main__\":' (the worker is spawned), or set irl.workers=0")
+        return msg
+
     def send(self, cmd: str, **kw) -> None:
         try:
             self._conn.send((cmd, kw))
         except (BrokenPipeError, OSError):
-            raise WorkerError(f"irl worker process ended unexpectedly (exit code {self._proc.exitcode})") from None
+            raise WorkerError(self._died()) from None
         self._pending += 1
 
     def recv(self):
@@ -145,7 +155,7 @@ class EnvWorker:
             status, out = self._conn.recv()
         except (EOFError, ConnectionResetError, OSError):
             self._proc.join(5)
-            raise WorkerError(f"irl worker process ended unexpectedly (exit code {self._proc.exitcode})") from None
+            raise WorkerError(self._died()) from None
         if status != "ok":
             raise WorkerError(f"irl worker process: {out}")
         return out

@@ -221,7 +221,8 @@ def test_reward_lr_schedule():
     from idc.algos.ciirl import reward_lr
     from idc.errors import ConfigError
 
-    const = load_config(["irl.rounds=100", "irl.lr=1e-4"]).irl
+    assert load_config([]).irl.lr_schedule == "cosine"
+    const = load_config(["irl.rounds=100", "irl.lr=1e-4", "irl.lr_schedule=constant"]).irl
     assert [reward_lr(const, k) for k in (0, 50, 100)] == [1e-4, 1e-4, 1e-4]
     cos = load_config(["irl.rounds=100", "irl.lr=1e-4", "irl.lr_schedule=cosine"]).irl
     assert reward_lr(cos, 0) == 1e-4 and abs(reward_lr(cos, 50) - 5e-5) < 1e-12 and reward_lr(cos, 100) == 0.0

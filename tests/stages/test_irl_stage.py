@@ -129,19 +129,21 @@ def test_resume_repeats_the_uninterrupted_run_and_nan_keeps_checkpoint(trained, 
 
     _, full = trained
     root = _fresh_root(goed_root, tmp_path)
-    irl.run(_cfg(root, "irl.rounds=1", "irl.checkpoint_every=1"))  # rows 0, 1; checkpoint after round 1
     ckpt = root / "outputs" / "irl" / "eth" / "checkpoint.pt"
-    saved = ckpt.read_bytes()
-
     real_update = maxent.reward_update
+    calls, saved = [], []
 
-    def boom(*a, **k):
-        raise maxent.NonFiniteError("reward_update: non-finite loss (test)")
+    def boom_in_round_2(*a, **k):  # rounds 0 and 1 update the reward; round 2's update "diverges"
+        calls.append(1)
+        if len(calls) == 3:
+            saved.append(ckpt.read_bytes())  # the checkpoint after round 1
+            raise maxent.NonFiniteError("reward_update: non-finite loss (test)")
+        return real_update(*a, **k)
 
-    monkeypatch.setattr(maxent, "reward_update", boom)
+    monkeypatch.setattr(maxent, "reward_update", boom_in_round_2)
     with pytest.raises(irl.IrlDivergedError, match=r"round 2 .*last good checkpoint .*checkpoint\.pt \(round 1\)"):
-        irl.run(_cfg(root, "irl.rounds=3", "irl.resume=true"))
-    assert ckpt.read_bytes() == saved  # the last good checkpoint is kept
+        irl.run(_cfg(root, "irl.rounds=3", "irl.checkpoint_every=1"))
+    assert ckpt.read_bytes() == saved[0]  # the last good checkpoint is kept
     monkeypatch.setattr(maxent, "reward_update", real_update)
 
     with pytest.raises(IdcError, match=r"other settings \(irl\.batch\)"):
@@ -205,7 +207,8 @@ def test_env_worker_runs_are_a_function_of_the_seed_and_resume(goed_root, tmp_pa
         envs.close()
     assert not proc.is_alive()
 
-    extra = ("irl.workers=1", "irl.bc_rounds=0", "irl.checkpoint_every=1")
+    # constant lr: the cosine schedule is a function of irl.rounds, which the "interruption" here changes
+    extra = ("irl.workers=1", "irl.bc_rounds=0", "irl.checkpoint_every=1", "irl.lr_schedule=constant")
     (tmp_path / "a").mkdir()
     (tmp_path / "b").mkdir()
     full = irl.run(_cfg(_fresh_root(goed_root, tmp_path / "a"), "irl.rounds=2", *extra))
