@@ -493,8 +493,8 @@ class IrlEnvs:
 
 
 # envs of the loop stepped in the worker process with irl.workers = 1: the TE (forward RL and sampling: per
-# decision its random walk costs about twice a GOED-replay env) and the last GOED scene's sampling env, which
-# balances the sampling step between the two processes (bench/bench_irl.py)
+# decision its random walk costs about twice a GOED-replay env) and the last GOED scene's sampling env (the
+# sampling step took 2.8 s with it here against 2.9 s with it in the main process, 4 rounds each: within noise)
 REMOTE_ENVS = ("train_te", "sample_te", "sample_goed:-1")
 
 
@@ -592,8 +592,8 @@ def _env_clusters(visits: Sequence[Sequence[np.ndarray]]) -> list[np.ndarray]:
 
 def reward_lr(irl, k: int) -> float:
     """The reward net's learning rate in round k: ``irl.lr`` (``irl.lr_schedule = constant``) or a cosine
-    from ``irl.lr`` at round 0 to 0 at round ``irl.rounds`` (``cosine``). A function of k alone, so a
-    resumed run follows the same schedule."""
+    from ``irl.lr`` at round 0 to 0 at round ``irl.rounds`` (``cosine``). A function of k and ``irl.rounds``
+    only, so a resumed run with the same ``irl.rounds`` follows the same schedule."""
     from idc.errors import ConfigError
 
     if irl.lr_schedule == "constant":
