@@ -206,14 +206,9 @@ class NavSim:
     # ------------------------------------------------------------------------------------------ crowd
     def pedestrians(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Pedestrian positions, velocities (B, N, 2) and mask (B, N) at the robot clock ``t``."""
-        nxt, prev = self.crowd.pos, self.ped_prev
-        step = nxt - prev
-        vel = step / self.s.ped_dt
-        # A respawned pedestrian jumps; it is simply at its new place, with its own velocity.
-        jumped = np.einsum("bnk,bnk->bn", step, step) > (JUMP_SPEED * self.s.ped_dt) ** 2
-        vel = np.where(jumped[..., None], self.crowd.vel, vel)
+        vel = self._ped_velocity()
         lag = (self.ped_t - self.t)[:, None, None]
-        pos = nxt - vel * lag
+        pos = self.crowd.pos - vel * lag
         return pos, vel, self.crowd.active
 
     # ------------------------------------------------------------------------------------------ step
@@ -242,14 +237,15 @@ class NavSim:
             tau_to[~run] = tau_from[~run]
         else:
             v_cmd = point_mass.velocity_from_action(self.pm, act)
+        peds = None  # the pedestrians at the robot clock, if the motion computed them last
         if s.mode == "adm" and self.fast_adm:
             self._move_adm(run, v_cmd, collided)
         else:
-            self._move_control_steps(run, (tau_from, tau_to) if s.mode == "idc" else v_cmd, collided)
+            peds = self._move_control_steps(run, (tau_from, tau_to) if s.mode == "idc" else v_cmd, collided)
         self.steps[run] += 1
 
         pos, vel = self.q[:, :2], self.qd[:, :2]
-        ped_pos, ped_vel, ped_mask = self.pedestrians()
+        ped_pos, ped_vel, ped_mask = self.pedestrians() if peds is None else peds
         near_idx, near_dist = observation.nearest_k(pos, ped_pos, ped_mask, 4)
         boundary = self.scene.ray_distances(pos)
         reached = (np.hypot(*(self.goal - pos).T) <= s.goal_eps) & ~collided
@@ -301,17 +297,17 @@ class NavSim:
         return {"obs": obs, "reward": total, "terms": weighted, "raw_terms": raw, "terminated": terminated,
                 "truncated": truncated, "outcome": self.outcome.copy(), "log": log}
 
-    def _move_control_steps(self, run: np.ndarray, motion, collided: np.ndarray) -> None:
+    def _move_control_steps(self, run: np.ndarray, motion, collided: np.ndarray):
         """The reference motion of one decision: every control step moves the robot (RK4 for the FMWR with
         the torque ramp ``motion`` = (tau_from, tau_to), or the velocity ``motion`` (B, 2) of the point
         mass), advances the crowd when due and checks walls (swept), pedestrians and the goal. Marks
-        ``collided`` in place."""
+        ``collided`` in place. Returns :meth:`pedestrians` at the last control step (None if none ran)."""
         s = self.s
         if s.mode == "idc":
             tau_from, tau_to = motion
         else:
             v_cmd = motion
-        alive = run.copy()
+        alive, peds = run.copy(), None
         for j in range(s.substeps):
             if not alive.any():
                 break
@@ -335,13 +331,15 @@ class NavSim:
             if hit_wall.any():  # stop at the contact point: the disc touches the wall, never passes it
                 w = a_ids[hit_wall]
                 self.q[w, :2] = p_old[hit_wall] + frac[hit_wall, None] * (self.q[w, :2] - p_old[hit_wall])
-            ped_pos, _, mask = self.pedestrians()
+            peds = self.pedestrians()
+            ped_pos, _, mask = peds
             d = np.hypot(ped_pos[a_ids, :, 0] - self.q[a_ids, None, 0], ped_pos[a_ids, :, 1] - self.q[a_ids, None, 1])
             hit_ped = np.any(mask[a_ids] & (d <= self.robot.radius + s.r_ped), axis=1)
             hit = hit_wall | hit_ped
             collided[a_ids[hit]] = True
             reached = np.hypot(*(self.q[a_ids, :2] - self.goal[a_ids]).T) <= s.goal_eps
             alive[a_ids[hit | reached]] = False
+        return peds
 
     def _move_adm(self, run: np.ndarray, v_cmd: np.ndarray, collided: np.ndarray) -> None:
         """:meth:`_move_control_steps` for the point mass, with the work that does not need the control-step
@@ -393,11 +391,11 @@ class NavSim:
             alive[a_ids[hit | reached]] = False
 
     def _ped_velocity(self, ids: np.ndarray | None = None) -> np.ndarray:
-        """Pedestrian velocities (k, N, 2) between the last two crowd updates of envs ``ids`` (default all),
-        as :meth:`pedestrians` computes them."""
+        """Pedestrian velocities (k, N, 2) between the last two crowd updates of envs ``ids`` (default all)."""
         sel = slice(None) if ids is None else ids
         step = self.crowd.pos[sel] - self.ped_prev[sel]
         vel = step / self.s.ped_dt
+        # A respawned pedestrian jumps; it is simply at its new place, with its own velocity.
         jumped = np.einsum("bnk,bnk->bn", step, step) > (JUMP_SPEED * self.s.ped_dt) ** 2
         return np.where(jumped[..., None], self.crowd.vel[sel], vel)
 
