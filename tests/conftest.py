@@ -10,6 +10,10 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parent.parent
+#: the smallest budgets every stage allows: for tests of the orchestration (``idc pipeline``, ``dvc repro``), not
+#: of the numbers
+TINY = ["profile=quick", "irl.rounds=1", "algo.max_iterations=1", "rl.bc_frames=0", "rl.critic_warmup=0",
+        "eval.repeats=1", "eval.batch_size=1", "eval.closeups=1", "eval.figures=false", "eval.gif=false"]
 DATA_SOURCE = Path(os.environ.get("IDC_DATA_SOURCE", REPO.parent / "shared" / "data" / "eth_ucy")).resolve()
 
 

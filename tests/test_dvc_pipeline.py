@@ -1,8 +1,8 @@
 """dvc.yaml is the pipeline: its stages run exactly what ``idc pipeline`` runs, declare the paths the stages
-write, and depend on exactly the code they can import. In a temp copy of the repo with the quick profile:
-``dvc repro`` runs every stage, a second ``dvc repro`` runs nothing, and changing one reward weight reruns
-only the three RL stages and the evaluation; ``dvc metrics/plots/exp show`` read the results; each stage's
-MLflow run carries its DVC stage name."""
+write, and depend on exactly the code they can import. In a temp copy of the repo with the quick profile (cut
+to the smallest budgets, :data:`tests.conftest.TINY`): ``dvc repro`` runs every stage, a second ``dvc repro``
+runs nothing, and changing one reward weight reruns only the three RL stages and the evaluation;
+``dvc metrics/plots/exp show`` read the results; each stage's MLflow run carries its DVC stage name."""
 
 from __future__ import annotations
 
@@ -21,6 +21,7 @@ import yaml
 
 from idc.config import load_config
 from idc.stages import evaluate, fetch, goed, irl, pipeline, rl
+from tests.conftest import TINY
 
 REPO = Path(__file__).resolve().parent.parent
 BIN = Path(sys.executable).parent
@@ -200,8 +201,15 @@ def project(tmp_path_factory, data_source):
             shutil.copy2(src, root / rel)
     params = root / "params.yaml"
     params.write_text(re.sub(r"(?m)^profile: \w+", "profile: quick", params.read_text()))
-    quick = root / "conf/profile/quick.yaml"  # the tables are what is checked here, not the figures
-    quick.write_text(re.sub(r"(?m)^eval:.*$", r"\g<0>\n  figures: false\n  gif: false", quick.read_text(), count=1))
+    # the orchestration is what is checked here, not the numbers: the quick profile cut to the smallest budgets
+    quick = root / "conf/profile/quick.yaml"
+    profile = yaml.safe_load(quick.read_text())
+    for item in TINY:
+        key, _, value = item.partition("=")
+        if key != "profile":
+            group, _, name = key.partition(".")
+            profile.setdefault(group, {})[name] = yaml.safe_load(value)
+    quick.write_text("# @package _global_\n" + yaml.safe_dump(profile, sort_keys=False))
     env = {k: v for k, v in os.environ.items()
            if k not in {"MLFLOW_TRACKING_URI", "IDC_PARENT_RUN_ID", "DVC_STAGE", "IDC_PIPELINE_STAGE", "PYTHONPATH"}}
     env.update({"PATH": f"{BIN}{os.pathsep}{env.get('PATH', '')}", "IDC_DATA_SOURCE": str(data_source),

@@ -7,10 +7,8 @@ import pytest
 
 from idc.config import load_config
 from idc.stages import pipeline, rl
+from tests.conftest import TINY  # everything as small as the stages allow: this checks the orchestration
 
-# Everything as small as the stages allow: this checks the orchestration, not the numbers.
-TINY = ["profile=quick", "irl.rounds=1", "algo.max_iterations=1", "rl.bc_frames=0", "rl.critic_warmup=0",
-        "eval.repeats=1", "eval.batch_size=1", "eval.closeups=1", "eval.figures=false", "eval.gif=false"]
 NO_PARENT = {"MLFLOW_TRACKING_URI": "", "IDC_PARENT_RUN_ID": "", "DVC_STAGE": "", "IDC_PIPELINE_STAGE": ""}
 
 
