@@ -234,3 +234,35 @@ def test_env_worker_errors_are_one_line(goed_root):
         worker.send("sample", name="sample_te", seed=0, max_steps=5, torch_seed=0)
         worker.recv()
     worker.close()
+
+
+def test_diagnose_tool_scores_the_teacher_and_the_learner(trained, capsys):
+    """tools/irl_diagnose.py on the quick run's checkpoint: the teacher walks the experts' own tracks, so it
+    reaches the goal and scores a lower reward loss than the 3-round learner; a missing checkpoint is one line."""
+    import importlib.util
+
+    from tests.conftest import REPO
+
+    spec = importlib.util.spec_from_file_location("irl_diagnose", REPO / "tools" / "irl_diagnose.py")
+    tool = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tool)
+    cfg, res = trained
+    args = [f"paths.root={cfg.paths.root}", "tracking.enabled=false", "profile=quick"]
+    assert tool.main(["--checkpoint", str(res.outputs["checkpoint"]), "--episodes", "4", "--student", *args]) == 0
+    out = capsys.readouterr().out
+    rows = {}
+    for line in out.splitlines():  # table rows: a label, then return, R/step, L~, goal, collision, time-out
+        words = line.split()
+        try:
+            rows[" ".join(words[:-6])] = [float(x) for x in words[-6:]]
+        except ValueError:
+            continue
+    assert set(rows) == {"teacher (expert track)", "learner, no ped contact", "learner", "DAgger student"}, out
+    teacher, learner = rows["teacher (expert track)"], rows["learner"]
+    assert teacher[3] >= 0.75  # goal rate of 8 episodes along the recorded tracks
+    assert teacher[2] < learner[2]  # normalised reward loss
+    assert "learner collisions:" in out
+
+    assert tool.main(["--checkpoint", str(cfg.paths.root) + "/nope.pt", *args]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "nope.pt: no IRL checkpoint there" in err
