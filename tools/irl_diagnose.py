@@ -20,7 +20,8 @@ It also splits the learner's collisions (walls; a pedestrian whose closing speed
 a replayed pedestrian that walked into it; the pedestrian nearest at the start) and re-scores the learner
 with pedestrian contact switched off (``r_ped = 0``), which tells whether the episodes cut short by
 collisions are what moves its histogram. ``--student`` adds the DAgger student of the warm start (a state-only
-policy imitating the teacher, as after round 0 of the loop), scored the same way.
+policy imitating the teacher, as after round 0 of the loop), scored the same way; ``--student-set KEY=VALUE``
+changes its warm-start budgets (``irl.bc_*``) without touching the checkpoint's settings.
 """
 
 from __future__ import annotations
@@ -92,6 +93,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=900, help="start-state seed (episodes seed*1000 + i)")
     ap.add_argument("--student", action="store_true",
                     help="also redo the warm start (irl.bc_*) on a fresh learner and score that student")
+    ap.add_argument("--student-set", action="append", default=[], metavar="KEY=VALUE",
+                    help="a config override for the student's warm start only, e.g. irl.bc_rounds=8 (repeatable)")
     ap.add_argument("overrides", nargs="*", help="config overrides, e.g. scene=eth profile=paper")
     args = ap.parse_args(argv)
 
@@ -139,7 +142,12 @@ def main(argv: list[str] | None = None) -> int:
         from idc.algos.irl_bc import warm_start
 
         student_rl = ciirl.make_forward_rl(cfg, seed=cfg.seed + 1)
-        warm_start(student_rl, cfg, social)
+        try:
+            student_cfg = load_config([*args.overrides, *args.student_set])
+        except IdcError as exc:
+            print(f"error: --student-set: {exc}", file=sys.stderr)
+            return 2
+        warm_start(student_rl, student_cfg, social)
 
         def student(td):
             with set_exploration_type(ExplorationType.RANDOM):

@@ -248,7 +248,8 @@ def test_diagnose_tool_scores_the_teacher_and_the_learner(trained, capsys):
     spec.loader.exec_module(tool)
     cfg, res = trained
     args = [f"paths.root={cfg.paths.root}", "tracking.enabled=false", "profile=quick"]
-    assert tool.main(["--checkpoint", str(res.outputs["checkpoint"]), "--episodes", "4", "--student", *args]) == 0
+    ckpt = ["--checkpoint", str(res.outputs["checkpoint"])]
+    assert tool.main([*ckpt, "--episodes", "4", "--student", "--student-set", "irl.bc_epochs=1", *args]) == 0
     out = capsys.readouterr().out
     rows = {}
     for line in out.splitlines():  # table rows: a label, then return, R/step, L~, goal, collision, time-out
@@ -266,3 +267,6 @@ def test_diagnose_tool_scores_the_teacher_and_the_learner(trained, capsys):
     assert tool.main(["--checkpoint", str(cfg.paths.root) + "/nope.pt", *args]) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "nope.pt: no IRL checkpoint there" in err
+    assert tool.main([*ckpt, "--student", "--student-set", "irl.nope=1", *args]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and err.startswith("error: --student-set:") and "nope" in err
