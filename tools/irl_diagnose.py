@@ -47,7 +47,7 @@ def _rollout(env, act_fn, seed: int, gamma: float, penalty: float, max_steps: in
     d0 = np.where(m0, np.hypot(ped0[..., 0] - sim.q[:, None, 0], ped0[..., 1] - sim.q[:, None, 1]), np.inf)
     partner0 = sim.crowd.recorded_ids()[np.arange(B), d0.argmin(1)]
     ret, disc, rsum, n = np.zeros(B), np.ones(B), np.zeros(B), np.zeros(B)
-    psi, ep = [], []
+    psi, feats, ep = [], [], []
     coll = {"wall": 0, "walked_into": 0, "partner": 0, "n": 0}
     with torch.no_grad():
         for _ in range(max_steps):
@@ -56,6 +56,7 @@ def _rollout(env, act_fn, seed: int, gamma: float, penalty: float, max_steps: in
                 break
             td = act_fn(td)
             psi.append(ciirl.psi_from_td(td)[run])
+            feats.append(ciirl.social_from_td(td)[run].double().numpy())
             ep.append(np.flatnonzero(run))
             td = env.step(td)
             nxt = td["next"]
@@ -81,9 +82,9 @@ def _rollout(env, act_fn, seed: int, gamma: float, penalty: float, max_steps: in
                     coll["walked_into"] += int(float(-pv[b, k] @ u) > float(v @ u))
                     coll["partner"] += int(rid[b, k] == partner0[b])
             td = nxt
-    out = sim.outcome.copy()
-    return {"ret": ret, "r_mean": rsum / np.maximum(n, 1), "outcome": out, "psi": np.concatenate(psi),
-            "episode": np.concatenate(ep), "coll": coll}
+    sample = ciirl.Sample(features=np.concatenate(feats), psi=np.concatenate(psi), episode=np.concatenate(ep),
+                          outcomes=sim.outcome.copy(), lengths=n.astype(np.int64))
+    return {"ret": ret, "r_mean": rsum / np.maximum(n, 1), "sample": sample, "coll": coll}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -101,7 +102,7 @@ def main(argv: list[str] | None = None) -> int:
     import torch
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-    from idc.algos import ciirl, reward_loss
+    from idc.algos import ciirl
     from idc.algos.irl_bc import tracking_action
     from idc.algos.reward_loss import RewardLossMonitor
     from idc.config import load_config
@@ -174,15 +175,9 @@ def main(argv: list[str] | None = None) -> int:
                 act = learner if kind == "learner" else student
             res.append(_rollout(env, act, args.seed + j, irl.rl_gamma, irl.collision_penalty,
                                 irl.sample_max_steps))
-        off, eps = 0, []
-        for r in res:
-            eps.append(r["episode"] + off)
-            off += r["outcome"].size
-        cells = reward_loss.cell_index(np.concatenate([r["psi"] for r in res]))
-        l_sq = max(reward_loss.squared_error_unbiased(hist, cells, np.concatenate(eps)), 0.0) \
-            if irl.monitor_estimator == "unbiased" else \
-            reward_loss.squared_error(hist, reward_loss.visitation_histogram(cells))
-        out = np.concatenate([r["outcome"] for r in res])
+        sample = ciirl.merge([r["sample"] for r in res])  # scored like the loop's sampled episodes
+        l_sq = ciirl.sample_stats(sample, hist, net, estimator=irl.monitor_estimator)["l_sq"]
+        out = sample.outcomes
         print(f"{label:24s} {np.concatenate([r['ret'] for r in res]).mean():8.3f} "
               f"{np.concatenate([r['r_mean'] for r in res]).mean():7.3f} {l_sq / l0:6.3f} {np.mean(out == 1):5.2f} "
               f"{np.mean(out == 2):5.2f} {np.mean(out == 3):5.2f}")
