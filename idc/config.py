@@ -250,6 +250,7 @@ class IrlConfig:
     te_t_max: float = 40.0  # s, TE episode time-out for the IRL learner
     collision_penalty: float = 10.0
     learner_radius: float = 0.0  # m, the point-mass learner's body radius (contact at radius + r_ped)
+    goed_contact: bool = True  # pedestrian contact (collision) of the learner in GOED-replay (walls always)
     sample_max_steps: int = 150  # cap on a sampled episode's length (decisions)
     rl_lr: float = 3.0e-4
     rl_weight_decay: float = 1.0e-4

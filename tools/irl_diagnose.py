@@ -8,7 +8,8 @@ every ``goed.scenes`` entry (``--episodes`` per scene, train split):
 
 * the **teacher** of the warm start (:func:`idc.algos.irl_bc.tracking_action`: the replaced expert's own
   recorded track, i.e. a learner that walks like the expert), and
-* the **learner** (the checkpoint's actor, stochastic as in the loop's sampling step),
+* the **learner** (the checkpoint's actor, stochastic as in the loop's sampling step; with ``--mean-action``
+  also acting with the mean of its action distribution, which the loop's monitor never does),
 
 and prints for each: outcomes, the discounted return of the loop's forward-RL objective (R_θ per decision,
 −``irl.collision_penalty`` on collision, discount ``irl.rl_gamma``), the mean R_θ per decision and the
@@ -96,6 +97,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="also redo the warm start (irl.bc_*) on a fresh learner and score that student")
     ap.add_argument("--student-set", action="append", default=[], metavar="KEY=VALUE",
                     help="a config override for the student's warm start only, e.g. irl.bc_rounds=8 (repeatable)")
+    ap.add_argument("--mean-action", action="store_true",
+                    help="also score the learner (and the student) acting with the mean of its action distribution")
     ap.add_argument("overrides", nargs="*", help="config overrides, e.g. scene=eth profile=paper")
     args = ap.parse_args(argv)
 
@@ -138,7 +141,11 @@ def main(argv: list[str] | None = None) -> int:
         with set_exploration_type(ExplorationType.RANDOM):
             return actor(td)
 
-    student = None
+    def learner_mean(td):
+        with set_exploration_type(ExplorationType.DETERMINISTIC):
+            return actor(td)
+
+    student = student_mean = None
     if args.student:  # the loop's DAgger warm start, redone on a fresh learner under this reward
         from idc.algos.irl_bc import warm_start
 
@@ -154,13 +161,22 @@ def main(argv: list[str] | None = None) -> int:
             with set_exploration_type(ExplorationType.RANDOM):
                 return student_rl.actor(td)
 
+        def student_mean(td):
+            with set_exploration_type(ExplorationType.DETERMINISTIC):
+                return student_rl.actor(td)
+
     print(f"checkpoint {ckpt}: {state.round - 1} rounds after the baseline, round-0 L_sq {l0:.4f}; {args.episodes} GOED-replay episodes "
           f"per scene ({', '.join(cfg.goed.scenes)}), gamma {irl.rl_gamma}")
     print(f"{'actor':24s} {'return':>8s} {'R/step':>7s} {'L~':>6s} {'goal':>5s} {'coll':>5s} {'t-out':>5s}")
     actors = [("teacher (expert track)", "teacher", None), ("learner", "learner", None),
               ("learner, no ped contact", "learner", 0.0)]
+    if args.mean_action:
+        actors.append(("learner, mean action", "learner_mean", None))
     if student is not None:
         actors.append(("DAgger student", "student", None))
+        if args.mean_action:
+            actors.append(("student, mean action", "student_mean", None))
+    policies = {"learner": learner, "learner_mean": learner_mean, "student": student, "student_mean": student_mean}
     for label, kind, r_ped in actors:
         res = []
         for j in range(len(cfg.goed.scenes)):
@@ -172,7 +188,7 @@ def main(argv: list[str] | None = None) -> int:
                     td["action"] = torch.as_tensor(tracking_action(sim), dtype=torch.float32)
                     return td
             else:
-                act = learner if kind == "learner" else student
+                act = policies[kind]
             res.append(_rollout(env, act, args.seed + j, irl.rl_gamma, irl.collision_penalty,
                                 irl.sample_max_steps))
         sample = ciirl.merge([r["sample"] for r in res])  # scored like the loop's sampled episodes

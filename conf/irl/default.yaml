@@ -25,6 +25,8 @@ te_envs: 18               # TE envs (scene/crowd groups): 18 x 50 = 900 decision
 collision_penalty: 10.0   # -10 on collision; the goal is absorbing with zero reward
 learner_radius: 0.0       # m [P]: contact at env.r_ped = 0.25 m centre distance, which 0.23 % of GOED steps are closer
                           # than (at 0.15 m, i.e. 0.40 m, 2.1 %; with the robot's 0.36 m, 24 % would be "collisions")
+goed_contact: true        # [P] false: the learner passes through the replayed pedestrians of GOED-replay (they do not react
+                          # to it); walls still count. docs/DEVIATIONS.md
 rl_lr: 3.0e-4             # [P] deviation from 1e-4: at 1e-4 the learner had not moved after 25 rounds; at 1e-3
                           # its mean saturated (tanh -> +-1) within 5 rounds and it rushed into collisions
 rl_weight_decay: 1.0e-4

@@ -508,6 +508,15 @@ def goed_replay_config(cfg, scene: str):
     return dataclasses.replace(cfg, scene=sub.scene, crowd=crowd)
 
 
+def goed_contact(sim, cfg):
+    """With ``irl.goed_contact = false``, the learner in the GOED-replay sim ``sim`` passes through the
+    replayed pedestrians (they do not react to it, so it never collides with them); walls still end the
+    episode. Returns ``sim``."""
+    if not cfg.irl.goed_contact:
+        sim.s = dataclasses.replace(sim.s, ped_contact=False)
+    return sim
+
+
 def _env_name(cfg, name: str) -> str:
     """``name`` with a negative GOED-scene index made positive (``sample_goed:-1`` → ``sample_goed:1``)."""
     role, _, j = name.partition(":")
@@ -530,8 +539,10 @@ def build_irl_env(cfg, name: str, social_fn) -> TaskNavEnv:
     if role in ("train_goed", "sample_goed") and j:
         k = int(j)
         g_cfg = learner_config(goed_replay_config(cfg, cfg.goed.scenes[k]))
-        return make_task_env(g_cfg, irl.goed_envs if role == "train_goed" else irl.sample_goed, social_fn,
-                             s + 11 + k if role == "train_goed" else s + 31 + k)
+        env = make_task_env(g_cfg, irl.goed_envs if role == "train_goed" else irl.sample_goed, social_fn,
+                            s + 11 + k if role == "train_goed" else s + 31 + k)
+        goed_contact(env.sim, cfg)
+        return env
     raise ValueError(f"unknown IRL env {name!r}")
 
 

@@ -77,14 +77,15 @@ def warm_start(frl, cfg, social_fn, progress=None) -> dict[str, float]:
     fresh GOED-replay sims (train split, one per ``goed.scenes`` entry, ``irl.goed_envs`` envs each, seeds
     ``cfg.seed + 7919 + j``) with reward ``social_fn``. Sets the actor's log σ to ``irl.bc_log_std`` if given.
     Returns ``bc_*`` figures for the curve row."""
-    from idc.algos.ciirl import goed_replay_config, learner_config
+    from idc.algos.ciirl import goed_contact, goed_replay_config, learner_config
     from idc.algos.dagger import dagger
     from idc.envs.nav_env import make_sim
     from idc.models.policy import log_std, mean_net
 
     irl = cfg.irl  # validated by check_bc_config in idc.stages.irl.run
-    sims = [make_sim(learner_config(goed_replay_config(cfg, sc)), batch_size=int(irl.goed_envs), mode="adm",
-                     social_fn=social_fn, seed=int(cfg.seed) + 7919 + j) for j, sc in enumerate(cfg.goed.scenes)]
+    sims = [goed_contact(make_sim(learner_config(goed_replay_config(cfg, sc)), batch_size=int(irl.goed_envs),
+                                  mode="adm", social_fn=social_fn, seed=int(cfg.seed) + 7919 + j), cfg)
+            for j, sc in enumerate(cfg.goed.scenes)]
     for s in sims:
         s.reset()
     gen = torch.Generator().manual_seed(int(cfg.seed) + 7919)

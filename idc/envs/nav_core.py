@@ -51,6 +51,7 @@ class NavSettings:
     guidance: str = "goal"  # goal | route: the goal vector of the state, R_f and σ points at scene.route(...)
     goal_eps: float = 0.3
     r_ped: float = 0.25
+    ped_contact: bool = True  # False: the robot passes through pedestrians (no collision with them; walls still)
     task: str = "random"  # random | fixed
     start: tuple[float, float] = (18.5, 1.0)
     goal: tuple[float, float] = (2.0, 15.5)
@@ -334,7 +335,7 @@ class NavSim:
             peds = self.pedestrians()
             ped_pos, _, mask = peds
             d = np.hypot(ped_pos[a_ids, :, 0] - self.q[a_ids, None, 0], ped_pos[a_ids, :, 1] - self.q[a_ids, None, 1])
-            hit_ped = np.any(mask[a_ids] & (d <= self.robot.radius + s.r_ped), axis=1)
+            hit_ped = np.any(mask[a_ids] & (d <= self.robot.radius + s.r_ped), axis=1) & s.ped_contact
             hit = hit_wall | hit_ped
             collided[a_ids[hit]] = True
             reached = np.hypot(*(self.q[a_ids, :2] - self.goal[a_ids]).T) <= s.goal_eps
@@ -359,7 +360,7 @@ class NavSim:
         near_wall = np.zeros(self.B, dtype=bool)
         near_wall[ids] = self.scene.sweep_hits(p0, p0 + v_cmd[ids] * (J * dt), self.robot.radius)[0]
         ped_vel = self._ped_velocity()
-        reach = self.robot.radius + s.r_ped
+        reach = self.robot.radius + s.r_ped if s.ped_contact else -np.inf
         alive = run.copy()
         for j in range(J):
             if not alive.any():

@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from idc import io
-from idc.config import Config, to_dict, to_yaml
+from idc.config import Config, IrlConfig, to_dict, to_yaml
 from idc.errors import IdcError
 from idc.stages import StageResult
 
@@ -90,6 +90,9 @@ def _load_checkpoint(path: Path, state, cfg: Config) -> list[dict]:
     if not isinstance(payload, dict) or payload.get("kind") != CHECKPOINT_KIND:
         raise IdcError(f"{path}: not an IRL checkpoint")
     saved, now = payload["settings"], _irl_settings(cfg)
+    if isinstance(saved, dict) and isinstance(saved.get("irl"), dict):  # settings added since: their defaults
+        added = {k: v for k, v in to_dict(IrlConfig()).items() if k not in saved["irl"] and k not in _RESUME_FREE}
+        saved = {**saved, "irl": {**added, **saved["irl"]}}
     if saved != now:
         diff = sorted(k for k in set(saved) | set(now) if saved.get(k) != now.get(k))
         if "irl" in diff:

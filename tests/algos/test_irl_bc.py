@@ -208,3 +208,24 @@ def test_bad_bc_key_stops_the_stage_before_any_work(tmp_path):
 def test_bc_off_is_valid_whatever_the_other_keys():
     cfg = load_config(["profile=quick", "tracking.enabled=false", "irl.bc_rounds=0", "irl.bc_epochs=0"])
     irl_bc.check_bc_config(cfg.irl)
+
+
+@pytest.mark.parametrize("fast", [True, False])
+def test_goed_contact_off_lets_the_learner_pass_through_pedestrians(fast):
+    """``irl.goed_contact=false``: the tracking teacher walks through a pedestrian standing on its track and
+    reaches the goal; with contact (the default) the same walk ends in a collision. Both motion paths."""
+    from idc.algos.ciirl import goed_contact
+
+    tracks, xy = _tracks()
+    tracks.loc[tracks["ped"] == 1, ["x", "y"]] = xy[4]  # pedestrian 1 stands on the target's track
+    d = replay.build_replay(tracks, SAMPLE_DT, [0], time_slack=2.0)
+    outcomes = {}
+    for contact in (True, False):
+        cfg = load_config([f"irl.goed_contact={str(contact).lower()}"])
+        sim = goed_contact(_sim(d, batch=1), cfg)
+        sim.fast_adm = fast
+        sim.reset()
+        while not sim.done[0]:
+            sim.step(irl_bc.tracking_action(sim))
+        outcomes[contact] = int(sim.outcome[0])
+    assert outcomes == {True: 2, False: 1}

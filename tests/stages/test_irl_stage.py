@@ -149,6 +149,13 @@ def test_resume_repeats_the_uninterrupted_run_and_nan_keeps_checkpoint(trained, 
     with pytest.raises(IdcError, match=r"other settings \(irl\.batch\)"):
         irl.run(_cfg(root, "irl.rounds=3", "irl.resume=true", "irl.batch=32"))
 
+    import torch  # a checkpoint from before a setting existed resumes if the setting keeps its default
+    payload = torch.load(ckpt, map_location="cpu", weights_only=True)
+    del payload["settings"]["irl"]["goed_contact"]
+    torch.save(payload, ckpt)
+    with pytest.raises(IdcError, match=r"other settings \(irl\.goed_contact\)"):
+        irl.run(_cfg(root, "irl.rounds=3", "irl.resume=true", "irl.goed_contact=false"))
+
     res = irl.run(_cfg(root, "irl.rounds=3", "irl.resume=true"))
     a = pd.read_csv(res.outputs["curves"]).drop(columns=list(_TIMING), errors="ignore")
     b = pd.read_csv(full.outputs["curves"]).drop(columns=list(_TIMING), errors="ignore")
@@ -249,7 +256,8 @@ def test_diagnose_tool_scores_the_teacher_and_the_learner(trained, capsys):
     cfg, res = trained
     args = [f"paths.root={cfg.paths.root}", "tracking.enabled=false", "profile=quick"]
     ckpt = ["--checkpoint", str(res.outputs["checkpoint"])]
-    assert tool.main([*ckpt, "--episodes", "4", "--student", "--student-set", "irl.bc_epochs=1", *args]) == 0
+    assert tool.main([*ckpt, "--episodes", "4", "--student", "--mean-action", "--student-set", "irl.bc_epochs=1",
+                      *args]) == 0
     out = capsys.readouterr().out
     rows = {}
     for line in out.splitlines():  # table rows: a label, then return, R/step, L~, goal, collision, time-out
@@ -258,7 +266,8 @@ def test_diagnose_tool_scores_the_teacher_and_the_learner(trained, capsys):
             rows[" ".join(words[:-6])] = [float(x) for x in words[-6:]]
         except ValueError:
             continue
-    assert set(rows) == {"teacher (expert track)", "learner, no ped contact", "learner", "DAgger student"}, out
+    assert set(rows) == {"teacher (expert track)", "learner, no ped contact", "learner", "DAgger student",
+                         "learner, mean action", "student, mean action"}, out
     teacher, learner = rows["teacher (expert track)"], rows["learner"]
     assert teacher[3] >= 0.75  # goal rate of 8 episodes along the recorded tracks
     assert teacher[2] < learner[2]  # normalised reward loss
