@@ -19,7 +19,7 @@ for its own reward (forward RL is what limits the loss); if lower, the reward's 
 
 It also splits the learner's collisions (walls; a pedestrian whose closing speed exceeds the learner's, i.e.
 a replayed pedestrian that walked into it; the pedestrian nearest at the start) and re-scores the learner
-with pedestrian contact switched off (``r_ped = 0``), which tells whether the episodes cut short by
+with pedestrian contact switched off (as ``irl.goed_contact=false``), which tells whether the episodes cut short by
 collisions are what moves its histogram. ``--student`` adds the DAgger student of the warm start (a state-only
 policy imitating the teacher, as after round 0 of the loop), scored the same way; ``--student-set KEY=VALUE``
 changes its warm-start budgets (``irl.bc_*``) without touching the checkpoint's settings.
@@ -135,17 +135,25 @@ def main(argv: list[str] | None = None) -> int:
     _, hist = ciirl.expert_arrays(goed[goed["split"] == "train"], max_steps=irl.sample_max_steps)
     c = dataclasses.replace(cfg, irl=dataclasses.replace(irl, sample_goed=int(args.episodes)))
     social = ciirl.reward_fn(net)
-    actor = state.frl.actor
 
-    def learner(td):
-        with set_exploration_type(ExplorationType.RANDOM):
-            return actor(td)
+    def acting(module, exploration):  # the module's policy under torchrl's exploration type
+        def act(td):
+            with set_exploration_type(exploration):
+                return module(td)
+        return act
 
-    def learner_mean(td):
-        with set_exploration_type(ExplorationType.DETERMINISTIC):
-            return actor(td)
+    def teacher(sim):
+        def act(td):
+            td["action"] = torch.as_tensor(tracking_action(sim), dtype=torch.float32)
+            return td
+        return act
 
-    student = student_mean = None
+    rand, mean = ExplorationType.RANDOM, ExplorationType.DETERMINISTIC
+    learner = state.frl.actor
+    actors = [("teacher (expert track)", None, True), ("learner", acting(learner, rand), True),
+              ("learner, no ped contact", acting(learner, rand), False)]
+    if args.mean_action:
+        actors.append(("learner, mean action", acting(learner, mean), True))
     if args.student:  # the loop's DAgger warm start, redone on a fresh learner under this reward
         from idc.algos.irl_bc import warm_start
 
@@ -156,39 +164,20 @@ def main(argv: list[str] | None = None) -> int:
             print(f"error: --student-set: {exc}", file=sys.stderr)
             return 2
         warm_start(student_rl, student_cfg, social)
-
-        def student(td):
-            with set_exploration_type(ExplorationType.RANDOM):
-                return student_rl.actor(td)
-
-        def student_mean(td):
-            with set_exploration_type(ExplorationType.DETERMINISTIC):
-                return student_rl.actor(td)
+        actors.append(("DAgger student", acting(student_rl.actor, rand), True))
+        if args.mean_action:
+            actors.append(("student, mean action", acting(student_rl.actor, mean), True))
 
     print(f"checkpoint {ckpt}: {state.round - 1} rounds after the baseline, round-0 L_sq {l0:.4f}; {args.episodes} GOED-replay episodes "
           f"per scene ({', '.join(cfg.goed.scenes)}), gamma {irl.rl_gamma}")
     print(f"{'actor':24s} {'return':>8s} {'R/step':>7s} {'L~':>6s} {'goal':>5s} {'coll':>5s} {'t-out':>5s}")
-    actors = [("teacher (expert track)", "teacher", None), ("learner", "learner", None),
-              ("learner, no ped contact", "learner", 0.0)]
-    if args.mean_action:
-        actors.append(("learner, mean action", "learner_mean", None))
-    if student is not None:
-        actors.append(("DAgger student", "student", None))
-        if args.mean_action:
-            actors.append(("student, mean action", "student_mean", None))
-    policies = {"learner": learner, "learner_mean": learner_mean, "student": student, "student_mean": student_mean}
-    for label, kind, r_ped in actors:
+    for label, policy, contact in actors:
         res = []
         for j in range(len(cfg.goed.scenes)):
             env = ciirl.build_irl_env(c, f"sample_goed:{j}", social)
-            if r_ped is not None:
-                env.sim.s = dataclasses.replace(env.sim.s, r_ped=r_ped)
-            if kind == "teacher":
-                def act(td, sim=env.sim):
-                    td["action"] = torch.as_tensor(tracking_action(sim), dtype=torch.float32)
-                    return td
-            else:
-                act = policies[kind]
+            if not contact:  # what irl.goed_contact=false does: the learner walks through the pedestrians
+                env.sim.s = dataclasses.replace(env.sim.s, ped_contact=False)
+            act = teacher(env.sim) if policy is None else policy
             res.append(_rollout(env, act, args.seed + j, irl.rl_gamma, irl.collision_penalty,
                                 irl.sample_max_steps))
         sample = ciirl.merge([r["sample"] for r in res])  # scored like the loop's sampled episodes
@@ -197,7 +186,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{label:24s} {np.concatenate([r['ret'] for r in res]).mean():8.3f} "
               f"{np.concatenate([r['r_mean'] for r in res]).mean():7.3f} {l_sq / l0:6.3f} {np.mean(out == 1):5.2f} "
               f"{np.mean(out == 2):5.2f} {np.mean(out == 3):5.2f}")
-        if kind == "learner" and r_ped is None:
+        if label == "learner":
             cl = {k: sum(r["coll"][k] for r in res) for k in res[0]["coll"]}
             n = max(cl["n"], 1)
             peds = max(cl["n"] - cl["wall"], 1)
