@@ -454,8 +454,25 @@ def compose_section(group: str, choice: str, schema):
         raise ConfigError(f"conf/{group}/{choice}.yaml: {_one_line(exc)}") from None
 
 
+#: load_config results of this process, by (overrides, the environment variables the config reads): a
+#: compose costs ~0.6 s, and a stage or test builds the same config many times (one per GOED scene, per
+#: policy, ...). Each caller gets its own deep copy, so a caller that edits its Config changes no other's.
+_LOADED: dict[tuple, Config] = {}
+_ENV_READ = ("IDC_DATA_SOURCE",)  # every ${oc.env:...} of conf/
+
+
 def load_config(overrides: list[str] | None = None) -> Config:
     """Compose, validate and convert the config to a :class:`Config` (interpolations resolved)."""
+    import copy
+    import os
+
+    key = (tuple(overrides or ()), tuple(os.environ.get(v) for v in _ENV_READ))
+    if key not in _LOADED:
+        _LOADED[key] = _load_config(list(overrides or ()))
+    return copy.deepcopy(_LOADED[key])
+
+
+def _load_config(overrides: list[str]) -> Config:
     from omegaconf import OmegaConf
     from omegaconf.errors import ConfigKeyError, OmegaConfBaseException, ValidationError
 

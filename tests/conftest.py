@@ -11,9 +11,11 @@ import pytest
 
 REPO = Path(__file__).resolve().parent.parent
 #: the smallest budgets every stage allows: for tests of the orchestration (``idc pipeline``, ``dvc repro``), not
-#: of the numbers
+#: of the numbers. ``env.t_max=8``: episodes time out after 8 s instead of the scene's 45-90 s (an untrained
+#: policy runs into the time-out), which halves the evaluation stage and the RL stages' final evaluations
 TINY = ["profile=quick", "irl.rounds=1", "algo.max_iterations=1", "rl.bc_frames=0", "rl.critic_warmup=0",
-        "eval.repeats=1", "eval.batch_size=1", "eval.closeups=1", "eval.figures=false", "eval.gif=false"]
+        "eval.repeats=1", "eval.batch_size=1", "eval.closeups=1", "eval.figures=false", "eval.gif=false",
+        "env.t_max=8"]
 DATA_SOURCE = Path(os.environ.get("IDC_DATA_SOURCE", REPO.parent / "shared" / "data" / "eth_ucy")).resolve()
 
 

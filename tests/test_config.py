@@ -56,3 +56,21 @@ def test_every_group_choice_composes():
         for choice in group_choices(group):
             cfg = load_config([f"{group}={choice}"])
             assert to_dict(cfg)["seed"] == 0
+
+
+def test_loaded_configs_are_cached_per_caller_copies(monkeypatch):
+    a = load_config(["profile=quick", "seed=11"])
+    a.irl.rounds = 999  # a caller editing its Config changes no other caller's
+    b = load_config(["profile=quick", "seed=11"])
+    assert b.irl.rounds == 3 and b is not a and b.irl is not a.irl
+    monkeypatch.setenv("IDC_DATA_SOURCE", "/somewhere/else")  # an environment variable the config reads
+    assert load_config(["profile=quick", "seed=11"]).data.source == "/somewhere/else"
+
+
+def test_the_cache_key_names_every_environment_variable_the_config_reads():
+    import re
+
+    from idc import config
+
+    read = {m for p in config.CONF_DIR.rglob("*.yaml") for m in re.findall(r"\$\{oc\.env:(\w+)", p.read_text())}
+    assert read == set(config._ENV_READ)

@@ -16,7 +16,7 @@ from idc.stages import rl as rl_stage
 ray = pytest.importorskip("ray")
 
 EVAL = ["profile=quick", "tracking.enabled=false", "eval.policies=[goal_pd,social_force]", "eval.repeats=2",
-        "eval.batch_size=1", "eval.figures=false", "eval.gif=false", "eval.timing_period=0"]
+        "eval.batch_size=1", "eval.figures=false", "eval.gif=false", "eval.timing_period=0", "env.t_max=10"]
 RL = ["profile=quick", "tracking.enabled=false", "reward.social=false", "env.t_max=4",
       "algo.frames_per_batch=120", "algo.eval_episodes=1", "algo.max_iterations=2", "sweep.seeds=[0,1]"]
 

@@ -22,7 +22,6 @@ before stepping their local envs and collect the answers (``end_*``) afterwards.
 from __future__ import annotations
 
 import contextlib
-import multiprocessing as mp
 import signal
 import traceback
 from typing import Any
@@ -113,14 +112,16 @@ def _serve(conn, cfg, names: list[str]) -> None:  # pragma: no cover - runs in t
 
 # ------------------------------------------------------------------------------------------ main side
 class EnvWorker:
-    """One child process holding the envs ``names`` of ``cfg`` (spawned, so it imports a clean interpreter).
+    """One child process holding the envs ``names`` of ``cfg`` (forked from the project's forkserver, :func:`idc.launch.process_context`).
 
     Requests are sent with :meth:`send` and answered in order by :meth:`recv`; a failure in the child or its
     death raises :class:`WorkerError` with one line. :meth:`close` ends the child (also at garbage
     collection, and the child is a daemon, so it never outlives the run)."""
 
     def __init__(self, cfg, names: list[str], timeout: float = 600.0):
-        ctx = mp.get_context("spawn")
+        from idc.launch import process_context
+
+        ctx = process_context()
         self._conn, child = ctx.Pipe()
         self._proc = ctx.Process(target=_serve, args=(child, cfg, list(names)), daemon=True,
                                  name="idc-irl-envs")
@@ -134,7 +135,7 @@ class EnvWorker:
         msg = f"irl worker process ended unexpectedly (exit code {self._proc.exitcode})"
         if "batch_sizes" not in self.__dict__:  # it died before its first answer
             msg += ("; a Python script that runs the IRL stage with irl.workers=1 must start it under "
-                    "'if __name__ == \"__main__\":' (the worker is spawned), or set irl.workers=0")
+                    "'if __name__ == \"__main__\":' (the worker is started by a forkserver), or set irl.workers=0")
         return msg
 
     def send(self, cmd: str, **kw) -> None:

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import multiprocessing as mp
 import os
 from collections.abc import Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -43,13 +42,10 @@ def resolve_workers(workers: int, n_jobs: int) -> int:
     return max(1, min(w, n_jobs))
 
 
-_PRELOAD = ["idc.eval.runner", "idc.envs.factory", "idc.eval.figures"]
-
-
 def _context():
-    ctx = mp.get_context("forkserver")
-    ctx.set_forkserver_preload(_PRELOAD)  # only takes effect before the server's first start
-    return ctx
+    from idc.launch import process_context
+
+    return process_context()
 
 
 def _init_worker() -> None:

@@ -12,9 +12,27 @@ launcher gives the same results.
 
 from __future__ import annotations
 
+import multiprocessing as mp
+
 from idc.errors import ConfigError
 
 LAUNCHERS = ("local", "ray")
+
+#: what the project's forkserver imports once, before forking any child (evaluation workers, the IRL env
+#: worker): the simulator, torch, torchrl and matplotlib, so that a child starts in a fraction of a second
+#: instead of importing them again (~10 s here). One list for every caller, since a forkserver is started
+#: once per process and takes the preload list of its first start.
+FORKSERVER_PRELOAD = ["idc.eval.runner", "idc.envs.factory", "idc.eval.figures", "idc.algos.ciirl"]
+
+
+def process_context():
+    """The ``forkserver`` multiprocessing context of every child process of the project: safe with torch
+    whatever threads the parent has started (unlike ``fork``), cheap to start after the first child (unlike
+    ``spawn``). Like ``spawn``, it runs a script's top level again in the child, so a script that starts
+    children must do so under ``if __name__ == "__main__":``."""
+    ctx = mp.get_context("forkserver")
+    ctx.set_forkserver_preload(FORKSERVER_PRELOAD)  # only takes effect before the server's first start
+    return ctx
 
 
 def launcher_name(cfg) -> str:
