@@ -343,53 +343,100 @@ class NavSim:
         return peds
 
     def _move_adm(self, run: np.ndarray, v_cmd: np.ndarray, collided: np.ndarray) -> None:
-        """:meth:`_move_control_steps` for the point mass, with the work that does not need the control-step
-        loop taken out of it: the move of a decision is one straight segment, so one swept wall query over
-        the whole segment finds the envs that can touch a wall this decision (only they are swept at every
-        control step), and the pedestrians' velocities are computed once per crowd update instead of at
-        every control step. Same order of crowd updates, random draws and contact checks, so the same
-        episodes (``tests/envs/test_adm_fast_path.py`` compares both paths)."""
+        """:meth:`_move_control_steps` for the point mass, one Python iteration per crowd update instead of
+        one per control step.
+
+        The move of a decision is one straight segment at a constant velocity, so the robot's positions and
+        clocks after every control step are known in advance (cumulative sums: the same sequence of float
+        additions as the loop's ``q += v dt``). Between two crowd updates the pedestrians move at constant
+        velocity too, so every contact check of the control steps up to the next update (pedestrians, the
+        swept wall query of the envs whose whole move can touch a wall, the goal) is one vectorised
+        computation; the first contact of each env ends its motion there, and it takes part in no later crowd
+        update. The crowd updates themselves (random draws, respawns, a crowd that sees the robot) happen in
+        the loop's order for the envs still moving, with the robot where the loop would have it. Same
+        episodes to the bit (``tests/envs/test_adm_fast_path.py`` compares against the reference loop).
+
+        The crowd-update schedule (the control steps at which ``t > ped_t``) is computed per env in advance;
+        it differs between envs (the first decision after a reset starts with ``ped_t = t + Δt_p``), so the
+        segments are cut at the updates of any env, and each update advances the envs due at that step."""
         s = self.s
         J, dt = s.substeps, s.control_dt
         ids = np.flatnonzero(run)
         if ids.size == 0:
             return
-        p0 = self.q[ids, :2]
-        # envs whose straight move of this decision can touch a wall; only they get the swept query of every
-        # control step (a contact inside one control step's segment is a contact of the whole segment)
-        near_wall = np.zeros(self.B, dtype=bool)
-        near_wall[ids] = self.scene.sweep_hits(p0, p0 + v_cmd[ids] * (J * dt), self.robot.radius)[0]
-        ped_vel = self._ped_velocity()
+        K = ids.size
+        v = v_cmd[ids]
+        # positions and clocks after each control step, as the loop's repeated += would give them
+        P = np.cumsum(np.concatenate([self.q[ids, None, :2], np.broadcast_to((v * dt)[:, None], (K, J, 2))], 1),
+                      axis=1)[:, 1:]
+        T = np.cumsum(np.concatenate([self.t[ids, None], np.full((K, J), dt)], 1), axis=1)[:, 1:]
+        # crowd updates: at control step j when t_j > ped_t (then ped_t += ped_dt), as in _advance_crowd
+        # (Python floats are the same IEEE doubles: the same comparisons and sums as numpy's); envs sharing
+        # (t, ped_t) share the schedule, and there are few such pairs (an episode's first decision, the rest)
+        upd = np.zeros((K, J), dtype=bool)
+        groups: dict[tuple[float, float], list[int]] = {}
+        for k, key in enumerate(zip(self.t[ids].tolist(), self.ped_t[ids].tolist())):
+            groups.setdefault(key, []).append(k)
+        for (t, pt), rows in groups.items():
+            row = upd[rows[0]]
+            for j in range(J):
+                t += dt
+                if t > pt + 1e-9:
+                    row[j] = True
+                    pt += s.ped_dt
+            upd[rows] = row
+        near_wall = self.scene.sweep_hits(self.q[ids, :2], self.q[ids, :2] + v * (J * dt), self.robot.radius)[0]
         reach = self.robot.radius + s.r_ped if s.ped_contact else -np.inf
-        alive = run.copy()
-        for j in range(J):
-            if not alive.any():
+        goal = self.goal[ids]
+        self.qd[ids, :2] = v
+        ped_vel = self._ped_velocity(ids)  # (K, N, 2), rows follow ids
+        alive = np.ones(K, dtype=bool)
+        end = np.full(K, J - 1)  # the control step at which each env stops
+        Pc = P.copy()  # positions with wall contacts applied (P itself is where the crowd sees the robot)
+        # segments of control steps between crowd updates (of any env): no env's crowd moves inside one
+        starts = [int(j) for j in np.flatnonzero(upd.any(axis=0)) if j > 0]
+        for a, b in zip([0, *starts], [*starts, J]):
+            ka = np.flatnonzero(alive)
+            if ka.size == 0:
                 break
-            a_ids = np.flatnonzero(alive)
-            w_ids = a_ids[near_wall[a_ids]]
-            p_old = self.q[w_ids, :2].copy()
-            self.qd[a_ids, :2] = v_cmd[a_ids]
-            self.q[a_ids, :2] += v_cmd[a_ids] * dt
-            self.t[a_ids] += dt
-            due = a_ids[self.t[a_ids] > self.ped_t[a_ids] + 1e-9]
-            if due.size:
-                self._advance_crowd(due)
-                ped_vel[due] = self._ped_velocity(due)
-            hit_wall = np.zeros(self.B, dtype=bool)
-            if w_ids.size:
-                hw, frac = self.scene.sweep_hits(p_old, self.q[w_ids, :2], self.robot.radius)
-                if hw.any():  # stop at the contact point: the disc touches the wall, never passes it
-                    w = w_ids[hw]
-                    self.q[w, :2] = p_old[hw] + frac[hw, None] * (self.q[w, :2] - p_old[hw])
-                    hit_wall[w] = True
-            pos = self.q[a_ids, :2]
-            lag = (self.ped_t[a_ids] - self.t[a_ids])[:, None, None]
-            ped_pos = self.crowd.pos[a_ids] - ped_vel[a_ids] * lag
-            d = np.hypot(ped_pos[..., 0] - pos[:, None, 0], ped_pos[..., 1] - pos[:, None, 1])
-            hit = np.any(self.crowd.active[a_ids] & (d <= reach), axis=1) | hit_wall[a_ids]
-            collided[a_ids[hit]] = True
-            reached = np.hypot(*(pos - self.goal[a_ids]).T) <= s.goal_eps
-            alive[a_ids[hit | reached]] = False
+            a_ids = ids[ka]
+            due = ka[upd[ka, a]]
+            if due.size:  # the crowd update of this control step, for the envs still moving, seeing the robot
+                self.q[ids[due], :2] = P[due, a]  # where the loop would have it (before any wall contact)
+                self._advance_crowd(ids[due])
+                ped_vel[due] = self._ped_velocity(ids[due])
+            seg = Pc[ka, a:b]  # (k, n, 2)
+            hit_wall = np.zeros(seg.shape[:2], dtype=bool)
+            wk = np.flatnonzero(near_wall[ka])
+            if wk.size:
+                prev = np.concatenate([(self.q[a_ids[wk], None, :2] if a == 0 else P[ka[wk], a - 1:a]),
+                                       P[ka[wk], a:b - 1]], axis=1)
+                hw, frac = self.scene.sweep_hits(prev.reshape(-1, 2), P[ka[wk], a:b].reshape(-1, 2),
+                                                 self.robot.radius)
+                hw, frac = hw.reshape(wk.size, b - a), frac.reshape(wk.size, b - a)
+                cur = P[ka[wk], a:b]
+                clamped = prev + frac[..., None] * (cur - prev)
+                sub = seg[wk]
+                sub[hw] = clamped[hw]
+                seg[wk] = sub
+                hit_wall[wk] = hw
+            lag = self.ped_t[a_ids][:, None] - T[ka, a:b]  # (k, n)
+            pp = self.crowd.pos[a_ids][:, None] - ped_vel[ka][:, None] * lag[..., None, None]  # (k, n, N, 2)
+            d = np.hypot(pp[..., 0] - seg[..., None, 0], pp[..., 1] - seg[..., None, 1])
+            hit = np.any(self.crowd.active[a_ids][:, None] & (d <= reach), axis=-1) | hit_wall
+            reached = np.hypot(seg[..., 0] - goal[ka, None, 0], seg[..., 1] - goal[ka, None, 1]) <= s.goal_eps
+            stop = hit | reached
+            Pc[ka, a:b] = seg
+            first = np.argmax(stop, axis=1)
+            ended = stop[np.arange(ka.size), first]
+            if ended.any():
+                e = ka[ended]
+                end[e] = a + first[ended]
+                collided[ids[e]] = hit[np.flatnonzero(ended), first[ended]]
+                alive[e] = False
+        r = np.arange(K)
+        self.q[ids, :2] = Pc[r, end]
+        self.t[ids] = T[r, end]
 
     def _ped_velocity(self, ids: np.ndarray | None = None) -> np.ndarray:
         """Pedestrian velocities (k, N, 2) between the last two crowd updates of envs ``ids`` (default all)."""
