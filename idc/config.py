@@ -454,11 +454,16 @@ def compose_section(group: str, choice: str, schema):
         raise ConfigError(f"conf/{group}/{choice}.yaml: {_one_line(exc)}") from None
 
 
-#: load_config results of this process, by (overrides, the environment variables the config reads): a
-#: compose costs ~0.6 s, and a stage or test builds the same config many times (one per GOED scene, per
-#: policy, ...). Each caller gets its own deep copy, so a caller that edits its Config changes no other's.
+#: load_config results of this process, by (overrides, the environment variables the config reads, the
+#: config files' names and modification times): a compose costs ~0.6 s, and a stage or test builds the same
+#: config many times (one per GOED scene, per policy, ...). Each caller gets its own deep copy, so a caller
+#: that edits its Config changes no other's; editing a file under conf/ (in a notebook, say) is seen at once.
 _LOADED: dict[tuple, Config] = {}
 _ENV_READ = ("IDC_DATA_SOURCE",)  # every ${oc.env:...} of conf/
+
+
+def _conf_stamp() -> tuple:
+    return tuple(sorted((str(p), p.stat().st_mtime_ns) for p in CONF_DIR.rglob("*.yaml")))
 
 
 def load_config(overrides: list[str] | None = None) -> Config:
@@ -466,7 +471,7 @@ def load_config(overrides: list[str] | None = None) -> Config:
     import copy
     import os
 
-    key = (tuple(overrides or ()), tuple(os.environ.get(v) for v in _ENV_READ))
+    key = (tuple(overrides or ()), tuple(os.environ.get(v) for v in _ENV_READ), _conf_stamp())
     if key not in _LOADED:
         _LOADED[key] = _load_config(list(overrides or ()))
     return copy.deepcopy(_LOADED[key])

@@ -67,6 +67,20 @@ def test_loaded_configs_are_cached_per_caller_copies(monkeypatch):
     assert load_config(["profile=quick", "seed=11"]).data.source == "/somewhere/else"
 
 
+def test_an_edited_config_file_is_seen_by_the_next_load(monkeypatch, tmp_path):
+    import shutil
+
+    from idc import config
+
+    conf = tmp_path / "conf"
+    shutil.copytree(config.CONF_DIR, conf)
+    monkeypatch.setattr(config, "CONF_DIR", conf)
+    assert load_config(["seed=12"]).irl.collision_penalty == 10.0
+    text = (conf / "irl" / "default.yaml").read_text()
+    (conf / "irl" / "default.yaml").write_text(text.replace("collision_penalty: 10.0 ", "collision_penalty: 9.0 "))
+    assert load_config(["seed=12"]).irl.collision_penalty == 9.0
+
+
 def test_the_cache_key_names_every_environment_variable_the_config_reads():
     import re
 
