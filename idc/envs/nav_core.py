@@ -366,8 +366,9 @@ class NavSim:
             return
         K = ids.size
         v = v_cmd[ids]
+        q0 = self.q[ids, :2].copy()  # start of the move (self.q is moved for the crowd updates below)
         # positions and clocks after each control step, as the loop's repeated += would give them
-        P = np.cumsum(np.concatenate([self.q[ids, None, :2], np.broadcast_to((v * dt)[:, None], (K, J, 2))], 1),
+        P = np.cumsum(np.concatenate([q0[:, None], np.broadcast_to((v * dt)[:, None], (K, J, 2))], 1),
                       axis=1)[:, 1:]
         T = np.cumsum(np.concatenate([self.t[ids, None], np.full((K, J), dt)], 1), axis=1)[:, 1:]
         # crowd updates: at control step j when t_j > ped_t (then ped_t += ped_dt), as in _advance_crowd
@@ -385,7 +386,7 @@ class NavSim:
                     row[j] = True
                     pt += s.ped_dt
             upd[rows] = row
-        near_wall = self.scene.sweep_hits(self.q[ids, :2], self.q[ids, :2] + v * (J * dt), self.robot.radius)[0]
+        near_wall = self.scene.sweep_hits(q0, q0 + v * (J * dt), self.robot.radius)[0]
         reach = self.robot.radius + s.r_ped if s.ped_contact else -np.inf
         goal = self.goal[ids]
         self.qd[ids, :2] = v
@@ -409,7 +410,7 @@ class NavSim:
             hit_wall = np.zeros(seg.shape[:2], dtype=bool)
             wk = np.flatnonzero(near_wall[ka])
             if wk.size:
-                prev = np.concatenate([(self.q[a_ids[wk], None, :2] if a == 0 else P[ka[wk], a - 1:a]),
+                prev = np.concatenate([(q0[ka[wk], None] if a == 0 else P[ka[wk], a - 1:a]),
                                        P[ka[wk], a:b - 1]], axis=1)
                 hw, frac = self.scene.sweep_hits(prev.reshape(-1, 2), P[ka[wk], a:b].reshape(-1, 2),
                                                  self.robot.radius)

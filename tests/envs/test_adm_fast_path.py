@@ -55,3 +55,29 @@ def test_fast_path_repeats_the_reference_loop(overrides, scale):
     sims = _pair(overrides, B=12)
     ends = _run_both(sims, steps=120, scale=scale)
     assert ends[2] > 0 and ends[3] > 0  # collisions and time-outs were both exercised
+
+
+@pytest.mark.parametrize("decision", [0, 1])  # the first decision after a reset has no crowd update at its
+def test_a_wall_contact_in_the_first_control_step_is_where_the_loop_finds_it(decision):  # first control step
+    """Robots a fraction of one control step's move from a wall, driving into it: the contact (and where the
+    robot stops) is the reference loop's, in an episode's first decision and in a later one."""
+    sims = _pair(("scene=corridor", "crowd=random_walk", "env.t_max=8"), B=6)
+    for _ in range(decision):
+        for s in sims:
+            s.step(np.zeros((s.B, 2)))
+    scene, ref = sims[0].scene, sims[0]
+    (ax, ay), (bx, by) = scene.walls[0]
+    tangent = np.array([bx - ax, by - ay]) / np.hypot(bx - ax, by - ay)
+    inward = np.array([-tangent[1], tangent[0]])  # counter-clockwise polygon: the interior is on the left
+    v = ref.pm.v_max
+    frac = np.linspace(0.1, 0.9, ref.B)  # of one control step's move
+    pos = (np.array([ax, ay]) + np.outer(np.linspace(0.3, 0.7, ref.B), [bx - ax, by - ay])
+           + np.outer(ref.robot.radius + frac * v * ref.s.control_dt, inward))
+    for s in sims:
+        s.q[:, :2] = pos
+    out = [s.step(np.tile(-inward, (s.B, 1))) for s in sims]
+    assert (out[0]["outcome"] == 2).all()  # every robot hit the wall
+    assert np.array_equal(out[0]["obs"], out[1]["obs"])
+    for name in ("q", "t", "ped_t"):
+        assert np.array_equal(getattr(sims[0], name), getattr(sims[1], name)), name
+    assert np.array_equal(sims[0].crowd.pos, sims[1].crowd.pos)
