@@ -112,7 +112,8 @@ def _serve(conn, cfg, names: list[str]) -> None:  # pragma: no cover - runs in t
 
 # ------------------------------------------------------------------------------------------ main side
 class EnvWorker:
-    """One child process holding the envs ``names`` of ``cfg`` (forked from the project's forkserver, :func:`idc.launch.process_context`).
+    """One child process holding the envs ``names`` of ``cfg`` (forked from the project's forkserver,
+    :func:`idc.launch.process_context`).
 
     Requests are sent with :meth:`send` and answered in order by :meth:`recv`; a failure in the child or its
     death raises :class:`WorkerError` with one line. :meth:`close` ends the child (also at garbage

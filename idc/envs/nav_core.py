@@ -378,11 +378,10 @@ class NavSim:
         groups: dict[tuple[float, float], list[int]] = {}
         for k, key in enumerate(zip(self.t[ids].tolist(), self.ped_t[ids].tolist())):
             groups.setdefault(key, []).append(k)
-        for (t, pt), rows in groups.items():
+        for (_, pt), rows in groups.items():
             row = upd[rows[0]]
-            for j in range(J):
-                t += dt
-                if t > pt + 1e-9:
+            for j, tj in enumerate(T[rows[0]].tolist()):
+                if tj > pt + 1e-9:
                     row[j] = True
                     pt += s.ped_dt
             upd[rows] = row
@@ -410,16 +409,12 @@ class NavSim:
             hit_wall = np.zeros(seg.shape[:2], dtype=bool)
             wk = np.flatnonzero(near_wall[ka])
             if wk.size:
-                prev = np.concatenate([(q0[ka[wk], None] if a == 0 else P[ka[wk], a - 1:a]),
-                                       P[ka[wk], a:b - 1]], axis=1)
-                hw, frac = self.scene.sweep_hits(prev.reshape(-1, 2), P[ka[wk], a:b].reshape(-1, 2),
-                                                 self.robot.radius)
-                hw, frac = hw.reshape(wk.size, b - a), frac.reshape(wk.size, b - a)
                 cur = P[ka[wk], a:b]
-                clamped = prev + frac[..., None] * (cur - prev)
-                sub = seg[wk]
-                sub[hw] = clamped[hw]
-                seg[wk] = sub
+                prev = np.concatenate([(q0[ka[wk], None] if a == 0 else P[ka[wk], a - 1:a]), cur[:, :-1]], axis=1)
+                hw, frac = self.scene.sweep_hits(prev.reshape(-1, 2), cur.reshape(-1, 2), self.robot.radius)
+                hw, frac = hw.reshape(wk.size, b - a), frac.reshape(wk.size, b - a)
+                # stop at the contact point: the disc touches the wall, never passes it
+                seg[wk] = np.where(hw[..., None], prev + frac[..., None] * (cur - prev), seg[wk])
                 hit_wall[wk] = hw
             lag = self.ped_t[a_ids][:, None] - T[ka, a:b]  # (k, n)
             pp = self.crowd.pos[a_ids][:, None] - ped_vel[ka][:, None] * lag[..., None, None]  # (k, n, N, 2)
