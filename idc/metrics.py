@@ -25,6 +25,8 @@ from statistics import NormalDist
 import numpy as np
 import pandas as pd
 
+from idc.envs.task import Outcome
+
 __all__ = [
     "OUTCOMES",
     "accelerations",
@@ -45,7 +47,7 @@ __all__ = [
     "wilson_interval",
 ]
 
-OUTCOMES = ("goal", "collision", "timeout")
+OUTCOMES = tuple(o.label for o in Outcome.finished())  # ("goal", "collision", "timeout")
 _RATE_NAMES = {"goal": "completion_rate", "collision": "collision_rate", "timeout": "timeout_rate"}
 
 

@@ -67,6 +67,7 @@ from idc.algos import reward_loss
 from idc.algos.maxent import NonFiniteError
 from idc.envs.nav_env import NavEnv, make_sim, unpack
 from idc.envs.observation import VEL_SCALE
+from idc.envs.task import Outcome
 
 __all__ = [
     "ForwardRL",
@@ -80,8 +81,6 @@ __all__ = [
     "sample_episodes",
     "sample_stats",
 ]
-
-OUTCOME_GOAL, OUTCOME_COLLISION, OUTCOME_TIMEOUT = 1, 2, 3
 
 
 # --------------------------------------------------------------------------------------------- envs
@@ -305,7 +304,8 @@ class Sample:
     """States of sampled first episodes, flattened over (env, time) for valid steps only.
 
     features (M, 24) normalised σ (RewardNet input); psi (M, 4) §8.5 descriptor; episode (M,) env index;
-    outcomes (B,) int (1 goal, 2 collision, 3 time-out, 0 still running at the horizon); lengths (B,).
+    outcomes (B,) int :class:`idc.envs.task.Outcome` codes (``RUNNING`` if still running at the horizon);
+    lengths (B,).
     """
 
     features: np.ndarray
@@ -316,11 +316,11 @@ class Sample:
 
     @property
     def success_rate(self) -> float:
-        return float(np.mean(self.outcomes == OUTCOME_GOAL)) if self.outcomes.size else math.nan
+        return float(np.mean(self.outcomes == Outcome.GOAL)) if self.outcomes.size else math.nan
 
     @property
     def collision_rate(self) -> float:
-        return float(np.mean(self.outcomes == OUTCOME_COLLISION)) if self.outcomes.size else math.nan
+        return float(np.mean(self.outcomes == Outcome.COLLISION)) if self.outcomes.size else math.nan
 
 
 def social_from_td(td) -> torch.Tensor:

@@ -23,6 +23,8 @@ from collections.abc import Callable, Sequence
 import numpy as np
 import torch
 
+from idc.envs.task import Outcome
+
 __all__ = ["dagger"]
 
 
@@ -81,8 +83,8 @@ def dagger(sims: Sequence, mean: torch.nn.Module, critic: torch.nn.Module | None
             Gs.append(torch.as_tensor(ret.reshape(-1, 1), dtype=torch.float32))
             Ws.append(torch.as_tensor(wts.reshape(-1, 1)))
         oc = np.concatenate(outcomes) if outcomes else np.zeros(0, np.int8)
-        out[f"success_{rnd}"] = float(np.mean(oc == 1)) if oc.size else math.nan
-        out[f"collision_{rnd}"] = float(np.mean(oc == 2)) if oc.size else math.nan
+        out[f"success_{rnd}"] = float(np.mean(oc == Outcome.GOAL)) if oc.size else math.nan
+        out[f"collision_{rnd}"] = float(np.mean(oc == Outcome.COLLISION)) if oc.size else math.nan
         X, Y, G, W = torch.cat(Xs), torch.cat(Ys), torch.cat(Gs), torch.cat(Ws)
         for _ in range(max(1, int(epochs))):
             for idx in torch.randperm(len(X), generator=generator).split(int(batch)):

@@ -54,6 +54,7 @@ from torchrl.envs.utils import ExplorationType
 
 from idc.envs.nav_core import TERMS
 from idc.envs.nav_env import NavEnv, make_sim
+from idc.envs.task import Outcome
 from idc.errors import IdcError
 from idc.io import atomic_path
 from idc.models import policy as pol
@@ -350,8 +351,9 @@ def evaluate(sim, mean_fn, seeds) -> dict:
             peak = np.where(running, np.maximum(peak, acc), peak)
             obs = out["obs"]
     oc = sim.outcome
-    return {"tar": float(ret.mean()), "eval_completion": float(np.mean(oc == 1)),
-            "eval_collision": float(np.mean(oc == 2)), "eval_timeout": float(np.mean(oc == 3)),
+    return {"tar": float(ret.mean()), "eval_completion": float(np.mean(oc == Outcome.GOAL)),
+            "eval_collision": float(np.mean(oc == Outcome.COLLISION)),
+            "eval_timeout": float(np.mean(oc == Outcome.TIMEOUT)),
             "eval_peak_acc": float(peak.max())}
 
 
@@ -428,8 +430,8 @@ class Trainer:
                **sums,
                "log_std": float(pol.log_std(self.nets.actor).detach().mean())}
         row["episodes"] = int(outcome.numel())
-        row["train_completion"] = float((outcome == 1).float().mean()) if outcome.numel() else float("nan")
-        row["train_collision"] = float((outcome == 2).float().mean()) if outcome.numel() else float("nan")
+        row["train_completion"] = float((outcome == Outcome.GOAL).float().mean()) if outcome.numel() else float("nan")
+        row["train_collision"] = float((outcome == Outcome.COLLISION).float().mean()) if outcome.numel() else float("nan")
         row["reward_mean"] = float(data.get(("next", "reward")).mean())
         row.update({f"r_{k}": float(v) for k, v in zip(TERMS, terms)})
         ev = {"tar": float("nan"), "eval_completion": float("nan"), "eval_collision": float("nan"),

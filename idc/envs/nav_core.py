@@ -29,7 +29,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from idc.envs import fmwr, observation, point_mass, rewards
+from idc.envs import fmwr, observation, point_mass, rewards, task
+from idc.envs.task import Outcome
 
 EXPERT_DT = 0.4  # s, the sampling interval of the IRL reward R_theta (MODEL.md §7.6)
 JUMP_SPEED = 4.0  # m/s: a pedestrian displacement faster than this between two updates is a respawn
@@ -138,7 +139,7 @@ class NavSim:
         self.ped_t = np.zeros(B)  # the crowd's state refers to this time (one update ahead of t)
         self.ped_prev = np.zeros_like(crowd.pos)  # crowd positions one update earlier (for interpolation)
         self.done = np.ones(B, dtype=bool)
-        self.outcome = np.zeros(B, dtype=np.int8)  # 0 running, 1 goal, 2 collision, 3 time-out
+        self.outcome = np.full(B, Outcome.RUNNING, dtype=np.int8)  # an idc.envs.task.Outcome per env
         self.fast_adm = True  # mode adm: the fast path of a decision's motion (False: the reference loop)
         self.seed(seed)
 
@@ -162,17 +163,17 @@ class NavSim:
         self.t[ids] = 0.0
         self.steps[ids] = 0
         self.done[ids] = False
-        self.outcome[ids] = 0
+        self.outcome[ids] = Outcome.RUNNING
         self.t_max[ids] = self.s.t_max
         if hasattr(self.crowd, "episode_tasks"):
             # data-driven crowds (ZARA replay) choose the episode: the learner takes the removed target
             # agent's start state and goal (MODEL.md §8.7)
             self.crowd.reset(ids, self.rngs, None)
-            task = self.crowd.episode_tasks(ids)
-            self.start[ids], self.goal[ids] = task["start"], task["goal"]
-            self.qd[ids, :2] = task.get("start_vel", 0.0)
-            if "t_max" in task:
-                self.t_max[ids] = task["t_max"]
+            ep = self.crowd.episode_tasks(ids)
+            self.start[ids], self.goal[ids] = ep["start"], ep["goal"]
+            self.qd[ids, :2] = ep.get("start_vel", 0.0)
+            if "t_max" in ep:
+                self.t_max[ids] = ep["t_max"]
         else:
             self._sample_tasks(ids)
             avoid = np.stack([self.start[ids], self.goal[ids]], axis=1)
@@ -182,19 +183,9 @@ class NavSim:
         self._advance_crowd(ids)  # keep the crowd one update ahead of the robot clock
 
     def _sample_tasks(self, ids: np.ndarray) -> None:
-        margin = self.robot.radius + 0.15
-        for i in ids:
-            rng = self.rngs[i]
-            if self.s.task == "fixed":
-                self.start[i], self.goal[i] = self.s.start, self.s.goal
-                continue
-            for _ in range(1000):
-                a, b = self.scene.sample_free(rng, 2, margin)
-                if np.hypot(*(a - b)) >= self.s.min_task_distance:
-                    break
-            else:
-                raise RuntimeError("could not sample a start/goal pair; lower env.min_task_distance")
-            self.start[i], self.goal[i] = a, b
+        task.sample_tasks(self.scene, self.rngs, ids, self.start, self.goal, mode=self.s.task,
+                          fixed_start=self.s.start, fixed_goal=self.s.goal,
+                          min_distance=self.s.min_task_distance, margin=self.robot.radius + 0.15)
 
     def _advance_crowd(self, ids: np.ndarray) -> None:
         self.ped_prev[ids] = self.crowd.pos[ids]
@@ -249,10 +240,10 @@ class NavSim:
         ped_pos, ped_vel, ped_mask = self.pedestrians() if peds is None else peds
         near_idx, near_dist = observation.nearest_k(pos, ped_pos, ped_mask, 4)
         boundary = self.scene.ray_distances(pos)
-        reached = (np.hypot(*(self.goal - pos).T) <= s.goal_eps) & ~collided
+        reached = task.goal_reached(pos, self.goal, s.goal_eps) & ~collided
         target = self.target(pos)
         goal_vec = target - pos
-        timeout = (self.t >= self.t_max - 1e-9) & ~collided & ~reached
+        timeout = task.timed_out(self.t, self.t_max) & ~collided & ~reached
 
         raw = {name: np.zeros(self.B) for name in TERMS}
         if s.mode == "idc":
@@ -286,11 +277,7 @@ class NavSim:
         total = np.where(run, total, 0.0)
         weighted = {k: np.where(run, v, 0.0) for k, v in weighted.items()}
 
-        terminated = run & (collided | reached)
-        truncated = run & timeout
-        self.outcome[run & reached] = 1
-        self.outcome[run & collided] = 2
-        self.outcome[truncated] = 3
+        terminated, truncated = task.terminate(run, collided, reached, timeout, self.outcome)
         self.done |= terminated | truncated
 
         obs = self._observe(pos, vel, boundary, ped_pos, ped_vel, ped_mask, near_idx, target)

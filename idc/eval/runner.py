@@ -33,9 +33,9 @@ import numpy as np
 
 from idc import metrics
 from idc.envs.nav_core import NavSim
+from idc.envs.task import Outcome
 from idc.eval.policies import Learned, PolicySpec, apply_settings, make_policy
 
-OUTCOME_NAMES = {1: "goal", 2: "collision", 3: "timeout"}
 TRACE_KEYS = ("pose", "velocity", "acceleration", "torque", "wheel_speed", "driving_force", "ped_dist", "time")
 
 
@@ -222,7 +222,7 @@ def run_chunk(job: ChunkJob) -> list[EpisodeResult]:
 
 def _finish(job: ChunkJob, cfg, sim: NavSim, i: int, j: int, b: dict) -> EpisodeResult:
     arr = {k: np.stack(b[k]) for k in TRACE_KEYS}
-    outcome = OUTCOME_NAMES[int(sim.outcome[i])]
+    outcome = Outcome.label_of(sim.outcome[i])
     t = arr["time"][:, 0]
     dist = np.where(arr["ped_dist"] >= 99.0, np.inf, arr["ped_dist"])
     idc_mode = job.spec.mode == "idc"

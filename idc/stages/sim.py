@@ -19,9 +19,9 @@ import numpy as np
 
 from idc import io
 from idc.config import Config, to_yaml
+from idc.envs.task import Outcome
 from idc.stages import StageResult
 
-OUTCOMES = {1: "goal", 2: "collision", 3: "timeout"}
 MAX_FIGURES = 2
 
 
@@ -75,7 +75,7 @@ def run(cfg: Config) -> StageResult:
                 ped_rows.extend(ep_peds)
                 xy = np.array([[r["x"], r["y"]] for r in ep_rows])
                 episodes.append({
-                    "episode": k, "seed": seeds[i], "outcome": OUTCOMES.get(int(sim.outcome[i]), "running"),
+                    "episode": k, "seed": seeds[i], "outcome": Outcome.label_of(sim.outcome[i]),
                     "duration_s": ep_rows[-1]["t"], "path_length_m": float(np.sum(np.hypot(*np.diff(xy, axis=0).T))),
                     "return": float(sum(r["reward"] for r in ep_rows)),
                     "start": sim.start[i].tolist(), "goal": sim.goal[i].tolist(),
