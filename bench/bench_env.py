@@ -23,7 +23,7 @@ import numpy as np
 import torch
 
 from idc.config import load_config
-from idc.envs.nav_env import make_env, make_sim
+from idc.params import make_env, make_sim
 
 OVERRIDES = ["crowd=social_force", "scene=eth", "tracking.enabled=false"]
 

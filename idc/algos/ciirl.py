@@ -65,9 +65,10 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from idc.algos import reward_loss
 from idc.algos.maxent import NonFiniteError
-from idc.envs.nav_env import NavEnv, make_sim, unpack
+from idc.envs.nav_env import NavEnv, unpack
 from idc.envs.observation import VEL_SCALE
 from idc.envs.task import Outcome
+from idc.params import make_sim
 
 __all__ = [
     "ForwardRL",
@@ -111,8 +112,15 @@ class TaskNavEnv(NavEnv):
 def learner_config(cfg, t_max: float | None = None):
     """Copy of ``cfg`` with the IRL learner's reward: R_θ (c_s = 1), −``irl.collision_penalty`` on collision,
     no completion bonus (the goal is absorbing with zero reward), no other terms; a point-mass robot of
-    radius ``irl.learner_radius`` (§8.7)."""
-    rw = dataclasses.replace(cfg.reward, social=True, c_s=1.0, c_com=0.0, c_disc=0.0, c_acc=0.0, force=False,
+    radius ``irl.learner_radius`` (§8.7).
+
+    "No other terms" is one rule over the registered terms (:func:`idc.envs.rewards.reward_terms`): every
+    term not marked ``learner`` gets weight 0 (it is still computed and logged), so a new term needs no
+    edit here."""
+    from idc.envs.rewards import reward_terms
+
+    others = {t.weight: 0.0 for t in reward_terms() if not t.learner and hasattr(cfg.reward, t.weight)}
+    rw = dataclasses.replace(cfg.reward, **others, social=True, c_s=1.0, force=False,
                              c_coll=float(cfg.irl.collision_penalty))
     robot = dataclasses.replace(cfg.robot, kind=type(cfg.robot.kind)("point_mass"),
                                 radius=float(cfg.irl.learner_radius))

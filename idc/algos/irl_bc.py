@@ -79,8 +79,8 @@ def warm_start(frl, cfg, social_fn, progress=None) -> dict[str, float]:
     Returns ``bc_*`` figures for the curve row."""
     from idc.algos.ciirl import goed_contact, goed_replay_config, learner_config
     from idc.algos.dagger import dagger
-    from idc.envs.nav_env import make_sim
     from idc.models.policy import log_std, mean_net
+    from idc.params import make_sim
 
     irl = cfg.irl  # validated by check_bc_config in idc.stages.irl.run
     sims = [goed_contact(make_sim(learner_config(goed_replay_config(cfg, sc)), batch_size=int(irl.goed_envs),

@@ -52,12 +52,12 @@ import torch
 from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType
 
-from idc.envs.nav_core import TERMS
-from idc.envs.nav_env import NavEnv, make_sim
+from idc.envs.nav_env import NavEnv
 from idc.envs.task import Outcome
 from idc.errors import IdcError
 from idc.io import atomic_path
 from idc.models import policy as pol
+from idc.params import make_sim
 
 CHECKPOINT_KIND = "idc.rl_checkpoint"
 CHECKPOINT_FORMAT = 1
@@ -413,7 +413,8 @@ class Trainer:
         data = next(self._iter)
         t_collect = time.perf_counter() - t0
         n_frames = int(data.numel())
-        terms = data.get(("next", "terms")).reshape(-1, len(TERMS)).mean(0)
+        names = self.env.sim.term_names
+        terms = data.get(("next", "terms")).reshape(-1, len(names)).mean(0)
         done = data.get(("next", "done")).reshape(-1)
         outcome = data.get(("next", "log"))[..., -1].reshape(-1)[done]
         try:
@@ -433,7 +434,7 @@ class Trainer:
         row["train_completion"] = float((outcome == Outcome.GOAL).float().mean()) if outcome.numel() else float("nan")
         row["train_collision"] = float((outcome == Outcome.COLLISION).float().mean()) if outcome.numel() else float("nan")
         row["reward_mean"] = float(data.get(("next", "reward")).mean())
-        row.update({f"r_{k}": float(v) for k, v in zip(TERMS, terms)})
+        row.update({f"r_{k}": float(v) for k, v in zip(names, terms)})
         ev = {"tar": float("nan"), "eval_completion": float("nan"), "eval_collision": float("nan"),
               "eval_timeout": float("nan"), "eval_peak_acc": float("nan")}
         last = self.iteration >= a.max_iterations

@@ -29,6 +29,9 @@ class MultiSim:
         self.sims = list(sims)
         self.B = sum(s.B for s in sims)
         self.obs_dim, self.act_dim, self.layout, self.s = first.obs_dim, first.act_dim, first.layout, first.s
+        if any(s.term_names != first.term_names for s in sims[1:]):
+            raise ValueError("MultiSim: every scene's simulator must have the same reward terms")
+        self.term_names = first.term_names
         self._bounds = np.cumsum([0] + [s.B for s in sims])
 
     # ------------------------------------------------------------------------------------------ views

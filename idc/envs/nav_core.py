@@ -32,13 +32,13 @@ import numpy as np
 from idc.envs import fmwr, observation, point_mass, rewards, task
 from idc.envs.task import Outcome
 
-EXPERT_DT = 0.4  # s, the sampling interval of the IRL reward R_theta (MODEL.md §7.6)
+EXPERT_DT = rewards.EXPERT_DT  # s, the sampling interval of the IRL reward R_theta (MODEL.md §7.6)
 JUMP_SPEED = 4.0  # m/s: a pedestrian displacement faster than this between two updates is a respawn
 
 
 @dataclass(frozen=True)
 class NavSettings:
-    """Plain values the simulator needs (built from the config by :func:`idc.envs.nav_env.make_sim`)."""
+    """Plain values the simulator needs (built from the config by :func:`idc.params.make_sim`)."""
 
     mode: str = "idc"  # idc: FMWR with incremental torques | adm: point mass with velocity actions
     batch_size: int = 8
@@ -84,6 +84,7 @@ class NavSettings:
         return self.substeps * self.control_dt
 
 
+#: the built-in reward terms (a simulator's own list, with any registered later, is ``NavSim.term_names``)
 TERMS = ("force", "avoidance", "yaw", "squeeze", "collision", "completion", "discomfort", "comfort", "social")
 LOG_KEYS = {  # per-step records for evaluation and plots: name -> width
     "pose": 3,  # x, y, phi [m, m, rad]
@@ -118,6 +119,8 @@ class NavSim:
         self.robot = robot
         self.pm = pm or point_mass.PointMassParams(radius=robot.radius)
         self.social_fn = social_fn
+        self.reward_terms = rewards.reward_terms()  # the named terms of rewards.py, fixed at construction
+        self.term_names = tuple(t.name for t in self.reward_terms)
         B = self.B = settings.batch_size
         if crowd.pos.shape[0] != B:
             raise ValueError(f"crowd batch {crowd.pos.shape[0]} != env batch {B}")
@@ -242,37 +245,19 @@ class NavSim:
         boundary = self.scene.ray_distances(pos)
         reached = task.goal_reached(pos, self.goal, s.goal_eps) & ~collided
         target = self.target(pos)
-        goal_vec = target - pos
         timeout = task.timed_out(self.t, self.t_max) & ~collided & ~reached
 
-        raw = {name: np.zeros(self.B) for name in TERMS}
-        if s.mode == "idc":
-            wrench = fmwr.world_force(self.robot, self.q[:, 2], self.tau)
-            F = wrench[:, :2]
-            raw["force"] = rewards.force_reward(F, goal_vec, s.F_eps, s.force_variant, vel, s.v_pref)
-            near_pos, near_vel, near_mask = _gather4(near_idx, ped_pos, ped_vel)
-            raw["avoidance"] = rewards.avoidance_reward(
-                pos, vel, F, near_pos, near_vel, near_mask, boundary, d_act=s.d_act,
-                d_coll_ped=self.robot.radius + s.r_ped, d_coll_wall=self.robot.radius, F_eps=s.F_eps)
-            raw["yaw"] = rewards.yaw_penalty(wrench[:, 2], self.robot.L, self.robot.r, self.robot.tau_max)
-            raw["squeeze"] = rewards.squeeze_penalty(self.tau, self.robot.tau_max)
-        else:
-            wrench = np.zeros((self.B, 3))
-        raw["collision"] = rewards.collision_reward(collided)
-        raw["completion"] = rewards.completion_reward(reached, collided)
-        if s.weights.c_disc > 0:
-            dist = np.hypot(ped_pos[..., 0] - pos[:, None, 0], ped_pos[..., 1] - pos[:, None, 1])
-            raw["discomfort"] = rewards.discomfort_penalty(dist - self.robot.radius - s.r_ped, ped_mask)
+        wrench = (fmwr.world_force(self.robot, self.q[:, 2], self.tau) if s.mode == "idc"
+                  else np.zeros((self.B, 3)))
         accel = (vel - vel_before) / s.decision_dt
-        if s.weights.c_acc > 0:
-            raw["comfort"] = rewards.comfort_penalty(accel, s.a_comfort)
-        social_feats = None
-        if self.social_fn is not None:
-            social_feats = observation.normalise_social(observation.social_features(
-                pos, vel, target, boundary, ped_pos, ped_vel, ped_mask, neighbours=near_idx))
-            raw["social"] = np.asarray(self.social_fn(social_feats), dtype=np.float64)
-        total, weighted = rewards.combine(
-            raw, s.weights, {"social": rewards.social_scale(s.decision_dt, EXPERT_DT)})
+        batch = rewards.StepBatch(
+            s=s, robot=self.robot, pos=pos, vel=vel, target=target, tau=self.tau,
+            wrench=wrench if s.mode == "idc" else None, boundary=boundary, ped_pos=ped_pos, ped_vel=ped_vel,
+            ped_mask=ped_mask, near_idx=near_idx, collided=collided, reached=reached, accel=accel,
+            social_fn=self.social_fn)
+        w = s.weights.by_term()
+        raw, scales = rewards.evaluate_terms(batch, w, self.reward_terms)
+        total, weighted = rewards.combine(raw, w, scales)
         # frozen (already finished) envs get no reward
         total = np.where(run, total, 0.0)
         weighted = {k: np.where(run, v, 0.0) for k, v in weighted.items()}
@@ -480,18 +465,6 @@ class NavSim:
             "ped_dist": np.where(np.isfinite(dist), dist, 99.0),
             "time": self.t[:, None].copy(),
         }
-
-
-def _gather4(idx, ped_pos, ped_vel):
-    """Positions, velocities (B, 4, 2) and mask (B, 4) of the 4 nearest pedestrians (``idx`` from
-    ``observation.nearest_k``; padded slots masked)."""
-    valid = idx >= 0
-    if ped_pos.shape[1] == 0:
-        z = np.zeros((idx.shape[0], 4, 2))
-        return z, z.copy(), valid
-    rows = np.arange(idx.shape[0])[:, None]
-    safe = np.where(valid, idx, 0)
-    return ped_pos[rows, safe], ped_vel[rows, safe], valid
 
 
 def _body_twist(phi: np.ndarray, qd: np.ndarray) -> np.ndarray:

@@ -9,14 +9,13 @@ tensors and declares the specs. Keys of a step's output (all with batch shape ``
   ``yaw``, ``squeeze``, ``collision``, ``completion``, ``discomfort``, ``comfort``, ``social``);
 * ``log`` (B, 26): what evaluation needs per step, columns named by :data:`LOG_COLUMNS` (pose, velocity,
   acceleration, torque, wheel speed, driving force, distances to the 4 nearest pedestrians, time, and the
-  outcome code 0 running, 1 goal, 2 collision, 3 time-out). :func:`unpack` turns either back into named
+  :class:`idc.envs.task.Outcome` code). :func:`unpack` turns either back into named
   arrays.
 
 The terms and the log are packed into one tensor each on purpose: a collector copies every key of every
 step, and 18 small keys cost more than the whole simulation step (measured in ``bench/bench_env.py``).
 
-:func:`make_env` builds everything from a :class:`idc.config.Config` through the torch-free
-:mod:`idc.envs.factory` (``make_sim`` is re-exported here).
+The env knows no config: :func:`idc.params.make_env` / :func:`idc.params.make_sim` build it from one.
 """
 
 from __future__ import annotations
@@ -27,7 +26,6 @@ from tensordict import TensorDict
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from idc.envs.factory import fmwr_params, make_crowd, make_scene, make_sim, settings  # noqa: F401 (re-exported)
 from idc.envs.nav_core import LOG_KEYS, TERMS, NavSim
 
 #: column names of the packed ``log`` tensor, in order
@@ -46,11 +44,6 @@ def unpack(packed, kind: str = "log") -> dict:
     if kind == "terms":
         return {name: packed[..., j] for j, name in enumerate(TERMS)}
     return {name: packed[..., sl] for name, sl in _LOG_SLICES.items()}
-
-
-def make_env(cfg, batch_size: int | None = None, mode: str | None = None, social_fn=None,
-             seed: int | None = None) -> NavEnv:
-    return NavEnv(make_sim(cfg, batch_size, mode, social_fn, seed))
 
 
 class NavEnv(EnvBase):

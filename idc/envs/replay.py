@@ -305,7 +305,7 @@ class ReplayCrowd(Crowd):
                  data: ReplayData | None = None):
         if data is None:
             raise ValueError("a zara_replay crowd needs its recorded episodes: build it with "
-                             "idc.envs.replay.make_replay(cfg, batch_size)")
+                             "idc.params.make_replay(cfg, batch_size)")
         if int(n) != data.n:
             raise ValueError(f"n = {n} but the replay data has {data.n} slots")
         if data.n_episodes == 0:
@@ -410,68 +410,3 @@ class ReplayCrowd(Crowd):
 
 
 pedestrians.CROWD_KINDS.setdefault(ReplayCrowd.kind, ReplayCrowd)
-
-
-# ====================================================================== from the config
-def replay_targets(cfg, scene: str, tracks: pd.DataFrame) -> np.ndarray:
-    """Target ids of ``scene`` for ``cfg.crowd.replay_split``: the GOED eligibility rule, and for "train" /
-    "val" the GOED's pedestrian split (:func:`idc.data.goed.split_by_pedestrian` with ``goed.seed`` over
-    the (scene, ped) pairs of every scene in ``goed.scenes``, as ``idc goed build`` draws it)."""
-    from idc.data.goed import split_by_pedestrian
-    from idc.errors import ConfigError
-    from idc.stages.goed import load_tracks
-
-    g, split = cfg.goed, cfg.crowd.replay_split
-    if split not in SPLITS:
-        raise ConfigError(f"crowd.replay_split must be one of {', '.join(SPLITS)}, got '{split}'")
-    mine = eligible_targets(tracks, g.min_frames, g.min_displacement)
-    if split == "all":
-        return mine
-    if scene not in g.scenes:
-        raise ConfigError(f"crowd.replay_split={split} needs scene '{scene}' in goed.scenes "
-                          f"({', '.join(g.scenes)}): the split is drawn over those scenes")
-    pairs = [pd.DataFrame({"scene": s, "ped": mine if s == scene else
-                           eligible_targets(load_tracks(cfg, s), g.min_frames, g.min_displacement)})
-             for s in g.scenes]
-    df = split_by_pedestrian(pd.concat(pairs, ignore_index=True), g.val_fraction, g.seed)
-    sel = df[(df["scene"] == scene) & (df["split"] == split)]
-    return np.sort(sel["ped"].to_numpy(np.int64))
-
-
-def make_replay(cfg, batch_size: int) -> tuple[Scene, ReplayCrowd]:
-    """The GOED-replay scene and crowd of ``cfg.scene.data_scene`` (MODEL.md §8.7) for ``batch_size`` envs.
-
-    Reads the fetched, checksummed tracks (:func:`idc.stages.goed.load_tracks`; an IdcError if
-    ``idc data fetch`` was not run), fits the walkable box (``goed.box_pad``), and builds one episode per
-    eligible target of ``crowd.replay_split``.
-    """
-    from idc.data.goed import SCENE_CODES, fit_walkable_box
-    from idc.envs.scene import make_box_scene
-    from idc.errors import ConfigError, IdcError
-    from idc.stages.goed import load_tracks
-
-    name = cfg.scene.data_scene
-    if not name:
-        raise ConfigError(f"crowd=zara_replay needs a recorded scene (scene=zara01 or scene=zara02); scene "
-                          f"'{cfg.scene.name}' has no scene.data_scene")
-    if name not in cfg.data.dt:
-        raise ConfigError(f"scene.data_scene '{name}' has no sampling interval in data.dt "
-                          f"(known: {', '.join(sorted(cfg.data.dt))})")
-    if cfg.crowd.replay_order not in ORDERS:
-        raise ConfigError(f"crowd.replay_order must be one of {', '.join(ORDERS)}, got "
-                          f"'{cfg.crowd.replay_order}'")
-    if not cfg.crowd.replay_time_slack >= 0:
-        raise ConfigError(f"crowd.replay_time_slack must be >= 0, got {cfg.crowd.replay_time_slack}")
-    tracks = load_tracks(cfg, name)
-    box = fit_walkable_box(tracks, cfg.goed.box_pad)
-    scene = make_box_scene(*box, name=cfg.scene.name)
-    targets = replay_targets(cfg, name, tracks)
-    if targets.size == 0:
-        raise IdcError(f"replay of '{name}': no target pedestrian for split '{cfg.crowd.replay_split}' "
-                       f"(goed.min_frames={cfg.goed.min_frames}, goed.min_displacement="
-                       f"{cfg.goed.min_displacement})")
-    data = build_replay(tracks, cfg.data.dt[name], targets, scene=name,
-                        time_slack=cfg.crowd.replay_time_slack, episode_code=SCENE_CODES.get(name, 0))
-    params = ReplayParams(radius=cfg.env.r_ped, dt=cfg.env.ped_dt, order=cfg.crowd.replay_order,
-                          seed=cfg.seed)
-    return scene, ReplayCrowd(scene, data.n, batch_size, params, data=data)

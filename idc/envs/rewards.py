@@ -27,14 +27,18 @@ Total reward (Eqs. 24–25): R = Σ_name weight[name] · scale[name] · term[nam
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-from dataclasses import asdict, dataclass
+from collections.abc import Callable, Mapping
+from dataclasses import asdict, dataclass, fields
+from typing import Any
 
 import numpy as np
 
 __all__ = [
+    "EXPERT_DT",
     "TERM_WEIGHT_FIELDS",
+    "RewardTerm",
     "RewardWeights",
+    "StepBatch",
     "avoidance_reward",
     "collision",
     "collision_reward",
@@ -43,10 +47,15 @@ __all__ = [
     "completion_reward",
     "discomfort_penalty",
     "distance_weight",
+    "evaluate_terms",
     "force_reward",
     "goal_reached",
+    "nearest4",
+    "reward_term",
+    "reward_terms",
     "social_scale",
     "squeeze_penalty",
+    "unregister_reward_term",
     "yaw_penalty",
 ]
 
@@ -341,7 +350,8 @@ def comfort_penalty(accel, a_comfort: float = 0.3, cap: float = 10.0) -> np.ndar
 # Weights and total, Eqs. (24)-(25)
 # --------------------------------------------------------------------------------------------------------
 
-#: Term name (as logged, ``reward/<name>``) → weight field of :class:`RewardWeights`.
+#: Built-in term name (as logged, ``reward/<name>``) → weight field of :class:`RewardWeights` (every
+#: registered term, built-in or not: ``{t.name: t.weight for t in reward_terms()}``).
 TERM_WEIGHT_FIELDS: dict[str, str] = {
     "social": "c_s",
     "force": "c_f",
@@ -359,7 +369,8 @@ TERM_WEIGHT_FIELDS: dict[str, str] = {
 class RewardWeights:
     """Non-negative weights c_i of Eq. 25 (defaults: MODEL.md §7.6; c_disc = 0 leaves §7.4's option off).
 
-    The paper's "IDC" ablation (no R_f) is ``dataclasses.replace(w, c_f=0.0)``.
+    The paper's "IDC" ablation (no R_f) is ``dataclasses.replace(w, c_f=0.0)``. Terms registered beyond the
+    built-in ones (:func:`reward_term`) keep their weights in ``extra``; :meth:`from_fields` sorts them.
     """
 
     c_s: float = 1.0
@@ -371,17 +382,34 @@ class RewardWeights:
     c_com: float = 10.0
     c_disc: float = 0.0
     c_acc: float = 0.0
+    #: (weight field, value) of registered terms beyond the built-in ones (:func:`reward_term`)
+    extra: tuple[tuple[str, float], ...] = ()
 
     def __post_init__(self):
-        for k, v in asdict(self).items():
+        values = {k: v for k, v in asdict(self).items() if k != "extra"}
+        values.update(dict(self.extra))
+        for k, v in values.items():
             if not (np.isfinite(v) and v >= 0):
                 raise ValueError(
                     f"RewardWeights.{k} must be finite and >= 0 (signs live in the terms), got {v}"
                 )
 
+    def weight(self, field: str, default: float = 0.0) -> float:
+        """The value of weight field ``field`` (a built-in field, an ``extra`` entry, or ``default``)."""
+        if field != "extra" and hasattr(self, field):
+            return float(getattr(self, field))
+        return float(dict(self.extra).get(field, default))
+
     def by_term(self) -> dict[str, float]:
-        """{term name: weight}, keyed as in :data:`TERM_WEIGHT_FIELDS`."""
-        return {name: float(getattr(self, field)) for name, field in TERM_WEIGHT_FIELDS.items()}
+        """{term name: weight} of every registered term (:func:`reward_terms`), in registration order."""
+        return {t.name: self.weight(t.weight, t.default) for t in reward_terms()}
+
+    @classmethod
+    def from_fields(cls, values: Mapping[str, float]) -> RewardWeights:
+        """Weights from {weight field: value}: the built-in fields by name, any other field into ``extra``."""
+        own = {f.name for f in fields(cls)} - {"extra"}
+        return cls(**{k: float(v) for k, v in values.items() if k in own},
+                   extra=tuple((k, float(v)) for k, v in values.items() if k not in own))
 
 
 def social_scale(dt_control: float = 0.02, dt_expert: float = 0.4) -> float:
@@ -419,3 +447,190 @@ def combine(
     arrays = np.broadcast_arrays(*weighted.values())
     total = np.sum(np.stack(arrays), axis=0)
     return total, weighted
+
+
+
+# --------------------------------------------------------------------------------------------------------
+# Named terms over one step's batch: the registry the simulator evaluates
+# --------------------------------------------------------------------------------------------------------
+
+EXPERT_DT = 0.4  # s, the sampling interval of the IRL reward R_theta (MODEL.md §7.6)
+
+
+@dataclass(frozen=True)
+class StepBatch:
+    """What the reward terms of one decision see, for B envs (float64, world frame, SI units).
+
+    ``s`` is the simulator's :class:`idc.envs.nav_core.NavSettings` (``mode``, ``F_eps``, ``d_act``, ...),
+    ``robot`` its :class:`idc.envs.fmwr.FMWRParams` (radius, L, r, τ_max). ``wrench`` (B, 3) is the
+    world-frame B(φ)τ = (F_X, F_Y, M_z) of the FMWR after the action (None for the point mass); ``target``
+    what the goal vector points at (the goal, or the route waypoint); ``near_idx`` (B, 4) the 4 nearest
+    pedestrians (−1 padded); ``accel`` (B, 2) Δv / Δt_decision; ``social_fn`` the learned R_θ (or None).
+    """
+
+    s: Any
+    robot: Any
+    pos: np.ndarray
+    vel: np.ndarray
+    target: np.ndarray
+    tau: np.ndarray
+    wrench: np.ndarray | None
+    boundary: np.ndarray
+    ped_pos: np.ndarray
+    ped_vel: np.ndarray
+    ped_mask: np.ndarray
+    near_idx: np.ndarray
+    collided: np.ndarray
+    reached: np.ndarray
+    accel: np.ndarray
+    social_fn: Callable[[np.ndarray], np.ndarray] | None = None
+
+    @property
+    def B(self) -> int:
+        return self.pos.shape[0]
+
+    @property
+    def goal_vec(self) -> np.ndarray:
+        return self.target - self.pos
+
+
+@dataclass(frozen=True)
+class RewardTerm:
+    """A named reward term: ``fn(batch: StepBatch) -> (B,)`` raw value, weighted by the weight field
+    ``weight`` (the config entry ``reward.<weight>``, default ``default`` when the config has no such entry).
+
+    * ``robots``: the modes (``idc`` FMWR, ``adm`` point mass) in which it is defined; elsewhere it is 0.
+    * ``optional``: computed only when its weight is > 0 (else 0): for terms that cost time and are off by
+      default.
+    * ``available``: a predicate on the batch (e.g. a learned reward is loaded); when false the term is 0.
+    * ``scale``: an extra factor of the batch (the social term's Δt_c/Δt_E).
+    * ``learner``: part of the IRL learner's forward-RL reward (with its configured weight); every other
+      term is computed and logged there with weight 0 (:func:`idc.algos.ciirl.learner_config`).
+    """
+
+    name: str
+    fn: Callable[[StepBatch], np.ndarray]
+    weight: str
+    default: float = 0.0
+    robots: tuple[str, ...] = ("idc", "adm")
+    optional: bool = False
+    available: Callable[[StepBatch], bool] | None = None
+    scale: Callable[[StepBatch], float] | None = None
+    learner: bool = False
+
+
+_REGISTRY: dict[str, RewardTerm] = {}
+
+
+def reward_term(name: str, *, weight: str, default: float = 0.0, robots: tuple[str, ...] = ("idc", "adm"),
+                optional: bool = False, available=None, scale=None, learner: bool = False):
+    """Decorator: register ``fn(batch) -> (B,)`` as the reward term ``name`` (see :class:`RewardTerm`).
+
+    A new term is this one function plus its weight entry ``reward.<weight>`` in the config; the simulator
+    of every stage (RL training, the IRL loop's forward RL, evaluation) then computes it, adds it to the
+    reward and reports it in ``terms`` / ``raw_terms`` (``reward/<name>`` in the training curves)."""
+    if name in _REGISTRY:
+        raise ValueError(f"reward term {name!r} is already registered")
+    if any(t.weight == weight for t in _REGISTRY.values()):
+        raise ValueError(f"weight field {weight!r} already belongs to another reward term")
+
+    def register(fn):
+        _REGISTRY[name] = RewardTerm(name, fn, weight, float(default), tuple(robots), optional, available,
+                                     scale, learner)
+        return fn
+
+    return register
+
+
+def unregister_reward_term(name: str) -> None:
+    """Remove a registered term (tests that register their own)."""
+    _REGISTRY.pop(name)
+
+
+def reward_terms() -> tuple[RewardTerm, ...]:
+    """Every registered term, in registration order (the order of the packed ``terms`` columns)."""
+    return tuple(_REGISTRY.values())
+
+
+def evaluate_terms(batch: StepBatch, weights: RewardWeights | Mapping[str, float],
+                   terms: tuple[RewardTerm, ...] | None = None) -> tuple[dict[str, np.ndarray], dict[str, float]]:
+    """Raw values {name: (B,)} of ``terms`` (default all registered) on ``batch`` and their scales, for
+    :func:`combine`. A term outside its ``robots``, unavailable, or optional with weight 0 is zeros.
+    ``weights``: :class:`RewardWeights` or its :meth:`RewardWeights.by_term` mapping."""
+    w = weights.by_term() if isinstance(weights, RewardWeights) else weights
+    raw, scales = {}, {}
+    for t in reward_terms() if terms is None else terms:
+        on = (batch.s.mode in t.robots and not (t.optional and not w.get(t.name, 0.0) > 0)
+              and (t.available is None or t.available(batch)))
+        raw[t.name] = t.fn(batch) if on else np.zeros(batch.B)
+        if t.scale is not None:
+            scales[t.name] = t.scale(batch)
+    return raw, scales
+
+
+def nearest4(idx: np.ndarray, ped_pos: np.ndarray, ped_vel: np.ndarray):
+    """Positions, velocities (B, 4, 2) and mask (B, 4) of the 4 nearest pedestrians (``idx`` from
+    :func:`idc.envs.observation.nearest_k`; padded slots masked)."""
+    valid = idx >= 0
+    if ped_pos.shape[1] == 0:
+        z = np.zeros((idx.shape[0], 4, 2))
+        return z, z.copy(), valid
+    rows = np.arange(idx.shape[0])[:, None]
+    safe = np.where(valid, idx, 0)
+    return ped_pos[rows, safe], ped_vel[rows, safe], valid
+
+
+# The built-in terms, in the order of the packed ``terms`` columns (MODEL.md §6–§7).
+@reward_term("force", weight="c_f", default=0.05, robots=("idc",))
+def _force(b: StepBatch) -> np.ndarray:
+    s = b.s
+    return force_reward(b.wrench[:, :2], b.goal_vec, s.F_eps, s.force_variant, b.vel, s.v_pref)
+
+
+@reward_term("avoidance", weight="c_o", default=0.01, robots=("idc",))
+def _avoidance(b: StepBatch) -> np.ndarray:
+    near_pos, near_vel, near_mask = nearest4(b.near_idx, b.ped_pos, b.ped_vel)
+    return avoidance_reward(b.pos, b.vel, b.wrench[:, :2], near_pos, near_vel, near_mask, b.boundary,
+                            d_act=b.s.d_act, d_coll_ped=b.robot.radius + b.s.r_ped, d_coll_wall=b.robot.radius,
+                            F_eps=b.s.F_eps)
+
+
+@reward_term("yaw", weight="c_psi", default=0.01, robots=("idc",))
+def _yaw(b: StepBatch) -> np.ndarray:
+    return yaw_penalty(b.wrench[:, 2], b.robot.L, b.robot.r, b.robot.tau_max)
+
+
+@reward_term("squeeze", weight="c_sq", default=0.005, robots=("idc",))
+def _squeeze(b: StepBatch) -> np.ndarray:
+    return squeeze_penalty(b.tau, b.robot.tau_max)
+
+
+@reward_term("collision", weight="c_coll", default=10.0, learner=True)
+def _collision(b: StepBatch) -> np.ndarray:
+    return collision_reward(b.collided)
+
+
+@reward_term("completion", weight="c_com", default=10.0)
+def _completion(b: StepBatch) -> np.ndarray:
+    return completion_reward(b.reached, b.collided)
+
+
+@reward_term("discomfort", weight="c_disc", optional=True)
+def _discomfort(b: StepBatch) -> np.ndarray:
+    dist = np.hypot(b.ped_pos[..., 0] - b.pos[:, None, 0], b.ped_pos[..., 1] - b.pos[:, None, 1])
+    return discomfort_penalty(dist - b.robot.radius - b.s.r_ped, b.ped_mask)
+
+
+@reward_term("comfort", weight="c_acc", optional=True)
+def _comfort(b: StepBatch) -> np.ndarray:
+    return comfort_penalty(b.accel, b.s.a_comfort)
+
+
+@reward_term("social", weight="c_s", default=1.0, available=lambda b: b.social_fn is not None,
+             scale=lambda b: social_scale(b.s.decision_dt, EXPERT_DT), learner=True)
+def _social(b: StepBatch) -> np.ndarray:
+    from idc.envs import observation
+
+    feats = observation.normalise_social(observation.social_features(
+        b.pos, b.vel, b.target, b.boundary, b.ped_pos, b.ped_vel, b.ped_mask, neighbours=b.near_idx))
+    return np.asarray(b.social_fn(feats), dtype=np.float64)

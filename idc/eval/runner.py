@@ -143,7 +143,7 @@ def plan_jobs(cfg, scene_cfgs: dict, specs: list[PolicySpec]) -> list[ChunkJob]:
 
 
 def build_sim(job: ChunkJob, batch_size: int):
-    from idc.envs.factory import make_sim
+    from idc.params import make_sim
 
     cfg = apply_settings(job.cfg, job.spec.settings)
     return make_sim(cfg, batch_size=batch_size, mode=job.spec.mode, seed=cfg.seed), cfg

@@ -15,7 +15,9 @@ from idc.stages import StageResult
 
 
 def raw_dir(cfg: Config) -> Path:
-    return Path(cfg.paths.data) / "raw" / "eth_ucy"
+    from idc.data.tracks import raw_dir as under
+
+    return under(cfg.paths.data)
 
 
 def run(cfg: Config) -> StageResult:

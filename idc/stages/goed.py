@@ -29,19 +29,10 @@ def goed_dir(cfg: Config) -> Path:
 
 def load_tracks(cfg: Config, scene: str):
     """Read one scene's tracks from the fetched, verified data (a clear error if not fetched)."""
-    from idc.data.ethucy import SCENE_FILES, read_trajectories
-    from idc.data.fetch import FetchError, verify
+    from idc.data.tracks import load_tracks as load
     from idc.stages.fetch import raw_dir
 
-    raw = raw_dir(cfg)
-    rel = SCENE_FILES.get(scene)
-    if rel is None:
-        raise IdcError(f"unknown data scene '{scene}' (known: {', '.join(SCENE_FILES)})")
-    try:
-        verify(raw, only={rel})
-    except FetchError as exc:
-        raise IdcError(f"{exc} — run `idc data fetch` first") from None
-    return read_trajectories(raw / rel, cfg.data.dt[scene])
+    return load(raw_dir(cfg), scene, cfg.data.dt)
 
 
 def run(cfg: Config) -> StageResult:

@@ -36,7 +36,7 @@ def run(cfg: Config) -> StageResult:
 
     from idc import tracking
     from idc.envs.controllers import scripted
-    from idc.envs.nav_env import make_sim
+    from idc.params import make_sim
 
     B = min(cfg.sim.batch_size, cfg.sim.episodes)
     sim = make_sim(cfg, batch_size=B)

@@ -10,9 +10,9 @@ import torch
 from idc.algos import rl
 from idc.config import load_config
 from idc.envs import sf_robot
-from idc.envs.nav_env import make_sim
 from idc.errors import IdcError
 from idc.models import policy as pol
+from idc.params import make_sim
 
 
 def _cfg(tmp_path, *extra):

@@ -8,7 +8,7 @@ import pytest
 from idc.algos import rl
 from idc.config import load_config
 from idc.envs.multi import MultiSim, split_batch
-from idc.envs.nav_env import make_sim
+from idc.params import make_sim
 
 
 def _cfg(tmp_path, *extra):

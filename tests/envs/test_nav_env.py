@@ -11,8 +11,9 @@ from idc.config import load_config
 from idc.envs import fmwr
 from idc.envs.controllers import goal_p_velocity, goal_pd_torque
 from idc.envs.nav_core import TERMS
-from idc.envs.nav_env import LOG_COLUMNS, make_env, make_sim, unpack
+from idc.envs.nav_env import LOG_COLUMNS, unpack
 from idc.envs.pedestrians import make_crowd
+from idc.params import make_env, make_sim
 
 
 def cfg(*ov):

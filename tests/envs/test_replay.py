@@ -12,12 +12,13 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from idc import params
 from idc.config import load_config
 from idc.data.goed import FEATURE_COLUMNS, fit_walkable_box
 from idc.envs import pedestrians, replay
-from idc.envs.nav_env import make_sim
 from idc.envs.scene import make_box_scene
 from idc.errors import ConfigError, IdcError
+from idc.params import make_sim
 from idc.stages import fetch
 from idc.stages import goed as goed_stage
 
@@ -49,9 +50,9 @@ def scene_replay(request, root):
     """(scene name, cfg, Scene, ReplayCrowd with one env per episode, tracks, truth table)."""
     name = request.param
     cfg = _cfg(root, f"scene={name}", "crowd=zara_replay")
-    box_scene, probe = replay.make_replay(cfg, 1)
+    box_scene, probe = params.make_replay(cfg, 1)
     E = probe.data.n_episodes
-    _, crowd = replay.make_replay(cfg, E)
+    _, crowd = params.make_replay(cfg, E)
     tracks = goed_stage.load_tracks(cfg, name)
     return name, cfg, box_scene, crowd, tracks, _truth(tracks)
 
@@ -90,7 +91,7 @@ def _sweep(crowd, k_cap: int = 1000):
 @pytest.mark.parametrize("name", SCENES)
 def test_scene_is_the_fitted_box_and_matches_the_yaml(root, name):
     cfg = _cfg(root, f"scene={name}", "crowd=zara_replay")
-    scene, crowd = replay.make_replay(cfg, 2)
+    scene, crowd = params.make_replay(cfg, 2)
     box = fit_walkable_box(goed_stage.load_tracks(cfg, name), cfg.goed.box_pad)
     assert scene.bounds == pytest.approx(box, abs=1e-12)
     np.testing.assert_allclose(np.array(cfg.scene.polygon)[[0, 2]].ravel(), box, atol=1e-6)
@@ -120,7 +121,7 @@ def test_tasks_equal_the_goed_rows(scene_replay, goed):
 @pytest.mark.parametrize("split", ["train", "val"])
 def test_split_matches_the_goed_parquet(root, goed, split):
     for name in SCENES:
-        _, crowd = replay.make_replay(_cfg(root, f"scene={name}", "crowd=zara_replay",
+        _, crowd = params.make_replay(_cfg(root, f"scene={name}", "crowd=zara_replay",
                                            f"crowd.replay_split={split}"), 1)
         want = goed[(goed["scene"] == name) & (goed["split"] == split)]["ped"].unique()
         assert want.size > 0
@@ -374,12 +375,12 @@ def test_errors(root, tmp_path, data_source):
     with pytest.raises(ConfigError, match="needs a recorded scene"):
         make_sim(_cfg(root, "crowd=zara_replay"), batch_size=1)  # scene=eth has no data_scene
     with pytest.raises(ConfigError, match="replay_split"):
-        replay.make_replay(_cfg(root, "scene=zara01", "crowd=zara_replay", "crowd.replay_split=test"), 1)
+        params.make_replay(_cfg(root, "scene=zara01", "crowd=zara_replay", "crowd.replay_split=test"), 1)
     with pytest.raises(ConfigError, match="replay_order"):
-        replay.make_replay(_cfg(root, "scene=zara01", "crowd=zara_replay", "crowd.replay_order=random"), 1)
+        params.make_replay(_cfg(root, "scene=zara01", "crowd=zara_replay", "crowd.replay_order=random"), 1)
     with pytest.raises(IdcError, match="idc data fetch"):  # nothing fetched into this root
-        replay.make_replay(_cfg(tmp_path, "scene=zara02", "crowd=zara_replay"), 1)
-    scene, crowd = replay.make_replay(_cfg(root, "scene=zara01", "crowd=zara_replay"), 1)
+        params.make_replay(_cfg(tmp_path, "scene=zara02", "crowd=zara_replay"), 1)
+    scene, crowd = params.make_replay(_cfg(root, "scene=zara01", "crowd=zara_replay"), 1)
     with pytest.raises(ValueError, match="make_replay"):
         pedestrians.make_crowd("zara_replay", scene, crowd.n, 1)
     with pytest.raises(ValueError, match="queue"):
@@ -402,7 +403,7 @@ def test_cli_sim_zara01_replay(cli, data_source):
     summary = json.loads((dest / "summary.json").read_text())
     assert len(summary["episodes"]) == 2
     cfg = _cfg(cli.root, "scene=zara01", "crowd=zara_replay")
-    _, crowd = replay.make_replay(cfg, 1)
+    _, crowd = params.make_replay(cfg, 1)
     starts = {tuple(np.round(s, 9)) for s in crowd.data.start}
     for ep in summary["episodes"]:
         assert tuple(np.round(ep["start"], 9)) in starts  # the sim's start is a recorded target's start

@@ -10,9 +10,9 @@ import pandas as pd
 import pytest
 
 from idc.config import load_config
-from idc.envs.nav_env import make_sim
 from idc.errors import IdcError
 from idc.models.policy import load_policy
+from idc.params import make_sim
 from idc.stages import rl as stage
 
 BASE = ["profile=quick", "tracking.enabled=false", "reward.social=false", "env.t_max=4", "algo.frames_per_batch=120",
