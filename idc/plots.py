@@ -13,7 +13,7 @@ import numpy as np
 from idc.io import save_figure
 
 
-def _plt():
+def pyplot():
     import matplotlib
 
     matplotlib.use("Agg", force=False)
@@ -22,12 +22,12 @@ def _plt():
     return plt
 
 
-def _draw_scene(ax, walls: np.ndarray) -> None:
+def draw_scene(ax, walls: np.ndarray) -> None:
     for seg in walls:
         ax.plot(seg[:, 0], seg[:, 1], color="0.15", lw=2.0, solid_capstyle="round")
 
 
-def _gradient_line(ax, xy: np.ndarray, t: np.ndarray, cmap: str, lw: float, alpha: float = 1.0,
+def gradient_line(ax, xy: np.ndarray, t: np.ndarray, cmap: str, lw: float, alpha: float = 1.0,
                    vmin: float | None = None, vmax: float | None = None):
     from matplotlib.collections import LineCollection
 
@@ -50,9 +50,9 @@ def trajectory_figure(path: str | Path, walls: np.ndarray, robot_xy: np.ndarray,
     Args:
         robot_xy: (T, 2); t: (T,) seconds; ped_xy: (T, N, 2); ped_mask: (T, N) bool.
     """
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7.5, 6.5))
-    _draw_scene(ax, walls)
+    draw_scene(ax, walls)
     vmin, vmax = float(t.min()), float(max(t.max(), t.min() + 1e-6))
     if ped_xy is not None:
         mask = np.ones(ped_xy.shape[:2], bool) if ped_mask is None else ped_mask
@@ -63,11 +63,11 @@ def trajectory_figure(path: str | Path, walls: np.ndarray, robot_xy: np.ndarray,
             seg_id = np.cumsum(jump | ~m)
             for k in np.unique(seg_id[m]):
                 sel = m & (seg_id == k)
-                _gradient_line(ax, xy[sel], t[sel], "viridis", 0.9, 0.45, vmin, vmax)
+                gradient_line(ax, xy[sel], t[sel], "viridis", 0.9, 0.45, vmin, vmax)
             last = np.flatnonzero(m)
             if last.size:
                 ax.add_patch(plt.Circle(xy[last[-1]], ped_radius, fc="none", ec="0.4", lw=0.8))
-    lc = _gradient_line(ax, robot_xy, t, "viridis", 3.2, 1.0, vmin, vmax)
+    lc = gradient_line(ax, robot_xy, t, "viridis", 3.2, 1.0, vmin, vmax)
     ax.add_patch(plt.Circle(robot_xy[-1], robot_radius, fc="none", ec="crimson", lw=1.5))
     if start is not None:
         ax.plot(*start, marker="s", color="tab:blue", ms=9, label="start")
@@ -89,7 +89,7 @@ def trajectory_figure(path: str | Path, walls: np.ndarray, robot_xy: np.ndarray,
 def curves_figure(path: str | Path, t: np.ndarray, series: dict[str, np.ndarray], ylabel: str,
                   title: str = "", hlines: dict[str, float] | None = None) -> Path:
     """Several time series on one axis (e.g. vx, vy; or the four wheel torques)."""
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7.5, 3.6))
     for name, y in series.items():
         ax.plot(t, y, lw=1.4, label=name)

@@ -25,7 +25,9 @@ import numpy as np
 
 from idc import metrics
 from idc.io import atomic_path, save_figure
-from idc.plots import _draw_scene, _gradient_line, _plt
+from idc.plots import draw_scene as _draw_scene
+from idc.plots import gradient_line as _gradient_line
+from idc.plots import pyplot as _plt
 
 ROBOT_CMAP = "plasma"
 COMFORT, INTIMATE = 1.2, 0.5  # m, Hall's personal/intimate boundaries used in Fig. 15

@@ -75,18 +75,9 @@ def _single_threaded_env() -> Iterator[None]:
 
 
 def _progress(label: str, unit: str = "episodes"):
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TextColumn,
-        TimeElapsedColumn,
-        TimeRemainingColumn,
-    )
+    from idc.launch import progress_bar
 
-    return Progress(TextColumn(f"[bold]{label}[/bold] {{task.description}}"), BarColumn(),
-                    MofNCompleteColumn(), TextColumn(unit), TimeElapsedColumn(), TextColumn("ETA"),
-                    TimeRemainingColumn(), transient=True)
+    return progress_bar(label, unit)
 
 
 def run_chunk_single_threaded(job: ChunkJob) -> list[EpisodeResult]:

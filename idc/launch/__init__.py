@@ -35,6 +35,22 @@ def process_context():
     return ctx
 
 
+def progress_bar(label: str, unit: str = "episodes"):
+    """The rich progress bar of every launcher's work units (bar, done/total ``unit``, elapsed, ETA)."""
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    return Progress(TextColumn(f"[bold]{label}[/bold] {{task.description}}"), BarColumn(),
+                    MofNCompleteColumn(), TextColumn(unit), TimeElapsedColumn(), TextColumn("ETA"),
+                    TimeRemainingColumn(), transient=True)
+
+
 def launcher_name(cfg) -> str:
     """``cfg.launcher.name`` checked against :data:`LAUNCHERS` (a one-line :class:`ConfigError` otherwise)."""
     name = cfg.launcher.name

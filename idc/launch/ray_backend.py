@@ -105,7 +105,7 @@ def map_ordered(ray, fn: Callable, items: Sequence, cpus_per_task: float = 1.0, 
 
     ``size(item)`` is the progress-bar weight of an item (default 1), e.g. the episodes of an eval chunk.
     """
-    from idc.eval.parallel import _progress
+    from idc.launch import progress_bar
 
     items = list(items)
     if not items:
@@ -117,7 +117,7 @@ def map_ordered(ray, fn: Callable, items: Sequence, cpus_per_task: float = 1.0, 
     refs = [remote.remote(it) for it in items]
     index = {ref: k for k, ref in enumerate(refs)}
     out: list = [None] * len(items)
-    progress = _progress(label, unit) if show_progress else contextlib.nullcontext()
+    progress = progress_bar(label, unit) if show_progress else contextlib.nullcontext()
     pending = list(refs)
     with progress as prog:
         task = (prog.add_task(f"Ray, {cluster_cpus(ray)} CPU(s)", total=sum(weight(it) for it in items))

@@ -42,7 +42,6 @@ from tensordict.nn import AddStateIndependentNormalScale, TensorDictModule
 from torch import nn
 from torchrl.modules import IndependentNormal, ProbabilisticActor, ValueOperator
 
-from idc.envs.observation import FeatureLayout
 from idc.io import atomic_path
 from idc.models.reward_net import CHECKPOINT_KIND as REWARD_KIND
 from idc.models.reward_net import CheckpointError, _check_plain, _first_line, _to_plain
@@ -139,7 +138,7 @@ def make_policy(cfg, obs_dim: int, act_dim: int, seed: int | None = None) -> Pol
 
 # ---------------------------------------------------------------------------------------------- save / load
 def save_policy(path: str | os.PathLike[str], actor: ProbabilisticActor, critic: ValueOperator, *,
-                layout: FeatureLayout, mode: str, settings: Mapping[str, Any],
+                layout, mode: str, settings: Mapping[str, Any],
                 config: Mapping[str, Any] | None = None, optimizer: torch.optim.Optimizer | None = None,
                 git_commit: str = "unknown", extra: Mapping[str, Any] | None = None) -> Path:
     """Write a policy checkpoint atomically (temp file beside it, fsync, rename). Returns the path.
@@ -164,7 +163,7 @@ def save_policy(path: str | os.PathLike[str], actor: ProbabilisticActor, critic:
         "obs_dim": int(first.in_features),
         "act_dim": int(net.body[-1].out_features),
         "hidden": [int(m.out_features) for m in net.body if isinstance(m, nn.Linear)][:-1],
-        "layout": layout.to_dict(),
+        "layout": layout_record(layout),
         "mode": mode,
         "settings": _to_plain({k: settings[k] for k in SETTING_KEYS}),
         "config": _to_plain(dict(config or {})),
@@ -211,7 +210,7 @@ class LoadedPolicy:
     actor: ProbabilisticActor
     critic: ValueOperator
     mode: str
-    layout: FeatureLayout
+    layout: dict[str, Any]  # the observation layout record (FeatureLayout.to_dict() form: names, scales, ...)
     settings: dict[str, Any]
     config: dict[str, Any] = field(default_factory=dict)
     git_commit: str = "unknown"
@@ -220,7 +219,7 @@ class LoadedPolicy:
 
     @property
     def obs_dim(self) -> int:
-        return self.layout.dim
+        return len(self.layout["names"])
 
     @property
     def act_dim(self) -> int:
@@ -245,7 +244,37 @@ class LoadedPolicy:
         return np.clip(a.numpy().astype(np.float64), -1.0, 1.0)
 
 
-def load_policy(path: str | os.PathLike[str], expected_layout: FeatureLayout | dict | None = None) -> LoadedPolicy:
+def layout_record(layout) -> dict[str, Any]:
+    """The plain record of an observation layout: ``layout`` itself if it is a mapping, else its
+    ``to_dict()`` (an :class:`idc.envs.observation.FeatureLayout`). The networks know only this data."""
+    rec = dict(layout) if isinstance(layout, Mapping) else layout.to_dict()
+    need = ("version", "names", "scales", "lows", "highs")
+    if any(k not in rec for k in need):
+        raise ValueError(f"layout record needs {need}, got {sorted(rec)}")
+    n = len(rec["names"])
+    if not all(len(rec[k]) == n for k in need[2:]):
+        raise ValueError(f"layout {rec['version']}: names/scales/lows/highs lengths differ")
+    return {"version": str(rec["version"]), "names": [str(x) for x in rec["names"]],
+            **{k: [None if v is None else float(v) for v in rec[k]] for k in need[2:]}}
+
+
+def layout_mismatch(code: Mapping[str, Any], saved: Mapping[str, Any]) -> str | None:
+    """One line naming how the layout record ``saved`` differs from ``code`` (None if they are the same)."""
+    if dict(code) == dict(saved):
+        return None
+    cv, sv = code["version"], saved["version"]
+    if len(code["names"]) != len(saved["names"]):
+        return (f"feature layout mismatch: saved {sv} has {len(saved['names'])} columns, "
+                f"code {cv} has {len(code['names'])}")
+    cols = ("names", "scales", "lows", "highs")
+    for j in range(len(code["names"])):
+        a, b = tuple(code[k][j] for k in cols), tuple(saved[k][j] for k in cols)
+        if a != b:
+            return f"feature layout mismatch at column {j}: saved {sv} {b}, code {cv} {a}"
+    return f"feature layout mismatch: saved version {sv!r}, code {cv!r}"
+
+
+def load_policy(path: str | os.PathLike[str], expected_layout=None) -> LoadedPolicy:
     """Load a checkpoint written by :func:`save_policy` (``torch.load(weights_only=True)``).
 
     Raises :class:`CheckpointError` (one line, naming the file) for a missing or corrupt file, a reward
@@ -255,17 +284,16 @@ def load_policy(path: str | os.PathLike[str], expected_layout: FeatureLayout | d
     path = Path(path)
     p = read_checkpoint(path)
     try:
-        layout = FeatureLayout.from_dict(p["layout"])
-    except (KeyError, TypeError, ValueError) as exc:
+        layout = layout_record(p["layout"])
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
         raise CheckpointError(f"{path}: bad observation layout record ({_first_line(exc)})") from exc
     if expected_layout is not None:
-        try:
-            (expected_layout if isinstance(expected_layout, FeatureLayout)
-             else FeatureLayout.from_dict(expected_layout)).check_compatible(layout)
-        except ValueError as exc:
-            raise CheckpointError(f"{path}: {_first_line(exc).removeprefix('ValueError: ')}") from None
-    if layout.dim != int(p["obs_dim"]):
-        raise CheckpointError(f"{path}: layout has {layout.dim} columns but the actor takes {p['obs_dim']}")
+        why = layout_mismatch(layout_record(expected_layout), layout)
+        if why is not None:
+            raise CheckpointError(f"{path}: {why}")
+    if len(layout["names"]) != int(p["obs_dim"]):
+        raise CheckpointError(f"{path}: layout has {len(layout['names'])} columns but the actor takes "
+                              f"{p['obs_dim']}")
     try:
         actor = make_actor(int(p["obs_dim"]), int(p["act_dim"]), tuple(p["hidden"]))
         critic = make_critic(int(p["obs_dim"]), tuple(p["hidden"]))

@@ -98,7 +98,7 @@ def _two_panels(path: Path, runs: dict[str, list[dict]], panels, keep=None, ylim
                 yscales=(None, None)) -> Path:
     """One line per run in each of two panels; ``panels`` = ((column, title), (column, title))."""
     from idc.io import save_figure
-    from idc.plots import _plt
+    from idc.plots import pyplot as _plt
 
     plt = _plt()
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))

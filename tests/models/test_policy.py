@@ -48,7 +48,7 @@ def test_actor_head_matches_section_9():
 def test_save_load_round_trip(tmp_path):
     path, actor, _critic = _saved(tmp_path)
     lp = pol.load_policy(path, expected_layout=IDC_LAYOUT)
-    assert lp.mode == "idc" and lp.layout == IDC_LAYOUT and lp.settings == {**SETTINGS, "increment_scale": None}
+    assert lp.mode == "idc" and lp.layout == IDC_LAYOUT.to_dict() and lp.settings == {**SETTINGS, "increment_scale": None}
     assert lp.config == {"algo": {"lr": 1e-3}} and lp.git_commit == "abc" and lp.optimizer_state is not None
     obs = np.random.default_rng(0).normal(size=(5, 30)) * 3
     a = lp.act(obs)
