@@ -25,6 +25,7 @@ import numpy as np
 
 from idc.config import load_config
 from idc.eval import parallel, policies, runner
+from idc.stages.sections import eval_scene_config
 
 
 def _checkpoints(tmp: Path) -> dict[str, str]:
@@ -57,7 +58,7 @@ def main() -> None:
         print(f"{'scene':<9} {'policy':<13} {'episodes':>8} {'sim s':>8} {'wall s':>7} {'sim s/s':>8} "
               f"{'ms/dec':>7} {'cpu ms':>7}")
         for scene in cfg.eval.scenes:
-            scfg = runner.scene_config(cfg, scene)
+            scfg = eval_scene_config(cfg, scene)
             for job in runner.plan_jobs(cfg, {scene: scfg}, specs):
                 job = dataclasses.replace(job, record=frozenset())
                 t0 = time.perf_counter()
@@ -73,7 +74,7 @@ def main() -> None:
         cores = parallel.available_cores()
         total = 0.0
         for scene in cfg.eval.scenes:
-            sc = runner.scene_config(cfg, scene).scene
+            sc = eval_scene_config(cfg, scene).scene
             pts = [np.array(sc.start), *map(np.array, sc.waypoints), np.array(sc.goal)]  # via the corner
             length = sum(float(np.hypot(*(b - a))) for a, b in itertools.pairwise(pts)) / 1.2
             per = {"idc_sran": "mlp_idc", "idc": "mlp_idc", "adm_rl": "mlp_adm", "goal_pd": "goal_pd",

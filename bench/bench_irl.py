@@ -33,9 +33,10 @@ from idc.config import load_config
 
 def bench_adm_step(root: Path, steps: int) -> None:
     from idc.algos import ciirl
+    from idc.stages.sections import goed_replay_config
 
     cfg = load_config(["profile=paper", f"paths.root={root}", "tracking.enabled=false"])
-    envs = {"GOED replay": ciirl.learner_config(ciirl.goed_replay_config(cfg, cfg.goed.scenes[-1])),
+    envs = {"GOED replay": ciirl.learner_config(goed_replay_config(cfg, cfg.goed.scenes[-1])),
             "TE": ciirl.learner_config(cfg, t_max=cfg.irl.te_t_max)}
     for name, c in envs.items():
         B = cfg.irl.goed_envs if name == "GOED replay" else cfg.irl.te_envs

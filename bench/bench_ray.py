@@ -28,6 +28,7 @@ import pandas as pd
 
 from idc.config import load_config
 from idc.eval import parallel, policies, runner
+from idc.stages.sections import eval_scene_config
 
 
 def _rows(results) -> list[dict]:
@@ -44,7 +45,7 @@ def main() -> None:
             f"env.t_max={args.t_max}", "eval.policies=[goal_pd,social_force]", "eval.timing_period=0"]
     cfg = load_config(base)
     specs = policies.resolve_specs(cfg)
-    jobs = runner.plan_jobs(cfg, {s: runner.scene_config(cfg, s) for s in cfg.eval.scenes}, specs)
+    jobs = runner.plan_jobs(cfg, {s: eval_scene_config(cfg, s) for s in cfg.eval.scenes}, specs)
     n_ep = sum(len(j.episodes) for j in jobs)
     cores = parallel.available_cores()
     local = load_config([*base, "launcher=local"]).launcher

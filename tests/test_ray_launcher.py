@@ -12,6 +12,7 @@ from idc.errors import ConfigError, IdcError
 from idc.eval import parallel, policies, runner
 from idc.launch import ray_backend
 from idc.stages import sweep
+from idc.stages.sections import eval_scene_config
 
 
 def test_launcher_group_and_keys():
@@ -42,7 +43,7 @@ def test_missing_ray_is_a_one_line_error(no_ray):
 def test_eval_jobs_on_ray_without_ray(no_ray):
     cfg = load_config(["tracking.enabled=false", "profile=quick", "launcher=ray", "eval.scenes=[corridor]",
                        "eval.repeats=1", "eval.policies=[goal_pd]", "eval.timing_period=0"])
-    scenes = {"corridor": runner.scene_config(cfg, "corridor")}
+    scenes = {"corridor": eval_scene_config(cfg, "corridor")}
     jobs = runner.plan_jobs(cfg, scenes, policies.resolve_specs(cfg))
     assert jobs and jobs[0].cfg.launcher.name == "ray"  # the launcher travels with the jobs
     with pytest.raises(ray_backend.RayNotInstalledError):

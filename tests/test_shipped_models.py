@@ -11,6 +11,7 @@ import pytest
 
 from idc import shipped
 from idc.config import load_config
+from idc.stages.sections import eval_scene_config
 
 MODELS = Path(__file__).resolve().parents[1] / "models"
 MANIFEST = MODELS / "MANIFEST.json"
@@ -50,4 +51,4 @@ def test_shipped_policies_fit_the_eval_envs(tmp_path, scene):
                        "eval.policies=[idc_sran,idc,adm_rl]"])
     specs = policies.resolve_specs(cfg)
     assert all(Path(s.path).is_relative_to(MODELS) for s in specs)
-    runner.check_learned({scene: runner.scene_config(cfg, scene)}, specs)
+    runner.check_learned({scene: eval_scene_config(cfg, scene)}, specs)

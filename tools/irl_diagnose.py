@@ -113,6 +113,7 @@ def main(argv: list[str] | None = None) -> int:
     from idc.errors import IdcError
     from idc.models.reward_net import RewardNet, make_reward_optimizer
     from idc.stages import irl as irl_stage
+    from idc.stages.sections import goed_replay_configs
 
     try:
         if args.episodes < 1:
@@ -163,7 +164,7 @@ def main(argv: list[str] | None = None) -> int:
         except IdcError as exc:
             print(f"error: --student-set: {exc}", file=sys.stderr)
             return 2
-        warm_start(student_rl, student_cfg, social)
+        warm_start(student_rl, student_cfg, social, goed=goed_replay_configs(student_cfg))
         actors.append(("DAgger student", acting(student_rl.actor, rand), True))
         if args.mean_action:
             actors.append(("student, mean action", acting(student_rl.actor, mean), True))
@@ -174,7 +175,7 @@ def main(argv: list[str] | None = None) -> int:
     for label, policy, contact in actors:
         res = []
         for j in range(len(cfg.goed.scenes)):
-            env = ciirl.build_irl_env(c, f"sample_goed:{j}", social)
+            env = ciirl.build_irl_env(c, f"sample_goed:{j}", social, goed_replay_configs(c))
             if not contact:  # what irl.goed_contact=false does: the learner walks through the pedestrians
                 env.sim.s = dataclasses.replace(env.sim.s, ped_contact=False)
             act = teacher(env.sim) if policy is None else policy

@@ -51,6 +51,7 @@ updates, the monitor and the reward stay here.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -489,6 +490,7 @@ class IrlEnvs:
     sample_goed: list
     sample_te: object
     worker: object | None = None  # idc.algos.irl_workers.EnvWorker
+    goed: tuple = ()  # the GOED-replay configs the envs were built from (idc.stages.sections.goed_replay_configs)
 
     @property
     def train(self) -> list:
@@ -504,16 +506,6 @@ class IrlEnvs:
 # decision its random walk costs about twice a GOED-replay env) and the last GOED scene's sampling env (the
 # sampling step took 2.8 s with it here against 2.9 s with it in the main process, 4 rounds each: within noise)
 REMOTE_ENVS = ("train_te", "sample_te", "sample_goed:-1")
-
-
-def goed_replay_config(cfg, scene: str):
-    """``cfg`` with the GOED-replay env E_G of ``scene``: ``scene=<scene> crowd=zara_replay``, targets from
-    the GOED train split (validation pedestrians stay held out for :mod:`idc.algos.irl_eval`)."""
-    from idc.config import load_config
-
-    sub = load_config([f"scene={scene}", "crowd=zara_replay"])
-    crowd = dataclasses.replace(sub.crowd, replay_split="train")
-    return dataclasses.replace(cfg, scene=sub.scene, crowd=crowd)
 
 
 def goed_contact(sim, cfg):
@@ -534,10 +526,21 @@ def _env_name(cfg, name: str) -> str:
     return name
 
 
-def build_irl_env(cfg, name: str, social_fn) -> TaskNavEnv:
+def goed_config(goed, k: int):
+    """The GOED-replay config of ``goed.scenes[k]`` from the stage's ``goed`` tuple."""
+    if goed is None or k >= len(goed):
+        from idc.errors import IdcError
+
+        raise IdcError("the IRL loop's GOED-replay envs need their configs from the stage "
+                       "(idc.stages.sections.goed_replay_configs(cfg))")
+    return goed[k]
+
+
+def build_irl_env(cfg, name: str, social_fn, goed=None) -> TaskNavEnv:
     """The env ``name`` of the loop for ``cfg``: ``train_te``, ``sample_te`` (the TE: ``cfg``'s own scene and
-    crowd), ``train_goed:j`` or ``sample_goed:j`` (E_G of ``goed.scenes[j]``), with seeds derived from
-    ``cfg.seed`` (the same in the main and in a worker process)."""
+    crowd), ``train_goed:j`` or ``sample_goed:j`` (E_G of ``goed.scenes[j]``, whose config is ``goed[j]``,
+    :func:`idc.stages.sections.goed_replay_configs`), with seeds derived from ``cfg.seed`` (the same in the
+    main and in a worker process)."""
     irl, s = cfg.irl, int(cfg.seed)
     role, _, j = _env_name(cfg, name).partition(":")
     if role in ("train_te", "sample_te"):
@@ -546,7 +549,7 @@ def build_irl_env(cfg, name: str, social_fn) -> TaskNavEnv:
                              s + 7 if role == "train_te" else s + 29)
     if role in ("train_goed", "sample_goed") and j:
         k = int(j)
-        g_cfg = learner_config(goed_replay_config(cfg, cfg.goed.scenes[k]))
+        g_cfg = learner_config(goed_config(goed, k))
         env = make_task_env(g_cfg, irl.goed_envs if role == "train_goed" else irl.sample_goed, social_fn,
                             s + 11 + k if role == "train_goed" else s + 31 + k)
         goed_contact(env.sim, cfg)
@@ -554,8 +557,22 @@ def build_irl_env(cfg, name: str, social_fn) -> TaskNavEnv:
     raise ValueError(f"unknown IRL env {name!r}")
 
 
-def make_irl_envs(cfg, social_fn, workers: int = 0) -> IrlEnvs:
-    """All envs of the loop for ``cfg`` (:func:`build_irl_env`). ``workers = 1`` starts one
+def worker_setup(cfg, names, goed=None):
+    """What the env worker process builds (:class:`idc.algos.irl_workers.EnvWorker`): a reward net of
+    ``cfg.irl`` (its weights are sent every round), the learner's actor, the envs ``names`` and the episode
+    sampler (:func:`sample_episodes`)."""
+    from idc.envs.observation import SOCIAL_LAYOUT
+    from idc.models.reward_net import RewardNet
+
+    net = RewardNet(SOCIAL_LAYOUT.names, SOCIAL_LAYOUT.version, hidden_sizes=cfg.irl.hidden, seed=cfg.seed)
+    actor = make_forward_rl(cfg, seed=cfg.seed + 1).actor
+    envs = {n: build_irl_env(cfg, n, reward_fn(net), goed) for n in names}
+    return net, actor, envs, sample_episodes
+
+
+def make_irl_envs(cfg, social_fn, workers: int = 0, goed=None) -> IrlEnvs:
+    """All envs of the loop for ``cfg`` (:func:`build_irl_env`; ``goed`` the GOED-replay configs,
+    :func:`idc.stages.sections.goed_replay_configs`). ``workers = 1`` starts one
     :class:`idc.algos.irl_workers.EnvWorker` holding the envs of :data:`REMOTE_ENVS` (call
     :meth:`IrlEnvs.close` when done); 0 keeps every env in this process."""
     if workers not in (0, 1):
@@ -567,14 +584,14 @@ def make_irl_envs(cfg, social_fn, workers: int = 0) -> IrlEnvs:
     if remote:
         from idc.algos.irl_workers import EnvWorker, RemoteEnv
 
-        worker = EnvWorker(cfg, sorted(remote))
+        worker = EnvWorker(cfg, sorted(remote), functools.partial(worker_setup, goed=goed))
 
     def get(n):
-        return RemoteEnv(worker, n) if n in remote else build_irl_env(cfg, n, social_fn)
+        return RemoteEnv(worker, n) if n in remote else build_irl_env(cfg, n, social_fn, goed)
 
     return IrlEnvs(train_goed=[get(n) for n in names["train_goed"]], train_te=get(names["train_te"]),
                    sample_goed=[get(n) for n in names["sample_goed"]], sample_te=get(names["sample_te"]),
-                   worker=worker)
+                   worker=worker, goed=tuple(goed or ()))
 
 
 @dataclass

@@ -72,18 +72,18 @@ def check_bc_config(irl) -> None:
         raise ConfigError(f"irl.bc_log_std must be a finite number or null, got {irl.bc_log_std}")
 
 
-def warm_start(frl, cfg, social_fn, progress=None) -> dict[str, float]:
+def warm_start(frl, cfg, social_fn, progress=None, goed=None) -> dict[str, float]:
     """DAgger warm start (module docstring) of the learner ``frl`` (:class:`idc.algos.ciirl.ForwardRL`) in
     fresh GOED-replay sims (train split, one per ``goed.scenes`` entry, ``irl.goed_envs`` envs each, seeds
     ``cfg.seed + 7919 + j``) with reward ``social_fn``. Sets the actor's log σ to ``irl.bc_log_std`` if given.
     Returns ``bc_*`` figures for the curve row."""
-    from idc.algos.ciirl import goed_contact, goed_replay_config, learner_config
+    from idc.algos.ciirl import goed_config, goed_contact, learner_config
     from idc.algos.dagger import dagger
     from idc.models.policy import log_std, mean_net
     from idc.params import make_sim
 
     irl = cfg.irl  # validated by check_bc_config in idc.stages.irl.run
-    sims = [goed_contact(make_sim(learner_config(goed_replay_config(cfg, sc)), batch_size=int(irl.goed_envs),
+    sims = [goed_contact(make_sim(learner_config(goed_config(goed, j)), batch_size=int(irl.goed_envs),
                                   mode="adm", social_fn=social_fn, seed=int(cfg.seed) + 7919 + j), cfg)
             for j, sc in enumerate(cfg.goed.scenes)]
     for s in sims:

@@ -38,8 +38,10 @@ class WorkerError(IdcError):
 
 
 # ------------------------------------------------------------------------------------------ child side
-def _serve(conn, cfg, names: list[str]) -> None:  # pragma: no cover - runs in the child process
-    """The child's loop: build the envs ``names`` of ``cfg`` (:func:`idc.algos.ciirl.build_irl_env`), then
+def _serve(conn, cfg, names: list[str], setup) -> None:  # pragma: no cover - runs in the child process
+    """The child's loop: build the reward net, actor, envs ``names`` of ``cfg`` and the episode sampler with
+    ``setup(cfg, names)`` (a picklable callable, :func:`idc.algos.ciirl.worker_setup`: this module imports
+    no IRL code), then
     answer requests until ``close``. Errors are sent back as one line; the child keeps serving. Ctrl-C is
     the main process's to handle (it closes the child), so the child ignores SIGINT."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -47,14 +49,8 @@ def _serve(conn, cfg, names: list[str]) -> None:  # pragma: no cover - runs in t
     from torchrl.collectors import Collector
     from torchrl.envs.utils import ExplorationType
 
-    from idc.algos import ciirl
-    from idc.envs.observation import SOCIAL_LAYOUT
-    from idc.models.reward_net import RewardNet
-
     try:
-        net = RewardNet(SOCIAL_LAYOUT.names, SOCIAL_LAYOUT.version, hidden_sizes=cfg.irl.hidden, seed=cfg.seed)
-        actor = ciirl.make_forward_rl(cfg, seed=cfg.seed + 1).actor
-        envs = {n: ciirl.build_irl_env(cfg, n, ciirl.reward_fn(net)) for n in names}
+        net, actor, envs, sample_episodes = setup(cfg, names)
     except Exception as exc:  # noqa: BLE001 - any failure goes back to the main process as one line
         conn.send(("error", f"building the envs: {type(exc).__name__}: {exc}"))
         return
@@ -101,7 +97,7 @@ def _serve(conn, cfg, names: list[str]) -> None:  # pragma: no cover - runs in t
                 iters.pop(id(env))
                 out = None
             elif cmd == "sample":
-                out = ciirl.sample_episodes(env, actor, int(kw["seed"]), max_steps=kw["max_steps"])
+                out = sample_episodes(env, actor, int(kw["seed"]), max_steps=kw["max_steps"])
             else:
                 raise ValueError(f"unknown request {cmd!r}")
             conn.send(("ok", out))
@@ -119,12 +115,12 @@ class EnvWorker:
     death raises :class:`WorkerError` with one line. :meth:`close` ends the child (also at garbage
     collection, and the child is a daemon, so it never outlives the run)."""
 
-    def __init__(self, cfg, names: list[str], timeout: float = 600.0):
+    def __init__(self, cfg, names: list[str], setup, timeout: float = 600.0):
         from idc.launch import process_context
 
         ctx = process_context()
         self._conn, child = ctx.Pipe()
-        self._proc = ctx.Process(target=_serve, args=(child, cfg, list(names)), daemon=True,
+        self._proc = ctx.Process(target=_serve, args=(child, cfg, list(names), setup), daemon=True,
                                  name="idc-irl-envs")
         self._proc.start()
         child.close()

@@ -193,47 +193,53 @@ class ResumableNavEnv(NavEnv):
         return super()._reset(tensordict, **kwargs)
 
 
-def scene_cfg(cfg, name: str):
-    """``cfg`` with its scene section replaced by ``conf/scene/<name>.yaml`` (kept as is when it is that scene)."""
+def scene_cfg(cfg, name: str, scenes=None):
+    """``cfg`` with the scene section ``name``: its own when it is that scene, else ``scenes[name]`` (the
+    sections the stage composed, :func:`idc.stages.sections.train_scenes`)."""
     import dataclasses
-
-    from idc.config import SceneConfig, compose_section
 
     if cfg.scene.name == name:
         return cfg
-    return dataclasses.replace(cfg, scene=compose_section("scene", name, SceneConfig))
+    if not scenes or name not in scenes:
+        raise IdcError(f"env.train_scenes: no scene section '{name}' was passed in (the stage composes them: "
+                       f"idc.stages.sections.train_scenes(cfg))")
+    return dataclasses.replace(cfg, scene=scenes[name])
 
 
-def make_batch_sim(cfg, batch_size: int, social_fn=None, seed: int = 0):
+def make_batch_sim(cfg, batch_size: int, social_fn=None, seed: int = 0, scenes=None):
     """A NavSim of ``batch_size`` envs, or with ``env.train_scenes`` a :class:`idc.envs.multi.MultiSim` whose
-    envs are split evenly over those scenes (labelled deviation: training in scene 1 and scene 2 at once)."""
-    scenes = cfg.env.train_scenes
-    if not scenes:
+    envs are split evenly over those scenes (labelled deviation: training in scene 1 and scene 2 at once);
+    ``scenes`` {name: SceneConfig} holds their sections (:func:`idc.stages.sections.train_scenes`)."""
+    names = cfg.env.train_scenes
+    if not names:
         return make_sim(cfg, batch_size=batch_size, social_fn=social_fn, seed=seed)
     from idc.envs.multi import MultiSim, split_batch
 
     try:
-        sizes = split_batch(batch_size, len(scenes))
+        sizes = split_batch(batch_size, len(names))
     except ValueError as exc:
-        raise IdcError(f"env.train_scenes={list(scenes)}: {exc}") from None
-    return MultiSim([make_sim(scene_cfg(cfg, name), batch_size=b, social_fn=social_fn, seed=seed + 100_003 * k)
-                     for k, (name, b) in enumerate(zip(scenes, sizes))])
+        raise IdcError(f"env.train_scenes={list(names)}: {exc}") from None
+    return MultiSim([make_sim(scene_cfg(cfg, name, scenes), batch_size=b, social_fn=social_fn,
+                              seed=seed + 100_003 * k)
+                     for k, (name, b) in enumerate(zip(names, sizes))])
 
 
-def make_train_env(cfg, social_fn=None, seed: int | None = None, batch_size: int | None = None) -> ResumableNavEnv:
+def make_train_env(cfg, social_fn=None, seed: int | None = None, batch_size: int | None = None,
+                   scenes=None) -> ResumableNavEnv:
     """``algo.num_envs`` training episodes (or ``batch_size``) seeded from ``cfg.seed`` (or ``seed``)."""
     sim = make_batch_sim(cfg, batch_size or cfg.algo.num_envs, social_fn=social_fn,
-                         seed=cfg.seed if seed is None else seed)
+                         seed=cfg.seed if seed is None else seed, scenes=scenes)
     return ResumableNavEnv(sim)
 
 
-def _worker_env(cfg, worker: int):
+def _worker_env(cfg, worker: int, scenes=None):
     """Env factory for a collector worker (top level so that it pickles)."""
     B = max(1, cfg.algo.num_envs // 2)
-    return ResumableNavEnv(make_batch_sim(cfg, B, social_fn=make_social_fn(cfg), seed=cfg.seed * 1000 + 17 + worker))
+    return ResumableNavEnv(make_batch_sim(cfg, B, social_fn=make_social_fn(cfg), seed=cfg.seed * 1000 + 17 + worker,
+                                          scenes=scenes))
 
 
-def make_collector(cfg, env: ResumableNavEnv, actor, kind: str | None = None):
+def make_collector(cfg, env: ResumableNavEnv, actor, kind: str | None = None, scenes=None):
     """``rl.collector``: ``single`` -> ``Collector(env, actor)``; ``multisync`` -> ``MultiSyncCollector`` with
     2 worker processes of ``num_envs // 2`` envs each. ``frames_per_batch`` from ``algo``."""
     kind = kind or cfg.rl.collector
@@ -251,7 +257,7 @@ def make_collector(cfg, env: ResumableNavEnv, actor, kind: str | None = None):
         B = max(1, cfg.algo.num_envs // 2)
         if fpb % (2 * B):
             raise IdcError(f"algo.frames_per_batch={fpb} is not a multiple of 2 x {B} worker envs")
-        return MultiSyncCollector([functools.partial(_worker_env, cfg, w) for w in range(2)], actor,
+        return MultiSyncCollector([functools.partial(_worker_env, cfg, w, scenes) for w in range(2)], actor,
                                   frames_per_batch=fpb, total_frames=-1, cat_results=0,
                                   exploration_type=ExplorationType.RANDOM,
                                   auto_register_policy_transforms=False)
@@ -380,6 +386,7 @@ class Trainer:
     converged_at: int | None = None
     bc_stats: dict | None = None
     best: dict | None = None  # rl.keep_best: {"iteration", "completion", "tar", "actor", "critic"} of the best eval
+    scenes: dict | None = None  # the env.train_scenes sections {name: SceneConfig} (idc.stages.sections)
     _iter: object = None
 
     @property
@@ -396,7 +403,7 @@ class Trainer:
 
     def start_collector(self) -> None:
         if self.collector is None:
-            self.collector = make_collector(self.cfg, self.env, self.nets.actor)
+            self.collector = make_collector(self.cfg, self.env, self.nets.actor, scenes=self.scenes)
             self._iter = iter(self.collector)
 
     def close(self) -> None:
@@ -580,7 +587,7 @@ def bc_teacher(cfg):
     raise IdcError(f"rl.bc_teacher must be 'goal_pd' or 'social_force', got {name!r}")
 
 
-def pretrain_bc(cfg, nets: pol.PolicyNets, social_fn=None, progress=None) -> dict:
+def pretrain_bc(cfg, nets: pol.PolicyNets, social_fn=None, progress=None, scenes=None) -> dict:
     """LABELLED DEVIATION (a curriculum hook, not in the paper): imitation of a scripted controller
     (:func:`bc_teacher`, ``rl.bc_teacher``) as a warm start, by DAgger (Ross, Gordon & Bagnell 2011).
 
@@ -604,7 +611,7 @@ def pretrain_bc(cfg, nets: pol.PolicyNets, social_fn=None, progress=None) -> dic
             return np.where(np.asarray(s.t) < lt, lw, 1.0)
     teacher = bc_teacher(cfg)
     B = cfg.algo.num_envs
-    sim = make_batch_sim(cfg, B, social_fn=social_fn, seed=cfg.seed + 7919)
+    sim = make_batch_sim(cfg, B, social_fn=social_fn, seed=cfg.seed + 7919, scenes=scenes)
     split = getattr(sim, "split_apply", None)  # a MultiSim labels each scene's envs with that scene's sim
     sim.reset()
     res = dagger([sim], pol.mean_net(nets.actor), nets.critic.module,
@@ -618,13 +625,14 @@ def pretrain_bc(cfg, nets: pol.PolicyNets, social_fn=None, progress=None) -> dic
             "bc_student_completion": res[f"success_{n - 1}"] if n > 1 else float("nan")}
 
 
-def make_trainer(cfg, social_fn=None, bc_progress=None, warm_start: bool = True) -> Trainer:
-    """Build env, eval sim, networks (seeded by ``cfg.seed``), loss, GAE and Adam from the config.
+def make_trainer(cfg, social_fn=None, bc_progress=None, warm_start: bool = True, scenes=None) -> Trainer:
+    """Build env, eval sim, networks (seeded by ``cfg.seed``), loss, GAE and Adam from the config
+    (``scenes``: the sections of ``env.train_scenes``, :func:`idc.stages.sections.train_scenes`).
 
     The global torch RNG is seeded with ``cfg.seed`` (exploration noise and minibatch order draw from it)."""
     setup_runtime()
     torch.manual_seed(cfg.seed)
-    env = make_train_env(cfg, social_fn)
+    env = make_train_env(cfg, social_fn, scenes=scenes)
     ecfg = cfg
     if cfg.rl.eval_task is not None:
         import dataclasses
@@ -635,7 +643,8 @@ def make_trainer(cfg, social_fn=None, bc_progress=None, warm_start: bool = True)
             ecfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, task=TaskMode(cfg.rl.eval_task)))
         except ValueError:
             raise IdcError(f"rl.eval_task must be null, 'fixed' or 'random', got {cfg.rl.eval_task!r}") from None
-    eval_sim = make_batch_sim(ecfg, max(1, cfg.algo.eval_episodes), social_fn=social_fn, seed=cfg.rl.eval_seed)
+    eval_sim = make_batch_sim(ecfg, max(1, cfg.algo.eval_episodes), social_fn=social_fn, seed=cfg.rl.eval_seed,
+                              scenes=scenes)
     nets = pol.make_policy(cfg, env.sim.obs_dim, env.sim.act_dim, seed=cfg.seed)
     if cfg.rl.init_policy:  # curriculum / fine-tuning: start from a trained policy with the same layout
         warm = pol.load_policy(cfg.rl.init_policy, expected_layout=env.sim.layout)
@@ -649,10 +658,10 @@ def make_trainer(cfg, social_fn=None, bc_progress=None, warm_start: bool = True)
             raise pol.CheckpointError(f"{cfg.rl.init_policy}: networks do not fit algo.hidden ({exc!s:.150})") from None
     bc = None
     if warm_start and imitates(cfg):
-        bc = pretrain_bc(cfg, nets, social_fn, progress=bc_progress)
+        bc = pretrain_bc(cfg, nets, social_fn, progress=bc_progress, scenes=scenes)
     loss = make_loss(cfg, nets.actor, nets.critic)
     gae = make_gae(cfg, nets.critic)
     optim = torch.optim.Adam(loss.parameters(), lr=cfg.algo.lr, weight_decay=cfg.algo.weight_decay)
     if cfg.algo.minibatches < 1 or cfg.algo.epochs < 1:
         raise IdcError("algo.minibatches and algo.epochs must be >= 1")
-    return Trainer(cfg, env, eval_sim, nets, loss, gae, optim, bc_stats=bc)
+    return Trainer(cfg, env, eval_sim, nets, loss, gae, optim, bc_stats=bc, scenes=scenes)

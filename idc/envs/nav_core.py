@@ -2,7 +2,10 @@
 
 :class:`NavSim` holds B independent episodes and advances them together. It composes the pure pieces:
 ``fmwr`` / ``point_mass`` (robot), ``pedestrians`` (crowd), ``scene`` (walls, ray casts, swept contacts),
-``observation`` (state vectors) and ``rewards`` (named terms). The torchrl env (:mod:`idc.envs.nav_env`)
+``task`` (start/goal sampling, termination, the :class:`~idc.envs.task.Outcome` codes), ``observation``
+(state vectors and their layouts) and ``rewards`` (the registered named terms, evaluated on a
+:class:`~idc.envs.rewards.StepBatch` of each decision). It takes parameter objects, never a config
+(:mod:`idc.params` builds them). The torchrl env (:mod:`idc.envs.nav_env`)
 is a thin wrapper around it; the sim stage and the evaluator can drive it directly.
 
 Multi-rate timing (MODEL.md §11.2):
@@ -126,11 +129,9 @@ class NavSim:
             raise ValueError(f"crowd batch {crowd.pos.shape[0]} != env batch {B}")
         xmin, ymin, xmax, ymax = scene.bounds
         self.scene_size = np.array([xmax - xmin, ymax - ymin])
-        self.obs_dim = {"idc": 33 if settings.yaw_mode == "observe" else 30, "adm": 24}[settings.mode]
+        self.layout = observation.policy_layout(settings.mode, settings.yaw_mode)
+        self.obs_dim = self.layout.dim
         self.act_dim = 4 if settings.mode == "idc" else 2
-        self.layout = (observation.ADM_LAYOUT if settings.mode == "adm" else
-                       observation.IDC_HEADING_LAYOUT if settings.yaw_mode == "observe" else
-                       observation.IDC_LAYOUT)
         self.q = np.zeros((B, 3))
         self.qd = np.zeros((B, 3))
         self.tau = np.zeros((B, 4))

@@ -136,6 +136,16 @@ IDC_HEADING_LAYOUT = _layout("idc-heading-33-v1", _POS + _GOAL + _BOUNDARY + _ne
 
 
 # ------------------------------------------------------------------------------------------- validation
+def policy_layout(mode: str, yaw_mode: str = "project") -> FeatureLayout:
+    """The policy state's layout of a simulator: ``mode`` adm → :data:`ADM_LAYOUT`; idc →
+    :data:`IDC_HEADING_LAYOUT` with ``yaw_mode="observe"``, else :data:`IDC_LAYOUT`."""
+    if mode == "adm":
+        return ADM_LAYOUT
+    if mode != "idc":
+        raise ValueError(f"unknown mode {mode!r}; choose 'idc' or 'adm'")
+    return IDC_HEADING_LAYOUT if yaw_mode == "observe" else IDC_LAYOUT
+
+
 def _arr(name: str, a, shape_tail: tuple[int, ...], m: int | None = None) -> np.ndarray:
     a = np.asarray(a, dtype=np.float64)
     if a.ndim != 1 + len(shape_tail) or any(s is not None and a.shape[1 + i] != s

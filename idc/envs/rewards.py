@@ -5,6 +5,13 @@ Weights are plain floats (:class:`RewardWeights`); nothing here reads a config. 
 term, hands them to :func:`combine` by name, and logs both the raw and the weighted values
 (``reward/<term>``), as ARCHITECTURE.md asks.
 
+The terms the simulator computes are a registry (end of this module): each is a function of one decision's
+:class:`StepBatch` registered with :func:`reward_term` under its name and weight field. **Adding a term** is
+that function here plus its weight entry in the reward config (a field ``c_<x>: float = 0.0`` of
+``RewardConfig`` in ``idc/config.py``, overridable as ``reward.c_<x>=...``): :func:`idc.params.reward_weights`
+reads it, every simulator (RL training, the IRL loop's forward RL, evaluation) computes, weights and reports
+it, and the IRL learner gives it weight 0 unless it is registered with ``learner=True``.
+
 All vectors are in the inertial (world) frame, SI units (m, m/s, N, N·m). ``boundary`` is the 4-vector of
 state items 5–8, ``[d_+X, d_-X, d_+Y, d_-Y]``: the distances (m) from the robot centre to the first
 impermeable boundary along each axis direction (MODEL.md §5.1).

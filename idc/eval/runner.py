@@ -23,7 +23,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import time
 import zlib
 from dataclasses import dataclass, field
@@ -43,23 +42,6 @@ def episode_seed(base: int, scene: str, k: int) -> int:
     """The seed of episode k in ``scene``: a function of (eval.seed, scene name, k) only."""
     ss = np.random.SeedSequence([int(base) & 0xFFFFFFFF, zlib.crc32(scene.encode()), int(k)])
     return int(ss.generate_state(1, np.uint64)[0])
-
-
-# ------------------------------------------------------------------------------------------ configs
-def scene_config(cfg, scene: str):
-    """``cfg`` with scene ``scene``, the evaluation crowd ``eval.crowd`` and task ``eval.task``.
-
-    The scene and crowd sections come from ``conf/scene/<scene>.yaml`` and ``conf/crowd/<eval.crowd>.yaml``
-    (composed by :func:`idc.config.compose`), except that the already composed section is kept, with its
-    command-line overrides, when it is of that name or kind.
-    """
-    from idc.config import CrowdConfig, SceneConfig, TaskMode, compose_section
-
-    sc = cfg.scene if cfg.scene.name == scene else compose_section("scene", scene, SceneConfig)
-    kind = cfg.eval.crowd.value
-    cr = cfg.crowd if cfg.crowd.kind.value == kind else compose_section("crowd", kind, CrowdConfig)
-    env = dataclasses.replace(cfg.env, task=TaskMode(cfg.eval.task))
-    return dataclasses.replace(cfg, scene=sc, crowd=cr, env=env)
 
 
 # ------------------------------------------------------------------------------------------ one-env view
@@ -104,7 +86,7 @@ def time_decision(sim: NavSim, i: int, policy) -> tuple[float, float]:
 class ChunkJob:
     """Consecutive episodes ``episodes`` (indices k) of one (scene, policy), stepped in one batch."""
 
-    cfg: object  # the scene's Config (from scene_config)
+    cfg: object  # the scene's Config (idc.stages.sections.eval_scene_config)
     scene: str
     spec: PolicySpec
     episodes: tuple[int, ...]

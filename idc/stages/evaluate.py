@@ -54,11 +54,12 @@ def _validate(cfg: Config) -> None:
 def run(cfg: Config) -> StageResult:
     from idc import tracking
     from idc.eval import parallel, policies, report, runner
+    from idc.stages.sections import eval_scene_config
 
     _validate(cfg)
     e = cfg.eval
     specs = policies.resolve_specs(cfg)  # every learned file checked before any work
-    scene_cfgs = {s: runner.scene_config(cfg, s) for s in e.scenes}
+    scene_cfgs = {s: eval_scene_config(cfg, s) for s in e.scenes}
     runner.check_learned(scene_cfgs, specs)  # a policy that does not fit its env fails here, not mid-run
     names = [s.name for s in specs]
     jobs = runner.plan_jobs(cfg, scene_cfgs, specs)

@@ -188,7 +188,8 @@ def _train(cfg: Config, state, envs, expert_feats, expert_hist, val, rows: list[
 
                 t_bc = time.perf_counter()
                 bc = irl_bc.warm_start(state.frl, cfg, ciirl.reward_fn(net), progress=lambda r, ok, mse: progress.update(
-                    task, stats=f"warm start: DAgger round {r + 1}/{irl.bc_rounds}, success {ok:.0%}, mse {mse:.3f}"))
+                    task, stats=f"warm start: DAgger round {r + 1}/{irl.bc_rounds}, success {ok:.0%}, mse {mse:.3f}"),
+                    goed=envs.goed)
                 bc["time_bc"] = time.perf_counter() - t_bc
             try:
                 row = ciirl.irl_round(state, envs, expert_feats, expert_hist, irl, cfg.seed)
@@ -228,6 +229,7 @@ def run(cfg: Config) -> StageResult:
     if irl.rounds < 1:
         raise IdcError(f"irl.rounds must be >= 1, got {irl.rounds}")
     from idc.algos.irl_bc import check_bc_config
+    from idc.stages.sections import goed_replay_configs
 
     check_bc_config(irl)
     setup_runtime()
@@ -250,7 +252,8 @@ def run(cfg: Config) -> StageResult:
         if not ckpt.is_file():
             raise IdcError(f"{ckpt}: irl.resume=true but there is no checkpoint to resume from")
         rows = _load_checkpoint(ckpt, state, cfg)
-    envs = ciirl.make_irl_envs(cfg, ciirl.reward_fn(net), workers=int(irl.workers))
+    goed = goed_replay_configs(cfg)
+    envs = ciirl.make_irl_envs(cfg, ciirl.reward_fn(net), workers=int(irl.workers), goed=goed)
     first_round = state.round
     t_start = time.perf_counter()
     threads = torch.get_num_threads()

@@ -164,8 +164,10 @@ def run(cfg: Config) -> StageResult:
 
     from idc import tracking
     from idc.algos import rl
+    from idc.stages.sections import train_scenes
 
     dest = out_dir(cfg)
+    scenes = train_scenes(cfg)
     ckpt = dest / "checkpoint.pt"
     social_fn = rl.make_social_fn(cfg)
     if cfg.rl.resume and not ckpt.is_file():
@@ -179,7 +181,7 @@ def run(cfg: Config) -> StageResult:
         def bc_progress(rnd, rate, mse):
             progress.update(task, completed=rnd + 1, stats=f"rollout success {rate:4.0%}  action mse {mse:.4f}")
 
-        tr = rl.make_trainer(cfg, social_fn, bc_progress=bc_progress, warm_start=not cfg.rl.resume)
+        tr = rl.make_trainer(cfg, social_fn, bc_progress=bc_progress, warm_start=not cfg.rl.resume, scenes=scenes)
         if tr.bc_stats is not None:
             tr.evaluate_warm_start()
     if cfg.rl.resume:

@@ -7,6 +7,7 @@ import pytest
 
 from idc.config import load_config
 from idc.eval import parallel, policies, runner
+from idc.stages.sections import eval_scene_config
 
 
 @pytest.mark.slow
@@ -14,7 +15,7 @@ def test_parallel_equals_sequential():
     cfg = load_config(["tracking.enabled=false", "profile=quick", "eval.scenes=[corridor]", "eval.repeats=4",
                        "eval.batch_size=2", "eval.policies=[goal_pd,social_force]"])
     specs = policies.resolve_specs(cfg)
-    jobs = runner.plan_jobs(cfg, {"corridor": runner.scene_config(cfg, "corridor")}, specs)
+    jobs = runner.plan_jobs(cfg, {"corridor": eval_scene_config(cfg, "corridor")}, specs)
     assert len(jobs) == 4
     seq = parallel.run_jobs(jobs, workers=1, show_progress=False)
     par = parallel.run_jobs(jobs, workers=2, show_progress=False)

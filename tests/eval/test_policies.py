@@ -9,6 +9,7 @@ from idc.config import load_config
 from idc.envs.observation import ADM_LAYOUT, IDC_LAYOUT
 from idc.errors import ConfigError, IdcError
 from idc.eval import policies, runner
+from idc.stages.sections import eval_scene_config
 
 BASE = ["tracking.enabled=false", "profile=quick"]
 
@@ -53,7 +54,7 @@ class _FakeLoaded:
 
 def _sim(mode, tmp_path):
     cfg = load_config([*BASE, "scene=corridor"])
-    job = runner.ChunkJob(runner.scene_config(cfg, "corridor"), "corridor",
+    job = runner.ChunkJob(eval_scene_config(cfg, "corridor"), "corridor",
                           policies.PolicySpec("x", "goal_pd", mode), (0,), (1,), 1)
     return runner.build_sim(job, 1)[0]
 
@@ -103,7 +104,7 @@ def test_real_checkpoint_runs_and_a_mismatched_one_is_named(tmp_path):
                        "eval.policies=[idc_sran]", f"eval.policy_paths.idc_sran={good}"])
     specs = policies.resolve_specs(cfg)
     assert specs[0].mode == "idc" and specs[0].settings["yaw_mode"] == "project"
-    jobs = runner.plan_jobs(cfg, {"corridor": runner.scene_config(cfg, "corridor")}, specs)
+    jobs = runner.plan_jobs(cfg, {"corridor": eval_scene_config(cfg, "corridor")}, specs)
     rows = [r.row for j in jobs for r in runner.run_chunk(j)]
     assert len(rows) == 2 and all(r["policy"] == "idc_sran" and r["decision_ms"] > 0 for r in rows)
     # a checkpoint whose settings ask for the 33-D heading state but whose actor reads the 30-D one
@@ -111,7 +112,7 @@ def test_real_checkpoint_runs_and_a_mismatched_one_is_named(tmp_path):
     cfg = load_config([*BASE, "eval.scenes=[corridor]", "eval.repeats=1", "eval.policies=[idc]",
                        f"eval.policy_paths.idc={bad}"])
     specs = policies.resolve_specs(cfg)
-    scfgs = {"corridor": runner.scene_config(cfg, "corridor")}
+    scfgs = {"corridor": eval_scene_config(cfg, "corridor")}
     with pytest.raises(policies.PolicyFileError, match=r"policy 'idc' \(.*idc\.pt\) does not fit"):
         runner.check_learned(scfgs, specs)  # the stage's up-front check
     with pytest.raises(policies.PolicyFileError, match="does not fit"):

@@ -10,6 +10,7 @@ import pytest
 
 from idc.config import load_config
 from idc.eval import policies, runner
+from idc.stages.sections import eval_scene_config
 
 BASE = ["tracking.enabled=false", "profile=quick"]
 
@@ -17,7 +18,7 @@ BASE = ["tracking.enabled=false", "profile=quick"]
 def _setup(*overrides, scene="corridor"):
     cfg = load_config([*BASE, f"eval.scenes=[{scene}]", *overrides])
     specs = policies.resolve_specs(cfg)
-    scfgs = {scene: runner.scene_config(cfg, scene)}
+    scfgs = {scene: eval_scene_config(cfg, scene)}
     return cfg, specs, runner.plan_jobs(cfg, scfgs, specs)
 
 
@@ -142,8 +143,8 @@ def test_point_mass_scripted_policies_run():
 
 def test_scene_config_keeps_overrides_of_the_composed_scene():
     cfg = load_config([*BASE, "scene=corridor", "scene.t_max=12.5"])
-    assert runner.scene_config(cfg, "corridor").scene.t_max == 12.5
-    eth = runner.scene_config(cfg, "eth")
+    assert eval_scene_config(cfg, "corridor").scene.t_max == 12.5
+    eth = eval_scene_config(cfg, "eth")
     assert eth.scene.name == "eth" and eth.scene.n_pedestrians == 15
     assert eth.crowd.kind.value == "social_force" and eth.env.task.value == "fixed"
     assert dataclasses.asdict(cfg.robot) == dataclasses.asdict(eth.robot)

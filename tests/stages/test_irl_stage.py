@@ -13,6 +13,7 @@ from idc.config import load_config
 from idc.envs.observation import SOCIAL_LAYOUT, FeatureLayout
 from idc.errors import IdcError
 from idc.models.reward_net import CheckpointError, RewardNet, read_reward_checkpoint, save_reward
+from idc.stages.sections import goed_replay_configs
 
 pytestmark = pytest.mark.slow
 
@@ -204,7 +205,7 @@ def test_env_worker_runs_are_a_function_of_the_seed_and_resume(goed_root, tmp_pa
     from idc.stages import irl
 
     cfg = _cfg(goed_root, "irl.workers=1")
-    envs = ciirl.make_irl_envs(cfg, lambda f: np.zeros(len(f)), workers=1)
+    envs = ciirl.make_irl_envs(cfg, lambda f: np.zeros(len(f)), workers=1, goed=goed_replay_configs(cfg))
     try:
         assert isinstance(envs.train_te, RemoteEnv) and isinstance(envs.sample_te, RemoteEnv)
         assert isinstance(envs.sample_goed[-1], RemoteEnv) and not isinstance(envs.sample_goed[0], RemoteEnv)
@@ -229,12 +230,13 @@ def test_env_worker_runs_are_a_function_of_the_seed_and_resume(goed_root, tmp_pa
 
 
 def test_env_worker_errors_are_one_line(goed_root):
+    from idc.algos.ciirl import worker_setup
     from idc.algos.irl_workers import EnvWorker, WorkerError
 
     cfg = _cfg(goed_root)
     with pytest.raises(WorkerError, match=r"building the envs: ValueError: unknown IRL env 'nope'"):
-        EnvWorker(cfg, ["nope"])
-    worker = EnvWorker(cfg, ["sample_te"])
+        EnvWorker(cfg, ["nope"], worker_setup)
+    worker = EnvWorker(cfg, ["sample_te"], worker_setup)
     worker._proc.kill()
     worker._proc.join(10)
     with pytest.raises(WorkerError, match="ended unexpectedly"):
