@@ -5,8 +5,9 @@ tensors and declares the specs. Keys of a step's output (all with batch shape ``
 
 * ``observation`` (B, 30 | 33 | 24) float32: the normalised policy state (MODEL.md §5.1 / §5.2);
 * ``reward`` (B, 1); ``done``, ``terminated``, ``truncated`` (B, 1) bool — a time-out is a truncation;
-* ``terms`` (B, 9): every weighted reward term, columns named by :data:`TERMS` (``force``, ``avoidance``,
-  ``yaw``, ``squeeze``, ``collision``, ``completion``, ``discomfort``, ``comfort``, ``social``);
+* ``terms`` (B, n): every weighted reward term, columns named by ``sim.term_names`` (the registered terms of
+  :mod:`idc.envs.rewards`; built in: :data:`TERMS` = ``force``, ``avoidance``, ``yaw``, ``squeeze``,
+  ``collision``, ``completion``, ``discomfort``, ``comfort``, ``social``);
 * ``log`` (B, 26): what evaluation needs per step, columns named by :data:`LOG_COLUMNS` (pose, velocity,
   acceleration, torque, wheel speed, driving force, distances to the 4 nearest pedestrians, time, and the
   :class:`idc.envs.task.Outcome` code). :func:`unpack` turns either back into named
@@ -39,10 +40,11 @@ for _k, _w in LOG_KEYS.items():
 _LOG_SLICES["outcome"] = slice(_i, _i + 1)
 
 
-def unpack(packed, kind: str = "log") -> dict:
-    """Named views of a packed ``log`` (..., 26) or ``terms`` (..., 9) array or tensor."""
+def unpack(packed, kind: str = "log", names=None) -> dict:
+    """Named views of a packed ``log`` (..., 26) or ``terms`` (..., n) array or tensor (``terms`` columns
+    named by ``names``, default :data:`TERMS`; a simulator's own are ``sim.term_names``)."""
     if kind == "terms":
-        return {name: packed[..., j] for j, name in enumerate(TERMS)}
+        return {name: packed[..., j] for j, name in enumerate(TERMS if names is None else names)}
     return {name: packed[..., sl] for name, sl in _LOG_SLICES.items()}
 
 
@@ -59,7 +61,7 @@ class NavEnv(EnvBase):
         self.observation_spec = Composite(
             observation=Unbounded((B, sim.obs_dim), dtype=f32),
             log=Unbounded((B, len(LOG_COLUMNS)), dtype=f32),
-            terms=Unbounded((B, len(TERMS)), dtype=f32),
+            terms=Unbounded((B, len(sim.term_names)), dtype=f32),
             shape=(B,),
         )
         self.action_spec = Bounded(low=-1.0, high=1.0, shape=(B, sim.act_dim), dtype=f32)
@@ -80,8 +82,8 @@ class NavEnv(EnvBase):
 
     def _terms_t(self, terms: dict | None) -> torch.Tensor:
         if terms is None:
-            return torch.zeros(self.sim.B, len(TERMS))
-        return self._t(np.stack([terms[k] for k in TERMS], axis=1))
+            return torch.zeros(self.sim.B, len(self.sim.term_names))
+        return self._t(np.stack([terms[k] for k in self.sim.term_names], axis=1))
 
     def _reset(self, tensordict=None, **kwargs) -> TensorDict:
         ids = None
