@@ -8,8 +8,7 @@ Run (needs the fetched data and the GOED under ``--root``, e.g. after ``idc data
 It prints, in one process:
 
 * ``adm step`` — the point mass's simulator step (``NavSim.step``, random actions, auto-reset) in a GOED-replay
-  env and in the TE, with the reference control-step loop (the baseline) and the fast path
-  (``NavSim._move_adm``), and their ratio;
+  env and in the TE (one motion path, the compiled ``idc.envs.motion.control_steps``);
 * ``irl round`` — ``idc irl train profile=paper`` for ``--rounds`` rounds after the baseline round 0, without
   the warm start: the mean seconds per round of forward RL, sampling and the reward update, with
   ``irl.workers=0`` (every env in this process: the baseline) and ``irl.workers=1`` (the TE's envs and one
@@ -39,20 +38,17 @@ def bench_adm_step(root: Path, steps: int) -> None:
             "TE": ciirl.learner_config(cfg, t_max=cfg.irl.te_t_max)}
     for name, c in envs.items():
         B = cfg.irl.goed_envs if name == "GOED replay" else cfg.irl.te_envs
-        per = {}
-        for fast in (False, True):
-            sim = ciirl.make_task_env(c, B, lambda f: np.zeros(len(f)), seed=5).sim
-            sim.fast_adm = fast
-            sim.reset(seeds=list(range(B)))
-            acts = np.random.default_rng(0).uniform(-1, 1, (steps, B, 2)) * 0.6
-            t0 = time.perf_counter()
-            for k in range(steps):
-                sim.step(acts[k])
-                if sim.done.any():
-                    sim.reset(np.flatnonzero(sim.done))
-            per[fast] = (time.perf_counter() - t0) / steps
-        print(f"adm step  {name:12s} B={B:3d}: reference {per[False] * 1e3:6.2f} ms, fast {per[True] * 1e3:6.2f} ms"
-              f"  ratio {per[False] / per[True]:.2f}x", flush=True)
+        sim = ciirl.make_task_env(c, B, lambda f: np.zeros(len(f)), seed=5).sim
+        sim.reset(seeds=list(range(B)))
+        acts = np.random.default_rng(0).uniform(-1, 1, (steps, B, 2)) * 0.6
+        sim.step(acts[0])  # compile / warm up
+        t0 = time.perf_counter()
+        for k in range(steps):
+            sim.step(acts[k])
+            if sim.done.any():
+                sim.reset(np.flatnonzero(sim.done))
+        per = (time.perf_counter() - t0) / steps
+        print(f"adm step  {name:12s} B={B:3d}: {per * 1e3:6.2f} ms", flush=True)
 
 
 def bench_rounds(root: Path, rounds: int) -> None:

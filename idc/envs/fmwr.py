@@ -25,10 +25,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import cached_property, lru_cache
+from functools import cached_property
 from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 
 __all__ = [
     "YAW_MODES",
@@ -224,6 +225,14 @@ class FMWRParams:
             external=_frozen(np.vstack([-Mi, pad[:, :3]])),
         )
 
+    @cached_property
+    def _kernel_args(self) -> tuple:
+        """(G, DR, CO, CEN, EX, omega_nl, tau_max, eps, eccentric) for the compiled kernels (:func:`_zdot1`)."""
+        rhs = self._rhs
+        return (rhs.G, rhs.drive, rhs.coulomb, np.ascontiguousarray(rhs.centrifugal[:, 0]), rhs.external,
+                float(self.omega_nl or 0.0), float(self.tau_max), float(self.eps),
+                self.eccentricity != (0.0, 0.0))
+
 
 # --------------------------------------------------------------------------- kinematics (§2)
 
@@ -381,13 +390,18 @@ def disturbance(params: FMWRParams, q, qdot, qddot, tau_ext=None):
     return out
 
 
-def _zdot(params: FMWRParams, Z, drive, T=None, D=None):
-    """The one copy of the dynamics: Eqs. (4)-(9) in body coordinates, on component-first arrays.
+def _consts(params: FMWRParams) -> tuple:
+    """The arguments of the compiled kernels that come from ``params`` (built once per parameter set)."""
+    return params._kernel_args
 
-    Z (4, N) holds the extended state z = (v_x, v_y, omega, phi) with nu = (v_x, v_y, omega) = R(phi)ᵀ qdot.
-    ``drive`` (4, N) is ``params._rhs.drive @ T`` (constant over a zero-order-hold step); T (4, N) is
-    needed only by the motor derate, D (3, N) is the optional external generalised force (world frame).
-    Returns z_dot (4, N) = (nu_dot, omega) from
+
+@njit(cache=True, inline="always")
+def _zdot1(G, DR, CO, CEN, EX, omega_nl, tau_max, eps, ecc, z, T, D, has_d, out):
+    """The one copy of the dynamics, for one robot: Eqs. (4)-(9) in body coordinates.
+
+    z (4,) is the extended state (v_x, v_y, omega, phi) with nu = (v_x, v_y, omega) = R(phi)ᵀ qdot, T (4,) the
+    wheel torques (held over the step), D (3,) the optional external generalised force (world frame, used
+    when ``has_d``). Writes z_dot = (nu_dot, omega) into ``out`` from
 
         M_b nu_dot = J_bᵀ tau - F nu - J_bᵀ tau_c tanh(J_b nu / eps) - omega (M_b - k_w I) S nu
                      + m omega² (d_x, d_y, 0) - R(phi)ᵀ D,
@@ -396,30 +410,120 @@ def _zdot(params: FMWRParams, Z, drive, T=None, D=None):
     M_b = Rᵀ M(phi) R is constant (§3.4), Rᵀ C R = C = -k_w omega S (Eq. 6), F = b_v J_bᵀ J_b and the
     Coulomb term are the wheel friction of §3.3, Rᵀ h = -m omega² (d_x, d_y, 0) the eccentric centrifugal
     term of Eq. (9). Nominally: m_bar v̇_x = F_x - ... + m_p omega v_y, m_bar v̇_y = F_y - ... - m_p omega v_x,
-    I_bar omegȧ = M_z - ... (the body form of §3.5). One matrix product gives all the terms linear in z.
+    I_bar omegȧ = M_z - ... (the body form of §3.5). G (12, 4) maps z to [wheel speeds / eps; viscous terms
+    and phi_dot (row 7); gyroscopic terms / omega]; DR, CO (4, 4) map torques and tanh(.) through M_b^-1 J_bᵀ.
     """
-    rhs = params._rhs
-    G = rhs.G @ Z
-    if params.omega_nl is not None:
-        drive = rhs.drive @ motor_torque(params, T, params.eps * G[0:4])
-    out = drive - rhs.coulomb @ np.tanh(G[0:4]) + G[4:8] + Z[2] * G[8:12]
-    if params.eccentricity != (0.0, 0.0):
-        out = out + rhs.centrifugal * (Z[2] * Z[2])
-    if D is not None:
-        c, s = np.cos(Z[3]), np.sin(Z[3])
-        out = out + rhs.external @ np.array((*_rotate_rows(c, s, D[0], D[1], -1.0), D[2]))
-    return out
+    g0 = G[0, 0] * z[0] + G[0, 1] * z[1] + G[0, 2] * z[2]
+    g1 = G[1, 0] * z[0] + G[1, 1] * z[1] + G[1, 2] * z[2]
+    g2 = G[2, 0] * z[0] + G[2, 1] * z[1] + G[2, 2] * z[2]
+    g3 = G[3, 0] * z[0] + G[3, 1] * z[1] + G[3, 2] * z[2]
+    t0, t1, t2, t3 = T[0], T[1], T[2], T[3]
+    if omega_nl > 0.0:  # the optional motor derate of §3.7 (see motor_torque), motoring quadrant only
+        t0 = _derate(t0, eps * g0, omega_nl, tau_max)
+        t1 = _derate(t1, eps * g1, omega_nl, tau_max)
+        t2 = _derate(t2, eps * g2, omega_nl, tau_max)
+        t3 = _derate(t3, eps * g3, omega_nl, tau_max)
+    h0, h1, h2, h3 = math.tanh(g0), math.tanh(g1), math.tanh(g2), math.tanh(g3)
+    w = z[2]
+    if has_d:
+        c, s = math.cos(z[3]), math.sin(z[3])
+        dx, dy = c * D[0] + s * D[1], c * D[1] - s * D[0]
+    for r in range(4):
+        lin = G[4 + r, 0] * z[0] + G[4 + r, 1] * z[1] + G[4 + r, 2] * z[2]
+        gyr = G[8 + r, 0] * z[0] + G[8 + r, 1] * z[1] + G[8 + r, 2] * z[2]
+        v = (DR[r, 0] * t0 + DR[r, 1] * t1 + DR[r, 2] * t2 + DR[r, 3] * t3) \
+            - (CO[r, 0] * h0 + CO[r, 1] * h1 + CO[r, 2] * h2 + CO[r, 3] * h3) + lin + w * gyr
+        if ecc:
+            v += CEN[r] * (w * w)
+        if has_d:
+            v += EX[r, 0] * dx + EX[r, 1] * dy + EX[r, 2] * D[2]
+        out[r] = v
 
 
-def _rows(x, batch: tuple, k: int):
-    """(..., k) array broadcast to batch + (k,) -> component-first (k, N) (a view when possible)."""
-    if x.shape != batch + (k,):
-        x = np.broadcast_to(x, batch + (k,))
-    return x.reshape(-1, k).T
+@njit(cache=True, inline="always")
+def _derate(tau, w, omega_nl, tau_max):
+    lim = tau_max
+    if tau * w > 0.0:
+        lim = tau_max * min(max(1.0 - abs(w) / omega_nl, 0.0), 1.0)
+    return min(max(tau, -lim), lim)
+
+
+@njit(cache=True)
+def _accel_rows(G, DR, CO, CEN, EX, omega_nl, tau_max, eps, ecc, Q, V, T, D, has_d, out):
+    """Inertial accelerations (N, 3) of N robots (q, qdot, tau, D rows) into ``out``."""
+    z = np.empty(4)
+    a = np.empty(4)
+    for n in range(Q.shape[0]):
+        c, s = math.cos(Q[n, 2]), math.sin(Q[n, 2])
+        z[0], z[1] = c * V[n, 0] + s * V[n, 1], c * V[n, 1] - s * V[n, 0]
+        z[2], z[3] = V[n, 2], Q[n, 2]
+        _zdot1(G, DR, CO, CEN, EX, omega_nl, tau_max, eps, ecc, z, T[n], D[n], has_d, a)
+        ax, ay = a[0] - z[2] * z[1], a[1] + z[2] * z[0]  # nu_dot + omega S nu
+        out[n, 0], out[n, 1], out[n, 2] = c * ax - s * ay, s * ax + c * ay, a[2]
+
+
+@njit(cache=True, inline="always")
+def _rk4_1(G, DR, CO, CEN, EX, omega_nl, tau_max, eps, ecc, q, qd, T, D, has_d, h, substeps, z, zs, k1, k2,
+           k3, k4):
+    """One robot: (q, qdot) (3,) each, in place, advanced by ``substeps`` RK4 steps of h with T held.
+
+    The state integrated is (x, y, z) with z = (v_x, v_y, omega, phi) (:func:`_zdot1`); z's dynamics do not
+    depend on x, y, so each stage adds its weighted position increment R(phi_i) (v_x, v_y)_i: the same
+    arithmetic as classical RK4 on the full state."""
+    c, s = math.cos(q[2]), math.sin(q[2])
+    z[0], z[1], z[2], z[3] = c * qd[0] + s * qd[1], c * qd[1] - s * qd[0], qd[2], q[2]
+    h2, h6 = 0.5 * h, h / 6.0
+    dx = 0.0
+    dy = 0.0
+    for _ in range(substeps):
+        _zdot1(G, DR, CO, CEN, EX, omega_nl, tau_max, eps, ecc, z, T, D, has_d, k1)
+        for i in range(4):
+            zs[i] = z[i] + h2 * k1[i]
+        c, s = math.cos(z[3]), math.sin(z[3])
+        dx += h6 * (c * z[0] - s * z[1])
+        dy += h6 * (s * z[0] + c * z[1])
+        _zdot1(G, DR, CO, CEN, EX, omega_nl, tau_max, eps, ecc, zs, T, D, has_d, k2)
+        c, s = math.cos(zs[3]), math.sin(zs[3])
+        dx += 2.0 * h6 * (c * zs[0] - s * zs[1])
+        dy += 2.0 * h6 * (s * zs[0] + c * zs[1])
+        for i in range(4):
+            zs[i] = z[i] + h2 * k2[i]
+        _zdot1(G, DR, CO, CEN, EX, omega_nl, tau_max, eps, ecc, zs, T, D, has_d, k3)
+        c, s = math.cos(zs[3]), math.sin(zs[3])
+        dx += 2.0 * h6 * (c * zs[0] - s * zs[1])
+        dy += 2.0 * h6 * (s * zs[0] + c * zs[1])
+        for i in range(4):
+            zs[i] = z[i] + h * k3[i]
+        _zdot1(G, DR, CO, CEN, EX, omega_nl, tau_max, eps, ecc, zs, T, D, has_d, k4)
+        c, s = math.cos(zs[3]), math.sin(zs[3])
+        dx += h6 * (c * zs[0] - s * zs[1])
+        dy += h6 * (s * zs[0] + c * zs[1])
+        for i in range(4):
+            z[i] = z[i] + h6 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i])
+    c, s = math.cos(z[3]), math.sin(z[3])
+    q[0] += dx
+    q[1] += dy
+    q[2] = z[3]
+    qd[0], qd[1], qd[2] = c * z[0] - s * z[1], s * z[0] + c * z[1], z[2]
+
+
+@njit(cache=True)
+def _rk4_rows(G, DR, CO, CEN, EX, omega_nl, tau_max, eps, ecc, Q, V, T, D, has_d, h, substeps):
+    """:func:`_rk4_1` over the N rows of Q, V (N, 3) (in place), T (N, 4), D (N, 3)."""
+    z, zs = np.empty(4), np.empty(4)
+    k1, k2, k3, k4 = np.empty(4), np.empty(4), np.empty(4), np.empty(4)
+    for n in range(Q.shape[0]):
+        _rk4_1(G, DR, CO, CEN, EX, omega_nl, tau_max, eps, ecc, Q[n], V[n], T[n], D[n], has_d, h, substeps,
+               z, zs, k1, k2, k3, k4)
+
+
+def _rows(x, batch: tuple, k: int) -> np.ndarray:
+    """(..., k) array broadcast to batch + (k,) -> a fresh contiguous (N, k) float64 array."""
+    return np.ascontiguousarray(np.broadcast_to(x, batch + (k,)).reshape(-1, k), dtype=np.float64).copy()
 
 
 def _batch(q, qdot, tau, tau_d):
-    """Broadcast the inputs of step/accelerations; return the batch shape and component-first rows."""
+    """Broadcast the inputs of step/accelerations; return the batch shape and (N, k) rows."""
     q = np.asarray(q, dtype=np.float64)
     qdot = np.asarray(qdot, dtype=np.float64)
     tau = np.asarray(tau, dtype=np.float64)
@@ -428,20 +532,8 @@ def _batch(q, qdot, tau, tau_d):
         tau_d = np.asarray(tau_d, dtype=np.float64)
         shapes.append(tau_d.shape[:-1])
     batch = np.broadcast_shapes(*shapes)
-    D = None if tau_d is None else _rows(tau_d, batch, 3)
+    D = np.zeros((1, 3)) if tau_d is None else _rows(tau_d, batch, 3)
     return batch, _rows(q, batch, 3), _rows(qdot, batch, 3), _rows(tau, batch, 4), D
-
-
-def _rotate_rows(c, s, x, y, sign: float):
-    """Rows (x, y) rotated by +phi (sign=1) or -phi (sign=-1), given c = cos phi, s = sin phi."""
-    s = sign * s
-    return c * x - s * y, s * x + c * y
-
-
-def _to_z(Q, Vw):
-    """World rows q (3, N), qdot (3, N) -> extended body state z (4, N) and (cos phi, sin phi)."""
-    c, s = np.cos(Q[2]), np.sin(Q[2])
-    return np.array((*_rotate_rows(c, s, Vw[0], Vw[1], -1.0), Vw[2], Q[2])), c, s
 
 
 def accelerations(params: FMWRParams, q, qdot, tau, tau_d=None):
@@ -451,19 +543,14 @@ def accelerations(params: FMWRParams, q, qdot, tau, tau_d=None):
     with M(phi), h the Eq. (9) model terms when set in ``params`` (zero by default) and ``tau_d`` (..., 3)
     an optional extra external generalised force [N, N, N·m] entering like tau_d in Eq. (8). q (..., 3),
     qdot (..., 3), tau (..., 4) [N·m] broadcast; only phi = q[..., 2] enters. Computed as
-    R(phi) (nu_dot + omega S nu) from the body-frame form :func:`_zdot` (one copy of the dynamics).
+    R(phi) (nu_dot + omega S nu) from the body-frame form :func:`_zdot1` (one copy of the dynamics).
     """
     batch, Q, Vw, T, D = _batch(q, qdot, tau, tau_d)
-    Z, c, s = _to_z(Q, Vw)
-    a = _zdot(params, Z, params._rhs.drive @ T, T, D)
-    ax, ay = a[0] - Z[2] * Z[1], a[1] + Z[2] * Z[0]  # nu_dot + omega S nu
-    out = np.array((*_rotate_rows(c, s, ax, ay, 1.0), a[2]))
-    return out.T.reshape(batch + (3,))
-
-
-@lru_cache(maxsize=16)
-def _rk4_weights(h: float, substeps: int) -> np.ndarray:
-    return _frozen(np.tile(np.array([1.0, 2.0, 2.0, 1.0]) * (h / 6.0), substeps))
+    if tau_d is None:
+        D = np.zeros((Q.shape[0], 3))
+    out = np.empty((Q.shape[0], 3))
+    _accel_rows(*_consts(params), Q, Vw, T, D, tau_d is not None, out)
+    return out.reshape(batch + (3,))
 
 
 def step(params: FMWRParams, q, qdot, tau, dt: float = 0.02, substeps: int = 4, tau_d=None):
@@ -471,36 +558,13 @@ def step(params: FMWRParams, q, qdot, tau, dt: float = 0.02, substeps: int = 4, 
 
     ``substeps`` RK4 steps of h = dt / substeps (4 × 0.005 s by default). q, qdot (..., 3), tau (..., 4)
     and the optional external tau_d (..., 3, also held) broadcast; returns the new (q, qdot), each (..., 3).
-
-    The state integrated is (x, y, z) with z = (v_x, v_y, omega, phi) (:func:`_zdot`); z's dynamics do not
-    depend on x, y. RK4 therefore first runs the z stages, then adds the position increments
-    sum_i w_i R(phi_i) (v_x, v_y)_i of all stages in one batched rotation: the same arithmetic as
-    classical RK4 on the full state, in a cheaper order.
+    Compiled (:func:`_rk4_1`); the simulator calls the same kernel on its state arrays directly.
     """
     batch, Q, Vw, T, D = _batch(q, qdot, tau, tau_d)
-    Z, _, _ = _to_z(Q, Vw)
-    drive = params._rhs.drive @ T
-    h = dt / substeps
-    h2, h6 = 0.5 * h, h / 6.0
-    stages = []
-    for _ in range(substeps):
-        k1 = _zdot(params, Z, drive, T, D)
-        Z2 = Z + h2 * k1
-        k2 = _zdot(params, Z2, drive, T, D)
-        Z3 = Z + h2 * k2
-        k3 = _zdot(params, Z3, drive, T, D)
-        Z4 = Z + h * k3
-        k4 = _zdot(params, Z4, drive, T, D)
-        stages += (Z, Z2, Z3, Z4)
-        Z = Z + h6 * (k1 + 2.0 * (k2 + k3) + k4)
-    S = np.array(stages)  # (4 substeps, 4, N)
-    c, s = np.cos(S[:, 3]), np.sin(S[:, 3])
-    xd, yd = _rotate_rows(c, s, S[:, 0], S[:, 1], 1.0)
-    w = _rk4_weights(h, substeps)
-    c, s = np.cos(Z[3]), np.sin(Z[3])
-    q_new = np.array((Q[0] + w @ xd, Q[1] + w @ yd, Z[3]))
-    qdot_new = np.array((*_rotate_rows(c, s, Z[0], Z[1], 1.0), Z[2]))
-    return q_new.T.reshape(batch + (3,)), qdot_new.T.reshape(batch + (3,))
+    if tau_d is None:
+        D = np.zeros((Q.shape[0], 3))
+    _rk4_rows(*_consts(params), Q, Vw, T, D, tau_d is not None, dt / substeps, int(substeps))
+    return Q.reshape(batch + (3,)), Vw.reshape(batch + (3,))
 
 
 def kinetic_energy(params: FMWRParams, qdot, phi=None):

@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from idc.envs import fmwr, observation, point_mass, rewards
+from idc.envs import fmwr, motion, observation, point_mass, rewards
 
 EXPERT_DT = 0.4  # s, the sampling interval of the IRL reward R_theta (MODEL.md §7.6)
 JUMP_SPEED = 4.0  # m/s: a pedestrian displacement faster than this between two updates is a respawn
@@ -139,7 +139,6 @@ class NavSim:
         self.ped_prev = np.zeros_like(crowd.pos)  # crowd positions one update earlier (for interpolation)
         self.done = np.ones(B, dtype=bool)
         self.outcome = np.zeros(B, dtype=np.int8)  # 0 running, 1 goal, 2 collision, 3 time-out
-        self.fast_adm = True  # mode adm: the fast path of a decision's motion (False: the reference loop)
         self.seed(seed)
 
     # ------------------------------------------------------------------------------------------ seeding
@@ -238,15 +237,14 @@ class NavSim:
             tau_to[~run] = tau_from[~run]
         else:
             v_cmd = point_mass.velocity_from_action(self.pm, act)
-        peds = None  # the pedestrians at the robot clock, if the motion computed them last
-        if s.mode == "adm" and self.fast_adm:
-            self._move_adm(run, v_cmd, collided)
+        if s.mode == "idc":
+            self._move(run, collided, tau_from=tau_from, tau_to=tau_to)
         else:
-            peds = self._move_control_steps(run, (tau_from, tau_to) if s.mode == "idc" else v_cmd, collided)
+            self._move(run, collided, v_cmd=v_cmd)
         self.steps[run] += 1
 
         pos, vel = self.q[:, :2], self.qd[:, :2]
-        ped_pos, ped_vel, ped_mask = self.pedestrians() if peds is None else peds
+        ped_pos, ped_vel, ped_mask = self.pedestrians()
         near_idx, near_dist = observation.nearest_k(pos, ped_pos, ped_mask, 4)
         boundary = self.scene.ray_distances(pos)
         reached = (np.hypot(*(self.goal - pos).T) <= s.goal_eps) & ~collided
@@ -298,141 +296,35 @@ class NavSim:
         return {"obs": obs, "reward": total, "terms": weighted, "raw_terms": raw, "terminated": terminated,
                 "truncated": truncated, "outcome": self.outcome.copy(), "log": log}
 
-    def _move_control_steps(self, run: np.ndarray, motion, collided: np.ndarray):
-        """The reference motion of one decision: every control step moves the robot (RK4 for the FMWR with
-        the torque ramp ``motion`` = (tau_from, tau_to), or the velocity ``motion`` (B, 2) of the point
-        mass), advances the crowd when due and checks walls (swept), pedestrians and the goal. Marks
-        ``collided`` in place. Returns :meth:`pedestrians` at the last control step (None if none ran)."""
-        s = self.s
-        if s.mode == "idc":
-            tau_from, tau_to = motion
-        else:
-            v_cmd = motion
-        alive, peds = run.copy(), None
-        for j in range(s.substeps):
-            if not alive.any():
-                break
-            a_ids = np.flatnonzero(alive)
-            p_old = self.q[a_ids, :2].copy()
-            if s.mode == "idc":
-                w = (j + 1) / s.substeps
-                self.tau[a_ids] = tau_from[a_ids] + w * (tau_to[a_ids] - tau_from[a_ids])
-                q, qd = fmwr.step(self.robot, self.q[a_ids], self.qd[a_ids], self.tau[a_ids],
-                                  dt=s.control_dt, substeps=s.rk4_substeps)
-                self.q[a_ids], self.qd[a_ids] = q, qd
-            else:
-                self.qd[a_ids, :2] = v_cmd[a_ids]
-                self.q[a_ids, :2] += v_cmd[a_ids] * s.control_dt
-            self.t[a_ids] += s.control_dt
-            due = a_ids[self.t[a_ids] > self.ped_t[a_ids] + 1e-9]  # at an update instant: backward velocity
-            if due.size:
-                self._advance_crowd(due)
-            # contacts at this control instant
-            hit_wall, frac = self.scene.sweep_hits(p_old, self.q[a_ids, :2], self.robot.radius)
-            if hit_wall.any():  # stop at the contact point: the disc touches the wall, never passes it
-                w = a_ids[hit_wall]
-                self.q[w, :2] = p_old[hit_wall] + frac[hit_wall, None] * (self.q[w, :2] - p_old[hit_wall])
-            peds = self.pedestrians()
-            ped_pos, _, mask = peds
-            d = np.hypot(ped_pos[a_ids, :, 0] - self.q[a_ids, None, 0], ped_pos[a_ids, :, 1] - self.q[a_ids, None, 1])
-            hit_ped = np.any(mask[a_ids] & (d <= self.robot.radius + s.r_ped), axis=1) & s.ped_contact
-            hit = hit_wall | hit_ped
-            collided[a_ids[hit]] = True
-            reached = np.hypot(*(self.q[a_ids, :2] - self.goal[a_ids]).T) <= s.goal_eps
-            alive[a_ids[hit | reached]] = False
-        return peds
-
-    def _move_adm(self, run: np.ndarray, v_cmd: np.ndarray, collided: np.ndarray) -> None:
-        """:meth:`_move_control_steps` for the point mass, one Python iteration per crowd update instead of
-        one per control step.
-
-        The move of a decision is one straight segment at a constant velocity, so the robot's positions and
-        clocks after every control step are known in advance (cumulative sums: the same sequence of float
-        additions as the loop's ``q += v dt``). Between two crowd updates the pedestrians move at constant
-        velocity too, so every contact check of the control steps up to the next update (pedestrians, the
-        swept wall query of the envs whose whole move can touch a wall, the goal) is one vectorised
-        computation; the first contact of each env ends its motion there, and it takes part in no later crowd
-        update. The crowd updates themselves (random draws, respawns, a crowd that sees the robot) happen in
-        the loop's order for the envs still moving, with the robot where the loop would have it. Same
-        episodes to the bit (``tests/envs/test_adm_fast_path.py`` compares against the reference loop).
-
-        The crowd-update schedule (the control steps at which ``t > ped_t``) is computed per env in advance;
-        it differs between envs (the first decision after a reset starts with ``ped_t = t + Δt_p``), so the
-        segments are cut at the updates of any env, and each update advances the envs due at that step."""
-        s = self.s
-        J, dt = s.substeps, s.control_dt
-        ids = np.flatnonzero(run)
-        if ids.size == 0:
-            return
-        K = ids.size
-        v = v_cmd[ids]
-        q0 = self.q[ids, :2].copy()  # start of the move (self.q is moved for the crowd updates below)
-        # positions and clocks after each control step, as the loop's repeated += would give them
-        P = np.cumsum(np.concatenate([q0[:, None], np.broadcast_to((v * dt)[:, None], (K, J, 2))], 1),
-                      axis=1)[:, 1:]
-        T = np.cumsum(np.concatenate([self.t[ids, None], np.full((K, J), dt)], 1), axis=1)[:, 1:]
-        # crowd updates: at control step j when t_j > ped_t (then ped_t += ped_dt), as in _advance_crowd
-        # (Python floats are the same IEEE doubles: the same comparisons and sums as numpy's); envs sharing
-        # (t, ped_t) share the schedule, and there are few such pairs (an episode's first decision, the rest)
-        upd = np.zeros((K, J), dtype=bool)
-        groups: dict[tuple[float, float], list[int]] = {}
-        for k, key in enumerate(zip(self.t[ids].tolist(), self.ped_t[ids].tolist())):
-            groups.setdefault(key, []).append(k)
-        for (_, pt), rows in groups.items():
-            row = upd[rows[0]]
-            for j, tj in enumerate(T[rows[0]].tolist()):
-                if tj > pt + 1e-9:
-                    row[j] = True
-                    pt += s.ped_dt
-            upd[rows] = row
-        near_wall = self.scene.sweep_hits(q0, q0 + v * (J * dt), self.robot.radius)[0]
-        reach = self.robot.radius + s.r_ped if s.ped_contact else -np.inf
-        goal = self.goal[ids]
-        self.qd[ids, :2] = v
-        ped_vel = self._ped_velocity(ids)  # (K, N, 2), rows follow ids
-        alive = np.ones(K, dtype=bool)
-        end = np.full(K, J - 1)  # the control step at which each env stops
-        Pc = P.copy()  # positions with wall contacts applied (P itself is where the crowd sees the robot)
-        # segments of control steps between crowd updates (of any env): no env's crowd moves inside one
-        starts = [int(j) for j in np.flatnonzero(upd.any(axis=0)) if j > 0]
-        for a, b in zip([0, *starts], [*starts, J]):
-            ka = np.flatnonzero(alive)
-            if ka.size == 0:
-                break
-            a_ids = ids[ka]
-            due = ka[upd[ka, a]]
-            if due.size:  # the crowd update of this control step, for the envs still moving, seeing the robot
-                self.q[ids[due], :2] = P[due, a]  # where the loop would have it (before any wall contact)
-                self._advance_crowd(ids[due])
-                ped_vel[due] = self._ped_velocity(ids[due])
-            seg = Pc[ka, a:b]  # (k, n, 2)
-            hit_wall = np.zeros(seg.shape[:2], dtype=bool)
-            wk = np.flatnonzero(near_wall[ka])
-            if wk.size:
-                cur = P[ka[wk], a:b]
-                prev = np.concatenate([(q0[ka[wk], None] if a == 0 else P[ka[wk], a - 1:a]), cur[:, :-1]], axis=1)
-                hw, frac = self.scene.sweep_hits(prev.reshape(-1, 2), cur.reshape(-1, 2), self.robot.radius)
-                hw, frac = hw.reshape(wk.size, b - a), frac.reshape(wk.size, b - a)
-                # stop at the contact point: the disc touches the wall, never passes it
-                seg[wk] = np.where(hw[..., None], prev + frac[..., None] * (cur - prev), seg[wk])
-                hit_wall[wk] = hw
-            lag = self.ped_t[a_ids][:, None] - T[ka, a:b]  # (k, n)
-            pp = self.crowd.pos[a_ids][:, None] - ped_vel[ka][:, None] * lag[..., None, None]  # (k, n, N, 2)
-            d = np.hypot(pp[..., 0] - seg[..., None, 0], pp[..., 1] - seg[..., None, 1])
-            hit = np.any(self.crowd.active[a_ids][:, None] & (d <= reach), axis=-1) | hit_wall
-            reached = np.hypot(seg[..., 0] - goal[ka, None, 0], seg[..., 1] - goal[ka, None, 1]) <= s.goal_eps
-            stop = hit | reached
-            Pc[ka, a:b] = seg
-            first = np.argmax(stop, axis=1)
-            ended = stop[np.arange(ka.size), first]
-            if ended.any():
-                e = ka[ended]
-                end[e] = a + first[ended]
-                collided[ids[e]] = hit[np.flatnonzero(ended), first[ended]]
-                alive[e] = False
-        r = np.arange(K)
-        self.q[ids, :2] = Pc[r, end]
-        self.t[ids] = T[r, end]
+    def _move(self, run: np.ndarray, collided: np.ndarray, tau_from=None, tau_to=None, v_cmd=None) -> None:
+        """The motion of one decision (:func:`idc.envs.motion.control_steps`): every control step moves the
+        robot (RK4 for the FMWR with the torque ramp ``tau_from`` → ``tau_to``, or the point mass at ``v_cmd``
+        (B, 2)), advances the crowd when due and checks walls (swept), pedestrians and the goal. Marks
+        ``collided`` in place. One compiled call per crowd update."""
+        s, B = self.s, self.B
+        fm = s.mode == "idc"
+        z4, z2 = np.zeros((B, 4)), np.zeros((B, 2))
+        tau_from = z4 if tau_from is None else np.ascontiguousarray(tau_from)
+        tau_to = z4 if tau_to is None else np.ascontiguousarray(tau_to)
+        v_cmd = z2 if v_cmd is None else np.ascontiguousarray(v_cmd, dtype=np.float64)
+        alive = run.copy()
+        pending = np.zeros(B, dtype=bool)
+        j_next = np.zeros(B, dtype=np.int64)
+        due = np.zeros(B, dtype=bool)
+        p_old = np.zeros((B, 2))
+        reach = self.robot.radius + s.r_ped if s.ped_contact else -1.0
+        consts = self.robot._kernel_args
+        walls = self.scene.wall_rows
+        jump2 = (JUMP_SPEED * s.ped_dt) ** 2
+        while True:
+            n_due = motion.control_steps(
+                motion.FMWR if fm else motion.POINT_MASS, s.substeps, alive, pending, j_next, due, collided,
+                self.q, self.qd, self.tau, tau_from, tau_to, v_cmd, self.t, self.ped_t, p_old, s.control_dt,
+                *consts, s.rk4_substeps, self.crowd.pos, self.ped_prev, self.crowd.vel, self.crowd.active,
+                s.ped_dt, jump2, walls, self.robot.radius, reach, self.goal, s.goal_eps)
+            if n_due == 0:
+                return
+            self._advance_crowd(np.flatnonzero(due))
 
     def _ped_velocity(self, ids: np.ndarray | None = None) -> np.ndarray:
         """Pedestrian velocities (k, N, 2) between the last two crowd updates of envs ``ids`` (default all)."""

@@ -32,11 +32,13 @@ env's own generator must be drawn from, and over the 5 SFM substeps.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, fields
 from typing import Any, ClassVar
 
 import numpy as np
+from numba import njit
 
 from idc.envs.scene import Scene, to_complex
 
@@ -224,8 +226,8 @@ class SocialForceCrowd(Crowd):
     * Respawn: within ``goal_tol`` of the goal the walker keeps its position and velocity and gets a new
       random goal (≥ ``min_goal_dist`` away), so the crowd never teleports in front of the robot. A walker
       found outside Ω (which the wall forces prevent) would be respawned with a new start and goal.
-    * Inside the force kernel 2-D vectors are complex numbers x + iy: one numpy call per vector operation,
-      which is what bounds the cost at 15 pedestrians (bench/bench_sfm.py).
+    * The forces and the substeps are one compiled kernel (:func:`sf_update`) over the envs stepped; routing,
+      goals and respawns (the random draws) stay in numpy around it.
     """
 
     kind = "social_force"
@@ -238,21 +240,6 @@ class SocialForceCrowd(Crowd):
         self.via = np.zeros(shape, dtype=bool)
         self.via_point = np.zeros(shape + (2,))
         self.escapes = np.zeros(shape, dtype=np.int64)
-        p, n, n_w = self.params, self.n, len(scene.walls)
-        inv_m, lam = 1.0 / p.mass, p.anisotropy
-        off = np.zeros((n, n + 1), dtype=np.complex128)
-        off[np.arange(n), np.arange(n)] = 1e6  # moves each walker's self-pair 1000 km away
-
-        def partners(k):  # k = 1: walkers only; k = 2: walkers and the robot; then the walls
-            walker = [2.0 * self.radius] * n + [self.radius + p.robot_radius] * (k - 1)
-            m = n + k - 1
-            return {"off": np.ascontiguousarray(off[:, :m]),
-                    "rsum": np.array(walker + [self.radius] * n_w),
-                    "w0": np.array([0.5 * (1 + lam) * p.A * inv_m] * m + [p.A * inv_m] * n_w),
-                    "w1": np.array([0.5 * (1 - lam) * p.A * inv_m] * m + [0.0] * n_w)}
-
-        self._c = {"free": partners(1), "robot": partners(2), "inv_tau": 1.0 / p.tau, "inv_B": 1.0 / p.B,
-                   "k": p.k * inv_m, "kappa": p.kappa * inv_m}
 
     # -------------------------------------------------------------- legs, goals, spawns
     def _new_goals(self, rng: np.random.Generator, start: np.ndarray) -> np.ndarray:
@@ -294,47 +281,6 @@ class SocialForceCrowd(Crowd):
         e = tgt - self.pos[i]
         self.vel[i] = self.v0[i, :, None] * e / np.maximum(np.hypot(*e.T), 1e-9)[:, None]
 
-    # -------------------------------------------------------------- forces
-    def _accel(self, z, u, tgt, v0_tau, rz, ru):
-        """Acceleration (b, n) complex [m/s²] of walkers at z (b, n) with velocities u toward targets tgt.
-
-        v0_tau: (b, n) v0/τ; rz, ru: (b,) complex robot position and velocity, or None (robot invisible).
-        Returns (acceleration, max over all pairs of the overlap r_ij − d_ij).
-
-        One force law serves walkers, the robot and walls: a wall acts as a static partner of radius 0 at
-        its closest point (HFV's f_iW is f_ij with v_j = 0, r_j = 0 and no anisotropy). The partner axis
-        holds [walkers | robot, if visible | walls]; per-partner constants are precomputed in ``_c``.
-        """
-        c = self._c
-        to_t = tgt - z
-        inv = 1.0 / np.maximum(np.abs(to_t), 1e-9)
-        e_conj = (to_t * inv).conj()[:, :, None]
-        acc = to_t * (v0_tau * inv) - u * c["inv_tau"]
-        if rz is None:
-            cols, oz = c["free"], z
-        else:
-            cols, oz = c["robot"], np.concatenate([z, rz[:, None]], 1)
-        dw, t = self.scene.wall_offsets(z)
-        dw = np.where(t < 1.0, dw, 1e6)  # half-open walls [a, b): every vertex belongs to one wall
-        dz = np.concatenate([z[:, :, None] - oz[:, None, :] + cols["off"], dw], axis=2)
-        d = np.maximum(np.abs(dz), 1e-9)
-        inv_d = 1.0 / d
-        s = cols["rsum"] - d  # r_ij − d_ij
-        # (A/m) w(φ_ij), cos φ_ij = −n_ij·e_i:  (A/m)[(1+λ)/2 − (1−λ)/2 · n_ij·e_i]; walls: A/m
-        w = cols["w0"] - cols["w1"] * ((dz * e_conj).real * inv_d)
-        mag = w * np.exp(s * c["inv_B"])
-        overlap = s.max(initial=-np.inf)
-        if overlap > 0:  # body force k g and sliding friction κ g Δv^t_ji t_ij, t_ij = i n_ij
-            g = np.maximum(s, 0.0)
-            ou = np.concatenate([u if ru is None else np.concatenate([u, ru[:, None]], 1),
-                                 np.zeros((len(z), len(self.scene.walls)), complex)], axis=1)
-            dvt = ((ou[:, None, :] - u[:, :, None]) * (1j * dz).conj()).real
-            f = dz * (((mag + c["k"] * g) + 1j * (c["kappa"] * g * dvt * inv_d)) * inv_d)
-        else:
-            f = dz * (mag * inv_d)
-        acc += f.sum(axis=2)
-        return acc, overlap
-
     # -------------------------------------------------------------- step
     def step(self, env_ids, rngs, robot_pos=None, robot_vel=None):
         ids = self._ids(env_ids)
@@ -348,25 +294,20 @@ class SocialForceCrowd(Crowd):
             keep = sc.path_blocked(pv, gv, p.route_clearance) & (np.hypot(*(pv - wv).T) > p.waypoint_reach)
             via[via] = keep
             self.via[ids] = via
-        z = to_complex(self.pos[ids])
-        u = to_complex(self.vel[ids])
-        tgt = np.where(via, to_complex(self.via_point[ids]), to_complex(self.goal[ids]))
-        v0 = self.v0[ids]
-        v0_tau, vmax = v0 * (1.0 / p.tau), p.speed_factor * v0
-        rz = ru = None
-        if p.robot_visible and robot_pos is not None:
-            rz = to_complex(np.asarray(robot_pos, float)[ids])
-            ru = np.zeros_like(rz) if robot_vel is None else to_complex(np.asarray(robot_vel, float)[ids])
-        h = self.dt / p.substeps
-        deepest = -np.inf
-        for k in range(p.substeps):
-            a, dmax = self._accel(z, u, tgt, v0_tau, None if rz is None else rz + ru * (k * h), ru)
-            deepest = max(deepest, dmax)
-            u = u + a * h
-            u *= np.minimum(1.0, vmax / np.maximum(np.abs(u), 1e-12))
-            z = z + u * h
-        self.pos[ids] = z.view(np.float64).reshape(len(ids), self.n, 2)
-        self.vel[ids] = u.view(np.float64).reshape(len(ids), self.n, 2)
+        pos, vel = self.pos[ids], self.vel[ids]
+        tgt = np.where(via[..., None], self.via_point[ids], self.goal[ids])
+        K = len(ids)
+        has_robot = bool(p.robot_visible and robot_pos is not None)
+        rp, rv = np.zeros((K, 2)), np.zeros((K, 2))
+        if has_robot:
+            rp = np.ascontiguousarray(np.asarray(robot_pos, float)[ids])
+            if robot_vel is not None:
+                rv = np.ascontiguousarray(np.asarray(robot_vel, float)[ids])
+        deepest = sf_update(pos, vel, tgt, self.v0[ids], sc.wall_rows, has_robot, rp, rv, self.radius,
+                            p.robot_radius, p.A / p.mass, p.anisotropy, 1.0 / p.B, 1.0 / p.tau, p.k / p.mass,
+                            p.kappa / p.mass, p.speed_factor, self.dt / p.substeps, p.substeps)
+        self.pos[ids], self.vel[ids] = pos, vel
+        z = to_complex(pos)
         # goals reached → new goal; escaped walkers (never expected) → new start and goal
         reached = np.abs(z - to_complex(self.goal[ids])) < p.goal_tol
         # a walker can only cross a wall (≤ 2.4 cm per substep) after overlapping it by more than r/2
@@ -382,6 +323,83 @@ class SocialForceCrowd(Crowd):
             self.goal[i, w] = self._new_goals(rngs[i], self.pos[i, w])
             self.respawns[i, reached[k]] += 1
             self._start_legs(i, w)
+
+
+@njit(cache=True)
+def sf_update(pos, vel, tgt, v0, W, has_robot, rpos, rvel, r, r_robot, A_m, lam, inv_B, inv_tau, k_m, kappa_m,
+              speed_factor, h, substeps):
+    """``substeps`` semi-implicit Euler substeps of h of the HFV social force model (MODEL.md §10.2), in place.
+
+    pos, vel (K, n, 2) walkers of K envs heading for tgt (K, n, 2) at desired speeds v0 (K, n); walls W (S, 4);
+    with ``has_robot`` the robot of each env (rpos, rvel (K, 2), moving at rvel during the update) is an extra
+    partner of radius ``r_robot``. Per walker i: a_i = (v0 e_i − v_i)/τ + Σ_j f_ij + Σ_W f_iW with
+    f_ij = [A w(φ_ij) exp((r_ij − d_ij)/B) + k g(r_ij − d_ij)] n_ij + κ g(r_ij − d_ij) Δv^t_ji t_ij (per unit
+    mass), w(φ) = λ + (1 − λ)(1 + cos φ)/2, cos φ_ij = −n_ij·e_i; a wall acts as a static partner of radius 0
+    at its closest point, isotropic, each wall the half-open segment [a, b) so that a vertex shared by two walls
+    repels once. Then v ← v + a h, ‖v‖ ≤ speed_factor·v0, p ← p + v h. Returns the deepest overlap
+    max(r_ij − d_ij) met (for the escape check)."""
+    K, n = pos.shape[0], pos.shape[1]
+    S = W.shape[0]
+    w0p, w1p = 0.5 * (1.0 + lam) * A_m, 0.5 * (1.0 - lam) * A_m
+    ax_ = np.empty(n)
+    ay_ = np.empty(n)
+    deepest = -np.inf
+    for b in range(K):
+        for k in range(substeps):
+            rx, ry = rpos[b, 0] + rvel[b, 0] * (k * h), rpos[b, 1] + rvel[b, 1] * (k * h)
+            for i in range(n):
+                zx, zy, ux, uy = pos[b, i, 0], pos[b, i, 1], vel[b, i, 0], vel[b, i, 1]
+                tx, ty = tgt[b, i, 0] - zx, tgt[b, i, 1] - zy
+                inv = 1.0 / max(math.hypot(tx, ty), 1e-9)
+                ex, ey = tx * inv, ty * inv
+                vt = v0[b, i] * inv_tau * inv
+                fx, fy = 0.0, 0.0
+                for j in range(n + 1 + S):
+                    if j < n:  # another walker
+                        if j == i:
+                            continue
+                        dx, dy = zx - pos[b, j, 0], zy - pos[b, j, 1]
+                        rsum, w0, w1, ox, oy = 2.0 * r, w0p, w1p, vel[b, j, 0], vel[b, j, 1]
+                    elif j == n:  # the robot
+                        if not has_robot:
+                            continue
+                        dx, dy = zx - rx, zy - ry
+                        rsum, w0, w1, ox, oy = r + r_robot, w0p, w1p, rvel[b, 0], rvel[b, 1]
+                    else:  # a wall, at its closest point
+                        m = j - n - 1
+                        wx, wy = W[m, 0], W[m, 1]
+                        abx, aby = W[m, 2] - wx, W[m, 3] - wy
+                        qx, qy = zx - wx, zy - wy
+                        t = (qx * abx + qy * aby) / (abx * abx + aby * aby)
+                        t = min(max(t, 0.0), 1.0)
+                        if t >= 1.0:  # the closest point is the end vertex: the next wall accounts for it
+                            continue
+                        dx, dy = qx - t * abx, qy - t * aby
+                        rsum, w0, w1, ox, oy = r, A_m, 0.0, 0.0, 0.0
+                    d = max(math.hypot(dx, dy), 1e-9)
+                    inv_d = 1.0 / d
+                    sg = rsum - d
+                    deepest = max(deepest, sg)
+                    mag = (w0 - w1 * ((dx * ex + dy * ey) * inv_d)) * math.exp(sg * inv_B)
+                    if sg > 0.0:  # body force k g and sliding friction κ g Δv^t_ji t_ij, t_ij = i n_ij
+                        dvt = (ox - ux) * (-dy) + (oy - uy) * dx
+                        re, im = mag + k_m * sg, kappa_m * sg * dvt * inv_d
+                        fx += (dx * re - dy * im) * inv_d
+                        fy += (dx * im + dy * re) * inv_d
+                    else:
+                        fx += dx * (mag * inv_d)
+                        fy += dy * (mag * inv_d)
+                ax_[i] = tx * vt - ux * inv_tau + fx
+                ay_[i] = ty * vt - uy * inv_tau + fy
+            for i in range(n):
+                ux, uy = vel[b, i, 0] + ax_[i] * h, vel[b, i, 1] + ay_[i] * h
+                sp = math.hypot(ux, uy)
+                f = min(1.0, speed_factor * v0[b, i] / max(sp, 1e-12))
+                ux, uy = ux * f, uy * f
+                vel[b, i, 0], vel[b, i, 1] = ux, uy
+                pos[b, i, 0] += ux * h
+                pos[b, i, 1] += uy * h
+    return deepest
 
 
 # ====================================================================== factory

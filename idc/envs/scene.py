@@ -31,11 +31,13 @@ polygon edges. How the queries are done:
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
 import pymunk
+from numba import njit
 
 ArrayLike = Any
 DEFAULT_RAY_MAX = 30.0  # cap of the boundary distances d_{±X}, d_{±Y} [m] (MODEL.md §5.1)
@@ -134,6 +136,9 @@ class Scene:
         self._winv = 1.0 / np.abs(self._wab) ** 2
         self._reflex_c = to_complex(self.reflex_vertices)
         self._wends = np.stack([self._wa, self._wa + self._wab])[:, None, :]  # (2, 1, S)
+        # (S, 4) rows (a_x, a_y, b_x, b_y) for the compiled kernels
+        self.wall_rows = np.ascontiguousarray(self.walls.reshape(-1, 4))
+        self.wall_rows.setflags(write=False)
         self._space: pymunk.Space | None = None
 
     # ------------------------------------------------------------------ construction helpers
@@ -186,29 +191,25 @@ class Scene:
         return to_real(self.closest_complex(to_complex(p)))
 
     def wall_distance(self, p: ArrayLike) -> np.ndarray:
-        """(M, 2) points → (M,) Euclidean distance to the nearest wall [m] (inside or outside Ω)."""
-        return np.abs(self.wall_offsets(to_complex(p))[0]).min(axis=-1)
+        """(..., 2) points → (...) Euclidean distance to the nearest wall [m] (inside or outside Ω)."""
+        p = _points(p)
+        rows = np.ascontiguousarray(p.reshape(-1, 2))
+        out = np.empty(rows.shape[0])
+        _wall_distance_rows(self.wall_rows, rows, out)
+        return out.reshape(p.shape[:-1])
 
     def ray_distances(self, p: ArrayLike, max_dist: float | None = None) -> np.ndarray:
-        """Boundary distances of MODEL.md §5.1: (M, 2) → (M, 4) = (d₊X, d₋X, d₊Y, d₋Y) [m].
+        """Boundary distances of MODEL.md §5.1: (..., 2) → (..., 4) = (d₊X, d₋X, d₊Y, d₋Y) [m].
 
         Distance along each axis direction to the first wall crossed, capped at ``max_dist`` (default
-        ``ray_max``). Walls parallel to a ray are ignored by that ray.
+        ``ray_max``). Walls parallel to a ray are ignored by that ray. Compiled (:func:`ray_rows`).
         """
         p = _points(p)
         cap = self.ray_max if max_dist is None else float(max_dist)
-        a, b = self.walls[:, 0], self.walls[:, 1]
-        out = np.empty(p.shape[:-1] + (4,))
-        with np.errstate(divide="ignore", invalid="ignore"):
-            for k in (0, 1):  # k = axis of the ray, o = the other axis
-                o = 1 - k
-                den = b[:, o] - a[:, o]
-                s = (p[..., o, None] - a[:, o]) / den
-                ok = (den != 0) & (s >= 0.0) & (s <= 1.0)
-                delta = a[:, k] + s * (b[:, k] - a[:, k]) - p[..., k, None]
-                out[..., 2 * k] = np.where(ok & (delta >= 0), delta, np.inf).min(axis=-1)
-                out[..., 2 * k + 1] = np.where(ok & (delta <= 0), -delta, np.inf).min(axis=-1)
-        return np.minimum(out, cap)
+        rows = np.ascontiguousarray(p.reshape(-1, 2))
+        out = np.empty((rows.shape[0], 4))
+        ray_rows(self.wall_rows, rows, cap, out)
+        return out.reshape(p.shape[:-1] + (4,))
 
     def contains(self, p: ArrayLike, margin: float = 0.0) -> np.ndarray:
         """(..., 2) points → (...) bool: inside the walkable region and ≥ ``margin`` [m] from every wall."""
@@ -266,27 +267,19 @@ class Scene:
             self._space = space
         return self._space
 
-    def sweep_hits(self, p0: ArrayLike, p1: ArrayLike, radius: float,
-                   margin: float = 1e-3) -> tuple[np.ndarray, np.ndarray]:
+    def sweep_hits(self, p0: ArrayLike, p1: ArrayLike, radius: float) -> tuple[np.ndarray, np.ndarray]:
         """Continuous collision of discs of ``radius`` [m] moving straight from p0 to p1 (both (M, 2)).
 
         Returns ``hit`` (M,) bool and ``frac`` (M,) in [0, 1], the fraction of the move at first contact
-        (1.0 when there is no hit, 0.0 when the start disc already overlaps a wall). A vectorised prefilter
-        (start distance to the nearest wall < radius + |p1 − p0| + margin) selects the few movers that can
-        touch a wall; only those are queried with pymunk's exact ``segment_query_first``.
+        (1.0 when there is no hit, 0.0 when the start disc already overlaps a wall). Compiled
+        (:func:`sweep_rows`: the moving centre cast against every wall's capsule); the tests check it
+        against pymunk's ``segment_query_first`` on :attr:`space`.
         """
-        p0, p1 = _points(p0).reshape(-1, 2), _points(p1).reshape(-1, 2)
-        d0 = self.wall_distance(p0)
-        step = np.hypot(*(p1 - p0).T)
-        hit = d0 < radius
-        frac = np.where(hit, 0.0, 1.0)
-        near = ~hit & (step > 0) & (d0 < radius + step + margin)
-        if near.any():
-            space, flt = self.space, pymunk.ShapeFilter()
-            for i in np.flatnonzero(near):
-                info = space.segment_query_first(tuple(p0[i]), tuple(p1[i]), float(radius), flt)
-                if info is not None:
-                    hit[i], frac[i] = True, min(max(float(info.alpha), 0.0), 1.0)
+        p0 = np.ascontiguousarray(_points(p0).reshape(-1, 2))
+        p1 = np.ascontiguousarray(_points(p1).reshape(-1, 2))
+        frac = np.empty(p0.shape[0])
+        hit = np.empty(p0.shape[0], dtype=np.bool_)
+        sweep_rows(self.wall_rows, p0, p1, float(radius), hit, frac)
         return hit, frac
 
     # ------------------------------------------------------------------ sampling
@@ -358,3 +351,114 @@ def make_box_scene(xmin: float, ymin: float, xmax: float, ymax: float, name: str
     if not (xmax > xmin and ymax > ymin):
         raise ValueError(f"empty box [{xmin}, {xmax}]x[{ymin}, {ymax}]")
     return Scene(name=name, polygon=[(xmin, ymin), (xmax, ymin), (xmax, ymax), (xmin, ymax)], **kwargs)
+
+
+# ---------------------------------------------------------------------- compiled kernels (walls as (S, 4) rows)
+@njit(cache=True, inline="always")
+def wall_distance_1(W, x, y):
+    """Distance from (x, y) to the nearest of the walls W (S, 4) [m] (point-to-segment projection)."""
+    best = np.inf
+    for k in range(W.shape[0]):
+        ax, ay, abx, aby = W[k, 0], W[k, 1], W[k, 2] - W[k, 0], W[k, 3] - W[k, 1]
+        zx, zy = x - ax, y - ay
+        t = (zx * abx + zy * aby) / (abx * abx + aby * aby)
+        t = min(max(t, 0.0), 1.0)
+        d = math.hypot(zx - t * abx, zy - t * aby)
+        best = min(best, d)
+    return best
+
+
+@njit(cache=True)
+def _wall_distance_rows(W, P, out):
+    for m in range(P.shape[0]):
+        out[m] = wall_distance_1(W, P[m, 0], P[m, 1])
+
+
+@njit(cache=True, inline="always")
+def _first_root(px, py, dx, dy, cx, cy, r):
+    """Smallest alpha >= 0 with |p + alpha d - c| = r for a centre p outside the circle (inf if none)."""
+    fx, fy = px - cx, py - cy
+    a = dx * dx + dy * dy
+    b = fx * dx + fy * dy
+    c = fx * fx + fy * fy - r * r
+    disc = b * b - a * c
+    if b >= 0.0 or disc < 0.0 or a == 0.0:  # moving away, or the line misses the circle
+        return np.inf
+    return (-b - math.sqrt(disc)) / a
+
+
+@njit(cache=True, inline="always")
+def sweep_1(W, x0, y0, x1, y1, r):
+    """First contact of a disc of radius r moving straight from (x0, y0) to (x1, y1) with the walls W.
+
+    Returns the fraction of the move at first contact in [0, 1] (0 when the start disc already overlaps a
+    wall, i.e. its centre is closer than r) or -1 when there is none. The centre is cast against each wall's
+    capsule (the segment dilated by r): its two sides and its two end circles."""
+    if wall_distance_1(W, x0, y0) < r:
+        return 0.0
+    dx, dy = x1 - x0, y1 - y0
+    if dx == 0.0 and dy == 0.0:
+        return -1.0
+    best = np.inf
+    for k in range(W.shape[0]):
+        ax, ay, bx, by = W[k, 0], W[k, 1], W[k, 2], W[k, 3]
+        ex, ey = bx - ax, by - ay
+        el = math.hypot(ex, ey)
+        nx, ny = -ey / el, ex / el  # unit normal
+        s0 = nx * (x0 - ax) + ny * (y0 - ay)  # signed distance of the start from the wall line
+        sd = nx * dx + ny * dy
+        if s0 * sd < 0.0:  # moving toward the line: the side face at distance r on the start's side
+            side = r if s0 > 0.0 else -r
+            alpha = (side - s0) / sd
+            if alpha >= 0.0:
+                u = ((x0 + alpha * dx - ax) * ex + (y0 + alpha * dy - ay) * ey) / (el * el)
+                if 0.0 <= u <= 1.0 and alpha < best:
+                    best = alpha
+        alpha = _first_root(x0, y0, dx, dy, ax, ay, r)
+        best = min(best, alpha)
+        alpha = _first_root(x0, y0, dx, dy, bx, by, r)
+        best = min(best, alpha)
+    if best <= 1.0:
+        return max(best, 0.0)
+    return -1.0
+
+
+@njit(cache=True)
+def sweep_rows(W, P0, P1, r, hit, frac):
+    for m in range(P0.shape[0]):
+        f = sweep_1(W, P0[m, 0], P0[m, 1], P1[m, 0], P1[m, 1], r)
+        hit[m] = f >= 0.0
+        frac[m] = f if f >= 0.0 else 1.0
+
+
+@njit(cache=True, inline="always")
+def rays_1(W, x, y, cap, out):
+    """The four axis-ray distances (d+X, d-X, d+Y, d-Y) from (x, y) to the walls W, capped, into ``out``."""
+    px, mx, py, my = np.inf, np.inf, np.inf, np.inf
+    for k in range(W.shape[0]):
+        ax, ay, bx, by = W[k, 0], W[k, 1], W[k, 2], W[k, 3]
+        den = by - ay  # ray along x crosses walls that span y
+        if den != 0.0:
+            s = (y - ay) / den
+            if 0.0 <= s <= 1.0:
+                delta = ax + s * (bx - ax) - x
+                if delta >= 0.0 and delta < px:
+                    px = delta
+                if delta <= 0.0 and -delta < mx:
+                    mx = -delta
+        den = bx - ax
+        if den != 0.0:
+            s = (x - ax) / den
+            if 0.0 <= s <= 1.0:
+                delta = ay + s * (by - ay) - y
+                if delta >= 0.0 and delta < py:
+                    py = delta
+                if delta <= 0.0 and -delta < my:
+                    my = -delta
+    out[0], out[1], out[2], out[3] = min(px, cap), min(mx, cap), min(py, cap), min(my, cap)
+
+
+@njit(cache=True)
+def ray_rows(W, P, cap, out):
+    for m in range(P.shape[0]):
+        rays_1(W, P[m, 0], P[m, 1], cap, out[m])

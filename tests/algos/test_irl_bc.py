@@ -210,10 +210,9 @@ def test_bc_off_is_valid_whatever_the_other_keys():
     irl_bc.check_bc_config(cfg.irl)
 
 
-@pytest.mark.parametrize("fast", [True, False])
-def test_goed_contact_off_lets_the_learner_pass_through_pedestrians(fast):
+def test_goed_contact_off_lets_the_learner_pass_through_pedestrians():
     """``irl.goed_contact=false``: the tracking teacher walks through a pedestrian standing on its track and
-    reaches the goal; with contact (the default) the same walk ends in a collision. Both motion paths."""
+    reaches the goal; with contact (the default) the same walk ends in a collision."""
     from idc.algos.ciirl import goed_contact
 
     tracks, xy = _tracks()
@@ -223,7 +222,6 @@ def test_goed_contact_off_lets_the_learner_pass_through_pedestrians(fast):
     for contact in (True, False):
         cfg = load_config([f"irl.goed_contact={str(contact).lower()}"])
         sim = goed_contact(_sim(d, batch=1), cfg)
-        sim.fast_adm = fast
         sim.reset()
         while not sim.done[0]:
             sim.step(irl_bc.tracking_action(sim))

@@ -259,28 +259,32 @@ def test_driving_force_logged_is_B_tau():
     assert np.allclose(out["log"]["driving_force"], fmwr.world_force(sim.robot, sim.q[:, 2], sim.tau))
 
 
-def test_torque_ramps_over_a_multi_step_decision(monkeypatch):
-    """With 5 control steps per decision the torque moves at most dtau_max per 0.02 s control step."""
-    from idc.envs import nav_core
-
-    seen = []
-    real_step = nav_core.fmwr.step
-
-    def recording_step(params, q, qd, tau, **kw):
-        seen.append(sim.tau.copy())  # every env's torque during this control step
-        return real_step(params, q, qd, tau, **kw)
-
-    monkeypatch.setattr(nav_core.fmwr, "step", recording_step)
+def test_torque_ramps_over_a_multi_step_decision():
+    """With 5 control steps per decision the torque ramps linearly from the old to the new target, so it moves
+    at most dtau_max per 0.02 s control step: a decision is the same motion as 5 RK4 control steps
+    (fmwr.step) under the ramp's torques, and the ramp's steps stay within the limit."""
     sim = make_sim(cfg("env.decision_steps=5", "scene.n_pedestrians=0", "env.task=fixed"), batch_size=4)
     sim.reset()
     rng = np.random.default_rng(3)
+    biggest, checked = 0.0, 0
     for _ in range(20):
-        sim.step(np.sign(rng.uniform(-1, 1, (4, 4))))
-    taus = np.stack([np.zeros((4, 4)), *seen])
-    assert len(seen) >= 50
-    steps = np.abs(np.diff(taus, axis=0))
-    assert steps.max() <= sim.robot.dtau_max + 1e-9
-    assert steps.max() > 0.5 * sim.robot.dtau_max  # the limit is actually approached
+        act = np.sign(rng.uniform(-1, 1, (4, 4)))
+        q, qd, tau0 = sim.q.copy(), sim.qd.copy(), sim.tau.copy()
+        tau1 = fmwr.update_torque(sim.robot, tau0, act, increment_scale=sim.s.torque_step,
+                                  yaw_mode=sim.s.yaw_mode)
+        for j in range(5):
+            q, qd = fmwr.step(sim.robot, q, qd, tau0 + (j + 1) / 5 * (tau1 - tau0), dt=sim.s.control_dt)
+        biggest = max(biggest, np.abs(tau1 - tau0).max() / 5)
+        sim.step(act)
+        if sim.done.any():  # a wall stopped an env inside the decision
+            break
+        np.testing.assert_allclose(sim.tau, tau1, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(sim.q, q, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(sim.qd, qd, rtol=0, atol=1e-12)
+        checked += 1
+    assert checked >= 5
+    assert biggest <= sim.robot.dtau_max + 1e-9
+    assert biggest > 0.5 * sim.robot.dtau_max  # the limit is actually approached
 
 
 @pytest.mark.parametrize("avoid", [True, False])

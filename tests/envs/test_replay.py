@@ -482,10 +482,8 @@ def test_toy_recording_slots_entry_exit_and_float_ratio():
     np.testing.assert_allclose(crowd2.pos[0, 0], [5.0, -2.0], rtol=0, atol=1e-9)
 
 
-def test_adm_fast_path_in_goed_replay(root):
-    """The point mass's fast motion path repeats the reference loop in GOED replay (tests/envs/test_adm_fast_path.py)."""
-    from tests.envs.test_adm_fast_path import _pair, _run_both
+def test_goed_replay_episodes_match_27a2fd9(root):
+    """The point mass in GOED replay, against episodes recorded with 27a2fd9 (tests/envs/test_golden.py)."""
+    from tests.envs.test_golden import check_case
 
-    sims = _pair([f"paths.root={root}", "scene=zara01", "crowd=zara_replay", "robot.radius=0.0"], B=10)
-    ends = _run_both(sims, steps=100, scale=1.0)
-    assert ends[2] > 0  # collisions with the recorded people or the walls
+    check_case("pm_zara_replay", root)

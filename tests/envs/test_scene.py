@@ -211,3 +211,26 @@ def test_presets_area_immutability_config_dict_and_pickle():
     clone2 = pickle.loads(pickle.dumps(eth))
     for c in (clone, clone2):
         assert c.sweep_hits([[18.0, 3.0]], [[23.0, 3.0]], 0.3)[0][0]
+
+
+@pytest.mark.parametrize("name", ["eth", "corridor"])
+def test_compiled_sweep_matches_pymunk_segment_queries(name):
+    """The compiled capsule cast against pymunk's swept-circle query (the reference), on random moves that
+    start clear of the walls, many of them ending on or beyond one."""
+    import pymunk
+
+    scene = make_scene(name)
+    r = 0.36
+    rng = np.random.default_rng(12)
+    p0 = scene.sample_free(rng, 600, margin=r + 1e-6)
+    p1 = p0 + rng.uniform(-2.0, 2.0, size=p0.shape)
+    hit, frac = scene.sweep_hits(p0, p1, r)
+    space, flt = scene.space, pymunk.ShapeFilter()
+    ref_hit, ref_frac = np.zeros(len(p0), bool), np.ones(len(p0))
+    for i in range(len(p0)):
+        info = space.segment_query_first(tuple(p0[i]), tuple(p1[i]), r, flt)
+        if info is not None:
+            ref_hit[i], ref_frac[i] = True, min(max(float(info.alpha), 0.0), 1.0)
+    assert 50 < ref_hit.sum() < len(p0) - 50
+    np.testing.assert_array_equal(hit, ref_hit)
+    np.testing.assert_allclose(frac, ref_frac, atol=1e-9)
