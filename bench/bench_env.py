@@ -1,10 +1,14 @@
-"""Env throughput: scene 1 with 15 social-force pedestrians, random policy, B in {1, 8, 32}.
+"""Env throughput: scene 1 with 15 social-force pedestrians, random policy, B in {1, 8, 32, 64}.
 
-Run: ``.venv/bin/python bench/bench_env.py [--frames 20000]``
+Run: ``.venv/bin/python bench/bench_env.py [--frames 20000] [--baseline-rev 27a2fd9]``
 
-For each batch size B it prints, in one process:
+For each batch size B it prints:
 
-* ``sim``       — the bare numpy simulator (``NavSim.step``, random actions, auto-reset): the baseline;
+* ``sim@REV``   — the bare simulator of commit ``--baseline-rev`` (default 27a2fd9, the numpy simulator before
+  the compiled core; ``none`` skips it), run first, from that commit's files (bench/baseline.py) in a
+  subprocess with the same arguments;
+* ``sim``       — the bare simulator (``NavSim.step``, random actions, auto-reset): the reference of the
+  other rows, with its ratio to ``sim@REV``;
 * ``collector`` — the torchrl env through ``torchrl.collectors.Collector`` with a random policy (the
   action spec's ``rand``), as training uses it; and its ratio to the baseline;
 * ``multisync`` — ``MultiSyncCollector`` with 2 worker processes, each holding an env of B/2 (B >= 8),
@@ -17,10 +21,16 @@ Frames are decisions of one env (0.02 s of simulated time each at the default de
 from __future__ import annotations
 
 import argparse
+import json
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import baseline
 
 from idc.config import load_config
 from idc.envs.nav_env import make_env, make_sim
@@ -73,20 +83,34 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=20000)
     ap.add_argument("--repeats", type=int, default=2)
-    ap.add_argument("--batch", type=int, nargs="*", default=[1, 8, 32])
+    ap.add_argument("--batch", type=int, nargs="*", default=[1, 8, 32, 64])
+    ap.add_argument("--baseline-rev", default="27a2fd9", help="commit whose bare simulator is timed too ('none')")
+    ap.add_argument("--json", action="store_true", help="time the bare simulator only, print JSON (baseline runs)")
     args = ap.parse_args()
+    if args.json:
+        print(json.dumps({str(B): max(bench_sim(B, args.frames) for _ in range(args.repeats)) for B in args.batch}))
+        return
     torch.set_num_threads(1)
     torch.set_flush_denormal(True)
+    old = {}
+    rev = args.baseline_rev
+    if rev.lower() != "none":
+        old = baseline.run(__file__, ["--json", "--frames", str(args.frames), "--repeats", str(args.repeats),
+                                      "--batch", *map(str, args.batch)], rev)
     print("scene 1 (eth), 15 social-force pedestrians, random policy; frames = env decisions (0.02 s each)")
-    print(f"{'B':>3} {'variant':<10} {'frames/s':>10} {'sim s/wall s':>13} {'vs bare sim':>12}")
+    print(f"{'B':>3} {'variant':<12} {'frames/s':>10} {'sim s/wall s':>13} {'vs bare sim':>12}")
     for B in args.batch:
         base = max(bench_sim(B, args.frames) for _ in range(args.repeats))
-        print(f"{B:>3} {'sim':<10} {base:>10,.0f} {base * 0.02:>13.1f} {1.0:>11.2f}x")
+        if str(B) in old:
+            o = old[str(B)]
+            print(f"{B:>3} {'sim@' + rev:<12} {o:>10,.0f} {o * 0.02:>13.1f} {o / base:>11.2f}x")
+        print(f"{B:>3} {'sim':<12} {base:>10,.0f} {base * 0.02:>13.1f} {1.0:>11.2f}x"
+              + (f"   {base / old[str(B)]:.2f}x sim@{rev}" if str(B) in old else ""))
         coll = max(bench_collector(B, args.frames) for _ in range(args.repeats))
-        print(f"{B:>3} {'collector':<10} {coll:>10,.0f} {coll * 0.02:>13.1f} {coll / base:>11.2f}x")
+        print(f"{B:>3} {'collector':<12} {coll:>10,.0f} {coll * 0.02:>13.1f} {coll / base:>11.2f}x")
         if B >= 8:
             multi = max(bench_collector(B, args.frames, multi=True) for _ in range(args.repeats))
-            print(f"{B:>3} {'multisync':<10} {multi:>10,.0f} {multi * 0.02:>13.1f} {multi / base:>11.2f}x")
+            print(f"{B:>3} {'multisync':<12} {multi:>10,.0f} {multi * 0.02:>13.1f} {multi / base:>11.2f}x")
 
 
 if __name__ == "__main__":

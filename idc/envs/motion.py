@@ -27,6 +27,27 @@ from idc.envs.scene import sweep_1
 FMWR, POINT_MASS = 0, 1  # robot kinds of the kernel
 
 
+@njit(cache=True, inline="always")
+def _ped_vel(crowd_pos, ped_prev, crowd_vel, b, i, ped_dt, jump2):
+    """Velocity of pedestrian i of env b between its last two updates, or its own after a jump (respawn)."""
+    sx, sy = crowd_pos[b, i, 0] - ped_prev[b, i, 0], crowd_pos[b, i, 1] - ped_prev[b, i, 1]
+    if sx * sx + sy * sy > jump2:
+        return crowd_vel[b, i, 0], crowd_vel[b, i, 1]
+    return sx / ped_dt, sy / ped_dt
+
+
+@njit(cache=True)
+def pedestrians_at(crowd_pos, ped_prev, crowd_vel, ped_t, t, ped_dt, jump2, pos, vel):
+    """Pedestrian positions and velocities (B, N, 2) at the robot clocks t (B,), into ``pos``, ``vel``: the
+    crowd state refers to ``ped_t`` (one update ahead); in between the walkers move at constant velocity."""
+    for b in range(crowd_pos.shape[0]):
+        lag = ped_t[b] - t[b]
+        for i in range(crowd_pos.shape[1]):
+            vx, vy = _ped_vel(crowd_pos, ped_prev, crowd_vel, b, i, ped_dt, jump2)
+            vel[b, i, 0], vel[b, i, 1] = vx, vy
+            pos[b, i, 0], pos[b, i, 1] = crowd_pos[b, i, 0] - vx * lag, crowd_pos[b, i, 1] - vy * lag
+
+
 @njit(cache=True)
 def control_steps(kind, J, alive, pending, j_next, due, collided, q, qd, tau, tau_from, tau_to, v_cmd, t, ped_t,
                   p_old, dt, G, DR, CO, CEN, EX, omega_nl, tau_max, eps, ecc, rk4_substeps, crowd_pos, ped_prev,
@@ -83,11 +104,7 @@ def control_steps(kind, J, alive, pending, j_next, due, collided, q, qd, tau, ta
             for i in range(crowd_pos.shape[1]):
                 if not active[b, i]:
                     continue
-                sx, sy = crowd_pos[b, i, 0] - ped_prev[b, i, 0], crowd_pos[b, i, 1] - ped_prev[b, i, 1]
-                if sx * sx + sy * sy > jump2:
-                    vx, vy = crowd_vel[b, i, 0], crowd_vel[b, i, 1]
-                else:
-                    vx, vy = sx / ped_dt, sy / ped_dt
+                vx, vy = _ped_vel(crowd_pos, ped_prev, crowd_vel, b, i, ped_dt, jump2)
                 px, py = crowd_pos[b, i, 0] - vx * lag, crowd_pos[b, i, 1] - vy * lag
                 if math.hypot(px - q[b, 0], py - q[b, 1]) <= reach:
                     hit = True

@@ -206,9 +206,9 @@ class NavSim:
     # ------------------------------------------------------------------------------------------ crowd
     def pedestrians(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Pedestrian positions, velocities (B, N, 2) and mask (B, N) at the robot clock ``t``."""
-        vel = self._ped_velocity()
-        lag = (self.ped_t - self.t)[:, None, None]
-        pos = self.crowd.pos - vel * lag
+        pos, vel = np.empty_like(self.crowd.pos), np.empty_like(self.crowd.pos)
+        motion.pedestrians_at(self.crowd.pos, self.ped_prev, self.crowd.vel, self.ped_t, self.t, self.s.ped_dt,
+                              (JUMP_SPEED * self.s.ped_dt) ** 2, pos, vel)
         return pos, vel, self.crowd.active
 
     # ------------------------------------------------------------------------------------------ step
@@ -325,15 +325,6 @@ class NavSim:
             if n_due == 0:
                 return
             self._advance_crowd(np.flatnonzero(due))
-
-    def _ped_velocity(self, ids: np.ndarray | None = None) -> np.ndarray:
-        """Pedestrian velocities (k, N, 2) between the last two crowd updates of envs ``ids`` (default all)."""
-        sel = slice(None) if ids is None else ids
-        step = self.crowd.pos[sel] - self.ped_prev[sel]
-        vel = step / self.s.ped_dt
-        # A respawned pedestrian jumps; it is simply at its new place, with its own velocity.
-        jumped = np.einsum("bnk,bnk->bn", step, step) > (JUMP_SPEED * self.s.ped_dt) ** 2
-        return np.where(jumped[..., None], self.crowd.vel[sel], vel)
 
     # ------------------------------------------------------------------------------------------ views
     def observe(self) -> np.ndarray:

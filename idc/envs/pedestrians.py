@@ -336,11 +336,14 @@ def sf_update(pos, vel, tgt, v0, W, has_robot, rpos, rvel, r, r_robot, A_m, lam,
     f_ij = [A w(φ_ij) exp((r_ij − d_ij)/B) + k g(r_ij − d_ij)] n_ij + κ g(r_ij − d_ij) Δv^t_ji t_ij (per unit
     mass), w(φ) = λ + (1 − λ)(1 + cos φ)/2, cos φ_ij = −n_ij·e_i; a wall acts as a static partner of radius 0
     at its closest point, isotropic, each wall the half-open segment [a, b) so that a vertex shared by two walls
-    repels once. Then v ← v + a h, ‖v‖ ≤ speed_factor·v0, p ← p + v h. Returns the deepest overlap
-    max(r_ij − d_ij) met (for the escape check)."""
+    repels once. Then v ← v + a h, ‖v‖ ≤ speed_factor·v0, p ← p + v h. Partners farther than r_ij + 50 B
+    (4 m at B = 0.08 m) are skipped: their force, below A/m · e^-50 ≈ 5e-21 m/s², is under the rounding of
+    any acceleration it would be added to. Returns the deepest overlap max(r_ij − d_ij) met among the partners
+    in range (for the escape check)."""
     K, n = pos.shape[0], pos.shape[1]
     S = W.shape[0]
     w0p, w1p = 0.5 * (1.0 + lam) * A_m, 0.5 * (1.0 - lam) * A_m
+    cutoff = 50.0 / inv_B  # partners farther than r_ij + 50 B exert less than A/m e^-50 (~5e-21 m/s²)
     ax_ = np.empty(n)
     ay_ = np.empty(n)
     deepest = -np.inf
@@ -376,7 +379,11 @@ def sf_update(pos, vel, tgt, v0, W, has_robot, rpos, rvel, r, r_robot, A_m, lam,
                             continue
                         dx, dy = qx - t * abx, qy - t * aby
                         rsum, w0, w1, ox, oy = r, A_m, 0.0, 0.0, 0.0
-                    d = max(math.hypot(dx, dy), 1e-9)
+                    d2 = dx * dx + dy * dy
+                    cut = rsum + cutoff
+                    if d2 > cut * cut:  # exp((r_ij - d_ij)/B) < e^-50: a force below 1e-20 m/s², left out
+                        continue
+                    d = max(math.sqrt(d2), 1e-9)
                     inv_d = 1.0 / d
                     sg = rsum - d
                     deepest = max(deepest, sg)

@@ -139,6 +139,7 @@ class Scene:
         # (S, 4) rows (a_x, a_y, b_x, b_y) for the compiled kernels
         self.wall_rows = np.ascontiguousarray(self.walls.reshape(-1, 4))
         self.wall_rows.setflags(write=False)
+        self._reflex_rows = np.ascontiguousarray(self.reflex_vertices.reshape(-1, 2))
         self._space: pymunk.Space | None = None
 
     # ------------------------------------------------------------------ construction helpers
@@ -214,32 +215,22 @@ class Scene:
     def contains(self, p: ArrayLike, margin: float = 0.0) -> np.ndarray:
         """(..., 2) points → (...) bool: inside the walkable region and ≥ ``margin`` [m] from every wall."""
         p = _points(p)
-        a, b = self.walls[:, 0], self.walls[:, 1]
-        py = p[..., 1, None]
-        straddle = (a[:, 1] > py) != (b[:, 1] > py)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            x_cross = a[:, 0] + (py - a[:, 1]) * (b[:, 0] - a[:, 0]) / (b[:, 1] - a[:, 1])
-        inside = (np.count_nonzero(straddle & (p[..., 0, None] < x_cross), axis=-1) % 2) == 1
-        if margin > 0:
-            inside &= self.wall_distance(p) >= margin
-        return inside
+        rows = np.ascontiguousarray(p.reshape(-1, 2))
+        out = np.empty(rows.shape[0], dtype=np.bool_)
+        _contains_rows(self.wall_rows, rows, float(margin), out)
+        return out.reshape(p.shape[:-1])
 
     # ------------------------------------------------------------------ routing (MODEL.md §10.2)
     def path_blocked(self, p: ArrayLike, q: ArrayLike, clearance: float = 0.55) -> np.ndarray:
         """(M, 2), (M, 2) → (M,) bool: segment p→q crosses a wall or passes within ``clearance`` of a reflex
-        corner (scene 1: the block corner (15.5, 7.7))."""
-        zp, zq = to_complex(p)[..., None], to_complex(q)[..., None]
-        pq = zq - zp
-        # proper crossing: p, q on opposite sides of the wall line and the wall ends on opposite sides of pq
-        side_w = ((np.stack([zp, zq]) - self._wa) * self._wab_conj).imag  # (2, M, S)
-        side_pq = ((self._wends - zp) * pq.conj()).imag  # (2, M, S)
-        blocked = ((side_w[0] * side_w[1] < 0) & (side_pq[0] * side_pq[1] < 0)).any(axis=-1)
-        if len(self.reflex_vertices) and clearance > 0:
-            v = self._reflex_c
-            t = ((v - zp) * pq.conj()).real / np.maximum((pq * pq.conj()).real, 1e-18)
-            np.minimum(np.maximum(t, 0.0, out=t), 1.0, out=t)
-            blocked |= (np.abs(zp + t * pq - v) < clearance).any(axis=-1)
-        return blocked
+        corner (scene 1: the block corner (15.5, 7.7)). Compiled (:func:`path_blocked_1`)."""
+        p, q = _points(p), _points(q)
+        shape = np.broadcast_shapes(p.shape, q.shape)
+        P = np.ascontiguousarray(np.broadcast_to(p, shape).reshape(-1, 2))
+        Q = np.ascontiguousarray(np.broadcast_to(q, shape).reshape(-1, 2))
+        out = np.empty(P.shape[0], dtype=np.bool_)
+        _path_blocked_rows(self.wall_rows, self._reflex_rows, P, Q, float(clearance), out)
+        return out.reshape(shape[:-1])
 
     def route(self, p: ArrayLike, goal: ArrayLike, clearance: float = 0.55) -> np.ndarray:
         """Next target (M, 2) for walkers at ``p`` heading for ``goal`` (MODEL.md §10.2, scene 1).
@@ -369,6 +360,22 @@ def wall_distance_1(W, x, y):
 
 
 @njit(cache=True)
+def _contains_rows(W, P, margin, out):
+    """Crossing-number point-in-polygon over all walls (holes by parity), and wall distance ≥ margin if > 0."""
+    for m in range(P.shape[0]):
+        x, y = P[m, 0], P[m, 1]
+        crossings = 0
+        for k in range(W.shape[0]):
+            ax, ay, bx, by = W[k, 0], W[k, 1], W[k, 2], W[k, 3]
+            if (ay > y) != (by > y) and x < ax + (y - ay) * (bx - ax) / (by - ay):
+                crossings += 1
+        inside = crossings % 2 == 1
+        if inside and margin > 0.0:
+            inside = wall_distance_1(W, x, y) >= margin
+        out[m] = inside
+
+
+@njit(cache=True)
 def _wall_distance_rows(W, P, out):
     for m in range(P.shape[0]):
         out[m] = wall_distance_1(W, P[m, 0], P[m, 1])
@@ -462,3 +469,33 @@ def rays_1(W, x, y, cap, out):
 def ray_rows(W, P, cap, out):
     for m in range(P.shape[0]):
         rays_1(W, P[m, 0], P[m, 1], cap, out[m])
+
+
+@njit(cache=True, inline="always")
+def path_blocked_1(W, R, px, py, qx, qy, clearance):
+    """Segment p→q properly crosses a wall, or passes within ``clearance`` of a reflex vertex (R (K, 2))."""
+    dx, dy = qx - px, qy - py
+    for k in range(W.shape[0]):
+        ax, ay = W[k, 0], W[k, 1]
+        abx, aby = W[k, 2] - ax, W[k, 3] - ay
+        # p, q on opposite sides of the wall line, and the wall ends on opposite sides of pq
+        sp = (px - ax) * aby - (py - ay) * abx
+        sq = (qx - ax) * aby - (qy - ay) * abx
+        sa = (ax - px) * dy - (ay - py) * dx
+        sb = (W[k, 2] - px) * dy - (W[k, 3] - py) * dx
+        if sp * sq < 0.0 and sa * sb < 0.0:
+            return True
+    if clearance > 0.0:
+        den = max(dx * dx + dy * dy, 1e-18)
+        for k in range(R.shape[0]):
+            t = ((R[k, 0] - px) * dx + (R[k, 1] - py) * dy) / den
+            t = min(max(t, 0.0), 1.0)
+            if math.hypot(px + t * dx - R[k, 0], py + t * dy - R[k, 1]) < clearance:
+                return True
+    return False
+
+
+@njit(cache=True)
+def _path_blocked_rows(W, R, P, Q, clearance, out):
+    for m in range(P.shape[0]):
+        out[m] = path_blocked_1(W, R, P[m, 0], P[m, 1], Q[m, 0], Q[m, 1], clearance)

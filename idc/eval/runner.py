@@ -75,7 +75,6 @@ class EnvView:
     _observe = NavSim._observe
     target = NavSim.target
     pedestrians = NavSim.pedestrians
-    _ped_velocity = NavSim._ped_velocity
 
     def __init__(self, sim: NavSim, i: int):
         sl = slice(i, i + 1)
