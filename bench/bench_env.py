@@ -7,6 +7,8 @@ For each batch size B it prints:
 * ``sim@REV``   — the bare simulator of commit ``--baseline-rev`` (default 27a2fd9, the numpy simulator before
   the compiled core; ``none`` skips it), run first, from that commit's files (bench/baseline.py) in a
   subprocess with the same arguments;
+* ``core``      — the physics alone (``NavSim.move``: robot, crowd, contacts; no reward or observation),
+  and ``core@REV`` the same code path of the old commit;
 * ``sim``       — the bare simulator (``NavSim.step``, random actions, auto-reset): the reference of the
   other rows, with its ratio to ``sim@REV``;
 * ``collector`` — the torchrl env through ``torchrl.collectors.Collector`` with a random policy (the
@@ -14,7 +16,7 @@ For each batch size B it prints:
 * ``multisync`` — ``MultiSyncCollector`` with 2 worker processes, each holding an env of B/2 (B >= 8),
   to show whether a second process pays on this 2-core machine.
 
-Frames are decisions of one env (0.02 s of simulated time each at the default decision period), so
+Frames are decisions of one env (here one control step each) (0.02 s of simulated time each at the default decision period), so
 "sim s / wall s" = frames/s x 0.02. Each figure is the best of ``--repeats`` runs after a warm-up batch.
 """
 
@@ -54,6 +56,46 @@ def bench_sim(B: int, frames: int) -> float:
     return steps * B / (time.perf_counter() - t0)
 
 
+def _move(sim, act: np.ndarray) -> np.ndarray:
+    """The physics of one decision (``NavSim.move``); at commits without it, the same code path by hand (the
+    torque update and the control-step loop ``_move_control_steps`` of 27a2fd9). Returns ``collided``."""
+    if hasattr(sim, "move"):
+        return sim.move(act)
+    from idc.envs import fmwr
+
+    run, collided = ~sim.done, np.zeros(sim.B, dtype=bool)
+    tau_from = sim.tau.copy()
+    tau_to = fmwr.update_torque(sim.robot, sim.tau, act, increment_scale=sim.s.torque_step,
+                                yaw_mode=sim.s.yaw_mode)
+    tau_to[~run] = tau_from[~run]
+    sim._move_control_steps(run, (tau_from, tau_to), collided)
+    return collided
+
+
+def bench_core(B: int, frames: int) -> float:
+    """Control steps/s of the physics alone: robot, crowd and contacts (no reward, termination by contact, goal
+    or time-out, observation); envs that end are reset."""
+    sim = make_sim(load_config(OVERRIDES), batch_size=B)
+    sim.reset()
+    rng = np.random.default_rng(0)
+    steps = max(1, frames // B)
+    acts = rng.uniform(-1, 1, (steps, B, 4))
+
+    def one(a):
+        collided = _move(sim, a)
+        ended = collided | (np.hypot(*(sim.q[:, :2] - sim.goal).T) <= sim.s.goal_eps) | (sim.t >= sim.t_max)
+        if ended.any():
+            sim.done[ended] = True
+            sim.reset(np.flatnonzero(ended))
+
+    for k in range(min(20, steps)):
+        one(acts[k])
+    t0 = time.perf_counter()
+    for k in range(steps):
+        one(acts[k])
+    return steps * B / (time.perf_counter() - t0)
+
+
 def _make(B):
     return make_env(load_config(OVERRIDES), batch_size=B)
 
@@ -88,7 +130,8 @@ def main() -> None:
     ap.add_argument("--json", action="store_true", help="time the bare simulator only, print JSON (baseline runs)")
     args = ap.parse_args()
     if args.json:
-        print(json.dumps({str(B): max(bench_sim(B, args.frames) for _ in range(args.repeats)) for B in args.batch}))
+        print(json.dumps({f"{kind}{B}": max(fn(B, args.frames) for _ in range(args.repeats))
+                          for B in args.batch for kind, fn in (("core", bench_core), ("sim", bench_sim))}))
         return
     torch.set_num_threads(1)
     torch.set_flush_denormal(True)
@@ -100,12 +143,14 @@ def main() -> None:
     print("scene 1 (eth), 15 social-force pedestrians, random policy; frames = env decisions (0.02 s each)")
     print(f"{'B':>3} {'variant':<12} {'frames/s':>10} {'sim s/wall s':>13} {'vs bare sim':>12}")
     for B in args.batch:
+        core = max(bench_core(B, args.frames) for _ in range(args.repeats))
         base = max(bench_sim(B, args.frames) for _ in range(args.repeats))
-        if str(B) in old:
-            o = old[str(B)]
-            print(f"{B:>3} {'sim@' + rev:<12} {o:>10,.0f} {o * 0.02:>13.1f} {o / base:>11.2f}x")
-        print(f"{B:>3} {'sim':<12} {base:>10,.0f} {base * 0.02:>13.1f} {1.0:>11.2f}x"
-              + (f"   {base / old[str(B)]:.2f}x sim@{rev}" if str(B) in old else ""))
+        for kind, v in (("core", core), ("sim", base)):
+            o = old.get(f"{kind}{B}")
+            if o is not None:
+                print(f"{B:>3} {f'{kind}@{rev}':<12} {o:>10,.0f} {o * 0.02:>13.1f} {o / base:>11.2f}x")
+            print(f"{B:>3} {kind:<12} {v:>10,.0f} {v * 0.02:>13.1f} {v / base:>11.2f}x"
+                  + ("" if o is None else f"   {v / o:.2f}x {kind}@{rev}"))
         coll = max(bench_collector(B, args.frames) for _ in range(args.repeats))
         print(f"{B:>3} {'collector':<12} {coll:>10,.0f} {coll * 0.02:>13.1f} {coll / base:>11.2f}x")
         if B >= 8:

@@ -1,6 +1,7 @@
 """Benchmark: end-to-end RL training throughput (frames/s) against a bare collector, in the same process.
 
 Run:  .venv/bin/python bench/bench_rl.py [--iterations 8] [--repeats 3] [--algo ppo_fast] [--multisync]
+                                          [--baseline-rev 27a2fd9]
 
 What is measured, all in this process, interleaved so that each sees the same machine load:
 
@@ -13,6 +14,12 @@ What is measured, all in this process, interleaved so that each sees the same ma
 * ``multisync`` (with ``--multisync``): ``MultiSyncCollector`` with 2 worker processes (``num_envs // 2``
   envs each) and the random policy, to decide whether multi-process collection pays on this box.
 
+With ``--baseline-rev REV`` (default 27a2fd9, the numpy simulator before the compiled core; ``none`` skips it)
+the same measurement of commit REV runs first, from that commit's files (bench/baseline.py) in a subprocess,
+and every row prints the old figure and the ratio new / old. The ``train`` row's time is also split into
+collection (simulator, torchrl collector, policy) and update (GAE and the epochs x minibatches Adam steps),
+from the trainer's own per-iteration timers.
+
 A frame is one policy decision (one env step). With ``env.decision_steps = k`` a frame spans k control
 steps of 0.02 s; the control-step rate is printed too. Each figure is the best of ``--repeats`` runs of
 ``--iterations`` batches after one warm-up batch. The headline is train frames/s and its ratio to ``bare``.
@@ -21,7 +28,13 @@ steps of 0.02 s; the control-step rate is printed too. Each figure is the best o
 from __future__ import annotations
 
 import argparse
+import json
+import sys
 import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import baseline
 
 
 def _rate(it, n_batches: int, frames: int) -> float:
@@ -38,8 +51,16 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--algo", default="ppo_fast", help="algo config group (a2c, ppo, ppo_fast, adm)")
     ap.add_argument("--multisync", action="store_true", help="also time MultiSyncCollector (2 workers)")
+    ap.add_argument("--baseline-rev", default="27a2fd9", help="commit timed first for the ratio ('none')")
+    ap.add_argument("--json", action="store_true", help="print the figures as JSON only (baseline runs)")
     ap.add_argument("overrides", nargs="*", help="extra config overrides")
     args = ap.parse_args()
+    old = {}
+    rev = args.baseline_rev
+    if not args.json and rev.lower() != "none":
+        old = baseline.run(__file__, ["--json", "--iterations", str(args.iterations), "--repeats",
+                                      str(args.repeats), "--algo", args.algo,
+                                      *(["--multisync"] if args.multisync else []), *args.overrides], rev)
 
     import torch
     from torchrl.collectors import Collector
@@ -54,7 +75,8 @@ def main() -> None:
                        *args.overrides])
     rl.setup_runtime()
     fpb, k = cfg.algo.frames_per_batch, cfg.env.decision_steps if cfg.robot.kind.value == "fmwr" else 20
-    print(f"config: algo={args.algo} ({cfg.algo.name.value}), num_envs={cfg.algo.num_envs}, "
+    say = (lambda *a, **k: None) if args.json else print
+    say(f"config: algo={args.algo} ({cfg.algo.name.value}), num_envs={cfg.algo.num_envs}, "
           f"frames_per_batch={fpb}, epochs x minibatches={cfg.algo.epochs}x{cfg.algo.minibatches}, "
           f"decision = {k} control steps; torch threads {torch.get_num_threads()}")
 
@@ -75,20 +97,36 @@ def main() -> None:
         its["multisync"] = iter(multi)
     best = {name: 0.0 for name in [*its, "train"]}
     trainer.iterate()  # warm-up
+    split = (0.0, 0.0)
     for _ in range(args.repeats):
         for name, it in its.items():
             best[name] = max(best[name], _rate(it, args.iterations, fpb))
         t0 = time.perf_counter()
-        for _ in range(args.iterations):
-            trainer.iterate()
-        best["train"] = max(best["train"], args.iterations * fpb / (time.perf_counter() - t0))
+        rows = [trainer.iterate() for _ in range(args.iterations)]
+        rate = args.iterations * fpb / (time.perf_counter() - t0)
+        if rate > best["train"]:
+            best["train"] = rate
+            collect = sum(fpb / r["collect_fps"] for r in rows) / len(rows)
+            split = (collect, sum(fpb / r["train_fps"] for r in rows) / len(rows) - collect)
     for c in (bare, polc, multi):
         if c is not None:
             c.shutdown()
     trainer.close()
-    print(f"{'run':<10} {'frames/s':>10} {'control steps/s':>16} {'ratio to bare':>14}")
-    for name, v in best.items():
-        print(f"{name:<10} {v:>10,.0f} {v * k:>16,.0f} {v / best['bare']:>14.2f}")
+    best["train_collect_s"], best["train_update_s"] = split
+    if args.json:
+        print(json.dumps(best))
+        return
+    print(f"{'run':<10} {'frames/s':>10} {'control steps/s':>16} {'ratio to bare':>14}"
+          + (f" {'@' + rev:>10} {'new/old':>8}" if old else ""))
+    for name in [*its, "train"]:
+        v = best[name]
+        print(f"{name:<10} {v:>10,.0f} {v * k:>16,.0f} {v / best['bare']:>14.2f}"
+              + (f" {old[name]:>10,.0f} {v / old[name]:>7.2f}x" if name in old else ""))
+    for tag, fig in (("", best), (f"@{rev}", old)):
+        if "train_collect_s" in fig:
+            c, u = fig["train_collect_s"], fig["train_update_s"]
+            print(f"train{tag} per batch of {fpb} frames: collect {c * 1e3:,.0f} ms ({fpb / c:,.0f} frames/s), "
+                  f"update {u * 1e3:,.0f} ms ({fpb / u:,.0f} frames/s)")
 
 
 if __name__ == "__main__":

@@ -223,24 +223,9 @@ class NavSim:
             ``truncated`` (B,) bool, ``outcome`` (B,) int8 and the per-step ``log`` arrays of :data:`LOG_KEYS`.
         """
         s = self.s
-        act = np.clip(np.nan_to_num(np.asarray(action, dtype=np.float64), nan=0.0), -1.0, 1.0)
         run = ~self.done
         vel_before = self.qd[:, :2].copy()
-        collided = np.zeros(self.B, dtype=bool)
-        if s.mode == "idc":
-            # a decision of k control steps sets a target torque_step (default k) increments away; the torque
-            # ramps to it linearly, so the rate limit dtau_max per control step (50 N m/s) holds at every control
-            # step, and the ramp (a convex combination of two yaw-free torques) stays yaw-free in project mode
-            tau_from = self.tau.copy()
-            tau_to = fmwr.update_torque(self.robot, self.tau, act, increment_scale=s.torque_step,
-                                        yaw_mode=s.yaw_mode)
-            tau_to[~run] = tau_from[~run]
-        else:
-            v_cmd = point_mass.velocity_from_action(self.pm, act)
-        if s.mode == "idc":
-            self._move(run, collided, tau_from=tau_from, tau_to=tau_to)
-        else:
-            self._move(run, collided, v_cmd=v_cmd)
+        collided = self.move(action)
         self.steps[run] += 1
 
         pos, vel = self.q[:, :2], self.qd[:, :2]
@@ -295,6 +280,27 @@ class NavSim:
         log = self._log(near_dist, wrench, accel)
         return {"obs": obs, "reward": total, "terms": weighted, "raw_terms": raw, "terminated": terminated,
                 "truncated": truncated, "outcome": self.outcome.copy(), "log": log}
+
+    def move(self, action: np.ndarray) -> np.ndarray:
+        """The physics of one decision for the running envs (no reward, termination or observation): the
+        action becomes the robot's command, then the control steps move robot and crowd and find contacts.
+        Returns ``collided`` (B,) bool; :meth:`step` builds on it."""
+        s = self.s
+        act = np.clip(np.nan_to_num(np.asarray(action, dtype=np.float64), nan=0.0), -1.0, 1.0)
+        run = ~self.done
+        collided = np.zeros(self.B, dtype=bool)
+        if s.mode == "idc":
+            # a decision of k control steps sets a target torque_step (default k) increments away; the torque
+            # ramps to it linearly, so the rate limit dtau_max per control step (50 N m/s) holds at every control
+            # step, and the ramp (a convex combination of two yaw-free torques) stays yaw-free in project mode
+            tau_from = self.tau.copy()
+            tau_to = fmwr.update_torque(self.robot, self.tau, act, increment_scale=s.torque_step,
+                                        yaw_mode=s.yaw_mode)
+            tau_to[~run] = tau_from[~run]
+            self._move(run, collided, tau_from=tau_from, tau_to=tau_to)
+        else:
+            self._move(run, collided, v_cmd=point_mass.velocity_from_action(self.pm, act))
+        return collided
 
     def _move(self, run: np.ndarray, collided: np.ndarray, tau_from=None, tau_to=None, v_cmd=None) -> None:
         """The motion of one decision (:func:`idc.envs.motion.control_steps`): every control step moves the

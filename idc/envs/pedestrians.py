@@ -40,7 +40,7 @@ from typing import Any, ClassVar
 import numpy as np
 from numba import njit
 
-from idc.envs.scene import Scene, to_complex
+from idc.envs.scene import Scene, inside_1, path_blocked_1
 
 DT_PED = 0.05  # pedestrian update period [s] (MODEL.md §11.2)
 
@@ -244,17 +244,11 @@ class SocialForceCrowd(Crowd):
     # -------------------------------------------------------------- legs, goals, spawns
     def _new_goals(self, rng: np.random.Generator, start: np.ndarray) -> np.ndarray:
         p, sc = self.params, self.scene
-        lo, hi = np.array(sc.bounds[:2]), np.array(sc.bounds[2:])
-        goal = np.empty_like(start)
-        bad = np.ones(len(start), dtype=bool)
-        for _ in range(10000):
-            if not bad.any():
-                return goal
-            c = rng.uniform(lo, hi, size=(int(bad.sum()), 2))
-            ok = sc.contains(c, p.goal_margin) & (np.hypot(*(c - start[bad]).T) >= p.min_goal_dist)
-            idx = np.flatnonzero(bad)[ok]
-            goal[idx] = c[ok]
-            bad[idx] = False
+        xmin, ymin, xmax, ymax = sc.bounds
+        goal, ok = _new_goals(rng, sc.wall_rows, xmin, ymin, xmax, ymax, np.ascontiguousarray(start, dtype=float),
+                              float(p.goal_margin), float(p.min_goal_dist), 10000)
+        if ok:
+            return goal
         raise RuntimeError(f"scene '{sc.name}': no goal {p.min_goal_dist} m away could be sampled")
 
     def _start_legs(self, i: int, which: np.ndarray | slice) -> None:
@@ -287,29 +281,21 @@ class SocialForceCrowd(Crowd):
         if ids.size == 0:
             return
         p, sc = self.params, self.scene
-        # routing state: drop the waypoint once the goal is visible or the waypoint is reached
-        via = self.via[ids]
-        if via.any():
-            pv, gv, wv = self.pos[ids][via], self.goal[ids][via], self.via_point[ids][via]
-            keep = sc.path_blocked(pv, gv, p.route_clearance) & (np.hypot(*(pv - wv).T) > p.waypoint_reach)
-            via[via] = keep
-            self.via[ids] = via
-        pos, vel = self.pos[ids], self.vel[ids]
-        tgt = np.where(via[..., None], self.via_point[ids], self.goal[ids])
-        K = len(ids)
         has_robot = bool(p.robot_visible and robot_pos is not None)
-        rp, rv = np.zeros((K, 2)), np.zeros((K, 2))
+        rp = rv = np.zeros((self.batch_size, 2))
         if has_robot:
-            rp = np.ascontiguousarray(np.asarray(robot_pos, float)[ids])
+            rp = np.ascontiguousarray(robot_pos, dtype=float)
             if robot_vel is not None:
-                rv = np.ascontiguousarray(np.asarray(robot_vel, float)[ids])
-        deepest = sf_update(pos, vel, tgt, self.v0[ids], sc.wall_rows, has_robot, rp, rv, self.radius,
+                rv = np.ascontiguousarray(robot_vel, dtype=float)
+        reached = np.zeros((len(ids), self.n), dtype=bool)
+        # routing state (the waypoint is dropped once the goal is visible or the waypoint reached), the force
+        # substeps and the goal check, for the envs ids, in place
+        deepest = sf_update(ids, self.pos, self.vel, self.goal, self.via, self.via_point, self.v0, sc.wall_rows,
+                            sc.reflex_rows, p.route_clearance, p.waypoint_reach, has_robot, rp, rv, self.radius,
                             p.robot_radius, p.A / p.mass, p.anisotropy, 1.0 / p.B, 1.0 / p.tau, p.k / p.mass,
-                            p.kappa / p.mass, p.speed_factor, self.dt / p.substeps, p.substeps)
-        self.pos[ids], self.vel[ids] = pos, vel
-        z = to_complex(pos)
+                            p.kappa / p.mass, p.speed_factor, self.dt / p.substeps, p.substeps, p.goal_tol,
+                            reached)
         # goals reached → new goal; escaped walkers (never expected) → new start and goal
-        reached = np.abs(z - to_complex(self.goal[ids])) < p.goal_tol
         # a walker can only cross a wall (≤ 2.4 cm per substep) after overlapping it by more than r/2
         escaped = ~sc.contains(self.pos[ids]) if deepest > 0.5 * self.radius else np.zeros_like(reached)
         for k in np.flatnonzero((reached | escaped).any(axis=1)):
@@ -326,13 +312,41 @@ class SocialForceCrowd(Crowd):
 
 
 @njit(cache=True)
-def sf_update(pos, vel, tgt, v0, W, has_robot, rpos, rvel, r, r_robot, A_m, lam, inv_B, inv_tau, k_m, kappa_m,
-              speed_factor, h, substeps):
-    """``substeps`` semi-implicit Euler substeps of h of the HFV social force model (MODEL.md §10.2), in place.
+def _new_goals(rng, W, xmin, ymin, xmax, ymax, start, margin, min_dist, rounds):
+    """Goals (M, 2) for walkers at ``start``: uniform in the bounding box, inside with ``margin`` and
+    ≥ ``min_dist`` away; each round draws one candidate (x, y) for every walker still without one, in order.
+    Returns (goals, all found)."""
+    M = start.shape[0]
+    goal = np.empty((M, 2))
+    bad = np.ones(M, dtype=np.bool_)
+    left = M
+    for _ in range(rounds):
+        if left == 0:
+            return goal, True
+        for i in range(M):
+            if not bad[i]:
+                continue
+            x, y = rng.uniform(xmin, xmax), rng.uniform(ymin, ymax)
+            if inside_1(W, x, y, margin) and math.hypot(x - start[i, 0], y - start[i, 1]) >= min_dist:
+                goal[i, 0], goal[i, 1] = x, y
+                bad[i] = False
+                left -= 1
+    return goal, left == 0
 
-    pos, vel (K, n, 2) walkers of K envs heading for tgt (K, n, 2) at desired speeds v0 (K, n); walls W (S, 4);
-    with ``has_robot`` the robot of each env (rpos, rvel (K, 2), moving at rvel during the update) is an extra
-    partner of radius ``r_robot``. Per walker i: a_i = (v0 e_i − v_i)/τ + Σ_j f_ij + Σ_W f_iW with
+
+@njit(cache=True)
+def sf_update(ids, pos, vel, goal, via, via_point, v0, W, R, route_clearance, waypoint_reach, has_robot, rpos,
+              rvel, r, r_robot, A_m, lam, inv_B, inv_tau, k_m, kappa_m, speed_factor, h, substeps, goal_tol,
+              reached):
+    """One update of the crowds of envs ``ids`` (K,): routing, ``substeps`` semi-implicit Euler substeps of h of
+    the HFV social force model (MODEL.md §10.2) and the goal check, in place on the (B, n, ...) crowd arrays.
+
+    Walkers at pos with velocities vel (B, n, 2) head for their goal, or for ``via_point`` while ``via``; the
+    flag is dropped first where the straight path to the goal is clear (:func:`idc.envs.scene.path_blocked_1`
+    with ``route_clearance`` of the reflex corners R) or the waypoint is within ``waypoint_reach``. v0 (B, n)
+    desired speeds; walls W (S, 4); with ``has_robot`` the robot of each env (rpos, rvel (B, 2), moving at rvel
+    during the update) is an extra partner of radius ``r_robot``. ``reached`` (K, n) is set where a walker ends
+    within ``goal_tol`` of its goal. Per walker i: a_i = (v0 e_i − v_i)/τ + Σ_j f_ij + Σ_W f_iW with
     f_ij = [A w(φ_ij) exp((r_ij − d_ij)/B) + k g(r_ij − d_ij)] n_ij + κ g(r_ij − d_ij) Δv^t_ji t_ij (per unit
     mass), w(φ) = λ + (1 − λ)(1 + cos φ)/2, cos φ_ij = −n_ij·e_i; a wall acts as a static partner of radius 0
     at its closest point, isotropic, each wall the half-open segment [a, b) so that a vertex shared by two walls
@@ -340,19 +354,28 @@ def sf_update(pos, vel, tgt, v0, W, has_robot, rpos, rvel, r, r_robot, A_m, lam,
     (4 m at B = 0.08 m) are skipped: their force, below A/m · e^-50 ≈ 5e-21 m/s², is under the rounding of
     any acceleration it would be added to. Returns the deepest overlap max(r_ij − d_ij) met among the partners
     in range (for the escape check)."""
-    K, n = pos.shape[0], pos.shape[1]
+    K, n = ids.shape[0], pos.shape[1]
     S = W.shape[0]
     w0p, w1p = 0.5 * (1.0 + lam) * A_m, 0.5 * (1.0 - lam) * A_m
     cutoff = 50.0 / inv_B  # partners farther than r_ij + 50 B exert less than A/m e^-50 (~5e-21 m/s²)
     ax_ = np.empty(n)
     ay_ = np.empty(n)
+    tgt = np.empty((n, 2))
     deepest = -np.inf
-    for b in range(K):
+    for kb in range(K):
+        b = ids[kb]
+        for i in range(n):
+            if via[b, i]:
+                px, py = pos[b, i, 0], pos[b, i, 1]
+                via[b, i] = path_blocked_1(W, R, px, py, goal[b, i, 0], goal[b, i, 1], route_clearance) and \
+                    math.hypot(px - via_point[b, i, 0], py - via_point[b, i, 1]) > waypoint_reach
+            src = via_point if via[b, i] else goal
+            tgt[i, 0], tgt[i, 1] = src[b, i, 0], src[b, i, 1]
         for k in range(substeps):
             rx, ry = rpos[b, 0] + rvel[b, 0] * (k * h), rpos[b, 1] + rvel[b, 1] * (k * h)
             for i in range(n):
                 zx, zy, ux, uy = pos[b, i, 0], pos[b, i, 1], vel[b, i, 0], vel[b, i, 1]
-                tx, ty = tgt[b, i, 0] - zx, tgt[b, i, 1] - zy
+                tx, ty = tgt[i, 0] - zx, tgt[i, 1] - zy
                 inv = 1.0 / max(math.hypot(tx, ty), 1e-9)
                 ex, ey = tx * inv, ty * inv
                 vt = v0[b, i] * inv_tau * inv
@@ -406,6 +429,8 @@ def sf_update(pos, vel, tgt, v0, W, has_robot, rpos, rvel, r, r_robot, A_m, lam,
                 vel[b, i, 0], vel[b, i, 1] = ux, uy
                 pos[b, i, 0] += ux * h
                 pos[b, i, 1] += uy * h
+        for i in range(n):
+            reached[kb, i] = math.hypot(pos[b, i, 0] - goal[b, i, 0], pos[b, i, 1] - goal[b, i, 1]) < goal_tol
     return deepest
 
 

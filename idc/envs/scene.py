@@ -139,7 +139,7 @@ class Scene:
         # (S, 4) rows (a_x, a_y, b_x, b_y) for the compiled kernels
         self.wall_rows = np.ascontiguousarray(self.walls.reshape(-1, 4))
         self.wall_rows.setflags(write=False)
-        self._reflex_rows = np.ascontiguousarray(self.reflex_vertices.reshape(-1, 2))
+        self.reflex_rows = np.ascontiguousarray(self.reflex_vertices.reshape(-1, 2))  # for the kernels
         self._space: pymunk.Space | None = None
 
     # ------------------------------------------------------------------ construction helpers
@@ -229,7 +229,7 @@ class Scene:
         P = np.ascontiguousarray(np.broadcast_to(p, shape).reshape(-1, 2))
         Q = np.ascontiguousarray(np.broadcast_to(q, shape).reshape(-1, 2))
         out = np.empty(P.shape[0], dtype=np.bool_)
-        _path_blocked_rows(self.wall_rows, self._reflex_rows, P, Q, float(clearance), out)
+        _path_blocked_rows(self.wall_rows, self.reflex_rows, P, Q, float(clearance), out)
         return out.reshape(shape[:-1])
 
     def route(self, p: ArrayLike, goal: ArrayLike, clearance: float = 0.55) -> np.ndarray:
@@ -287,30 +287,13 @@ class Scene:
         points). Within a round a candidate is kept if no earlier valid candidate conflicts with it (a
         conservative, loop-free greedy). Raises ``RuntimeError`` if ``max_rounds`` rounds do not suffice.
         """
-        lo, hi = np.array(self.bounds[:2]), np.array(self.bounds[2:])
-        av = None if avoid is None else _points(avoid).reshape(-1, 2)
-        if av is not None and len(av) == 0:
-            av = None
-        if av is not None:
-            dist = min_sep if avoid_dist is None else avoid_dist
-            av_d = np.broadcast_to(np.asarray(dist, dtype=np.float64), (len(av),))
-        out = np.empty((0, 2))
-        for _ in range(max_rounds):
-            need = n - len(out)
-            if need <= 0:
-                return out
-            c = rng.uniform(lo, hi, size=(2 * need + 8, 2))
-            ok = self.contains(c, margin)
-            if av is not None:
-                ok &= (np.hypot(*(c[:, None] - av).transpose(2, 0, 1)) >= av_d).all(axis=1)
-            if min_sep > 0 and len(out):
-                ok &= (np.hypot(*(c[:, None] - out).transpose(2, 0, 1)) >= min_sep).all(axis=1)
-            c = c[ok]
-            if min_sep > 0 and len(c) > 1:
-                close = np.hypot(*(c[:, None] - c).transpose(2, 0, 1)) < min_sep
-                c = c[~np.triu(close, 1).any(axis=0)]
-            out = np.concatenate([out, c[:need]])
-        if len(out) >= n:
+        av = np.empty((0, 2)) if avoid is None else np.ascontiguousarray(_points(avoid).reshape(-1, 2))
+        dist = min_sep if avoid_dist is None else avoid_dist
+        av_d = np.ascontiguousarray(np.broadcast_to(np.asarray(dist, dtype=np.float64), (len(av),)))
+        xmin, ymin, xmax, ymax = self.bounds
+        out, count = _sample_free(rng, self.wall_rows, xmin, ymin, xmax, ymax, int(n), float(margin), av, av_d,
+                                  float(min_sep), int(max_rounds))
+        if count >= n:
             return out
         raise RuntimeError(f"scene '{self.name}': could not place {n} points (margin={margin}, "
                            f"min_sep={min_sep}) in {max_rounds} rounds")
@@ -363,16 +346,7 @@ def wall_distance_1(W, x, y):
 def _contains_rows(W, P, margin, out):
     """Crossing-number point-in-polygon over all walls (holes by parity), and wall distance ≥ margin if > 0."""
     for m in range(P.shape[0]):
-        x, y = P[m, 0], P[m, 1]
-        crossings = 0
-        for k in range(W.shape[0]):
-            ax, ay, bx, by = W[k, 0], W[k, 1], W[k, 2], W[k, 3]
-            if (ay > y) != (by > y) and x < ax + (y - ay) * (bx - ax) / (by - ay):
-                crossings += 1
-        inside = crossings % 2 == 1
-        if inside and margin > 0.0:
-            inside = wall_distance_1(W, x, y) >= margin
-        out[m] = inside
+        out[m] = inside_1(W, P[m, 0], P[m, 1], margin)
 
 
 @njit(cache=True)
@@ -499,3 +473,62 @@ def path_blocked_1(W, R, px, py, qx, qy, clearance):
 def _path_blocked_rows(W, R, P, Q, clearance, out):
     for m in range(P.shape[0]):
         out[m] = path_blocked_1(W, R, P[m, 0], P[m, 1], Q[m, 0], Q[m, 1], clearance)
+
+
+@njit(cache=True)
+def _sample_free(rng, W, xmin, ymin, xmax, ymax, n, margin, av, av_d, min_sep, max_rounds):
+    """:meth:`Scene.sample_free`: (points (n, 2), how many were placed). Each round draws 2·need + 8 candidates
+    (x, y in turn, as ``rng.uniform(lo, hi, (m, 2))`` does), keeps those inside with the margin, clear of the
+    avoid points and of the points kept so far, and drops a candidate closer than ``min_sep`` to any earlier
+    candidate of the round that passed those tests (kept or not)."""
+    out = np.empty((n, 2))
+    count = 0
+    for _ in range(max_rounds):
+        need = n - count
+        if need <= 0:
+            return out, count
+        m = 2 * need + 8
+        c = np.empty((m, 2))
+        for k in range(m):
+            c[k, 0] = rng.uniform(xmin, xmax)
+            c[k, 1] = rng.uniform(ymin, ymax)
+        ok = np.zeros(m, dtype=np.bool_)
+        for k in range(m):
+            x, y = c[k, 0], c[k, 1]
+            good = inside_1(W, x, y, margin)
+            for a in range(av.shape[0]):
+                if good and not math.hypot(x - av[a, 0], y - av[a, 1]) >= av_d[a]:
+                    good = False
+            if good and min_sep > 0.0:
+                for a in range(count):
+                    if not math.hypot(x - out[a, 0], y - out[a, 1]) >= min_sep:
+                        good = False
+                        break
+            ok[k] = good
+        first = count
+        for k in range(m):
+            if not ok[k]:
+                continue
+            keep = True
+            if min_sep > 0.0:
+                for i in range(k):
+                    if ok[i] and math.hypot(c[i, 0] - c[k, 0], c[i, 1] - c[k, 1]) < min_sep:
+                        keep = False
+                        break
+            if keep and count - first < need:
+                out[count, 0], out[count, 1] = c[k, 0], c[k, 1]
+                count += 1
+    return out, count
+
+
+@njit(cache=True, inline="always")
+def inside_1(W, x, y, margin):
+    crossings = 0
+    for k in range(W.shape[0]):
+        ax, ay, bx, by = W[k, 0], W[k, 1], W[k, 2], W[k, 3]
+        if (ay > y) != (by > y) and x < ax + (y - ay) * (bx - ax) / (by - ay):
+            crossings += 1
+    inside = crossings % 2 == 1
+    if inside and margin > 0.0:
+        inside = wall_distance_1(W, x, y) >= margin
+    return inside
