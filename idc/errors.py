@@ -18,3 +18,16 @@ class ConfigError(IdcError):
     """A bad override, unknown key, wrong type or unknown group choice."""
 
     exit_code = 2
+
+
+class ParameterError(IdcError, ValueError):
+    """A physically meaningless simulator parameter (a non-positive mass, a control step longer than the
+    decision step, ...), found when the parameter object or the simulator is built."""
+
+    exit_code = 2
+
+
+def require(ok: bool, message: str) -> None:
+    """Raise :class:`ParameterError` with ``message`` unless ``ok``."""
+    if not ok:
+        raise ParameterError(message)

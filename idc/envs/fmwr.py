@@ -31,6 +31,8 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from idc.errors import require
+
 __all__ = [
     "YAW_MODES",
     "FMWRParams",
@@ -105,16 +107,16 @@ class FMWRParams:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "eccentricity", tuple(float(v) for v in self.eccentricity))
-        if len(self.eccentricity) != 2:
-            raise ValueError(f"eccentricity must be (d_x, d_y), got {self.eccentricity}")
+        require(len(self.eccentricity) == 2, f"FMWRParams.eccentricity must be (d_x, d_y), got {self.eccentricity}")
         for name in ("m_b", "r", "a", "b", "I_w", "I_b", "eps", "dtau_max", "tau_max", "dt_control"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"FMWRParams.{name} must be > 0, got {getattr(self, name)}")
-        for name in ("m_w", "I_wz", "b_v", "tau_c", "radius"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"FMWRParams.{name} must be >= 0, got {getattr(self, name)}")
-        if self.omega_nl is not None and not self.omega_nl > 0:
-            raise ValueError(f"FMWRParams.omega_nl must be None or > 0, got {self.omega_nl}")
+            require(getattr(self, name) > 0, f"FMWRParams.{name} must be > 0, got {getattr(self, name)}")
+        for name in ("m_w", "I_wz", "b_v", "tau_c", "radius"):  # radius 0: a point learner (GOED replay)
+            require(getattr(self, name) >= 0, f"FMWRParams.{name} must be >= 0, got {getattr(self, name)}")
+        require(self.omega_nl is None or self.omega_nl > 0,
+                f"FMWRParams.omega_nl must be None or > 0, got {self.omega_nl}")
+        require(self.m_b + self.delta_m_b > 0 and self.I_b + self.delta_I_b > 0,
+                f"FMWRParams: the disturbed platform mass m_b + delta_m_b = {self.m_b + self.delta_m_b} and "
+                f"inertia I_b + delta_I_b = {self.I_b + self.delta_I_b} must be > 0")
 
     # ---- derived scalars (MODEL.md §1, §3.1, §3.7 derived table) ----
     @cached_property

@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from idc.envs import fmwr, motion, observation, point_mass, rewards
+from idc.errors import require
 
 EXPERT_DT = 0.4  # s, the sampling interval of the IRL reward R_theta (MODEL.md §7.6)
 JUMP_SPEED = 4.0  # m/s: a pedestrian displacement faster than this between two updates is a respawn
@@ -64,6 +65,25 @@ class NavSettings:
     a_comfort: float = 0.3  # m/s², the comfort term's limit (weights.c_acc > 0 turns it on)
     respawn_avoid_robot: bool = False  # respawned walkers keep clear of the robot (the crowd then depends on it)
     weights: rewards.RewardWeights = field(default_factory=rewards.RewardWeights)
+
+    def __post_init__(self) -> None:
+        require(self.mode in ("idc", "adm"), f"NavSettings.mode must be 'idc' or 'adm', got {self.mode!r}")
+        require(isinstance(self.batch_size, int) and self.batch_size >= 1,
+                f"NavSettings.batch_size must be an integer >= 1, got {self.batch_size}")
+        for name in ("control_dt", "ped_dt", "adm_decision_dt", "t_max"):
+            require(getattr(self, name) > 0, f"NavSettings.{name} must be > 0 s, got {getattr(self, name)}")
+        for name in ("decision_steps", "rk4_substeps"):
+            v = getattr(self, name)
+            require(isinstance(v, int) and v >= 1, f"NavSettings.{name} must be an integer >= 1, got {v}")
+        require(self.control_dt <= self.ped_dt, f"NavSettings: the control step control_dt={self.control_dt} s "
+                f"is longer than the pedestrian update ped_dt={self.ped_dt} s")
+        if self.mode == "adm":
+            require(self.control_dt <= self.adm_decision_dt, f"NavSettings: the control step control_dt="
+                    f"{self.control_dt} s is longer than the decision step adm_decision_dt={self.adm_decision_dt} s")
+        require(self.r_ped >= 0 and self.goal_eps >= 0,
+                f"NavSettings: r_ped={self.r_ped} and goal_eps={self.goal_eps} must be >= 0")
+        require(self.increment_scale is None or self.increment_scale > 0,
+                f"NavSettings.increment_scale must be None or > 0, got {self.increment_scale}")
 
     @property
     def substeps(self) -> int:

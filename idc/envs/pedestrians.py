@@ -41,6 +41,7 @@ import numpy as np
 from numba import njit
 
 from idc.envs.scene import Scene, inside_1, path_blocked_1
+from idc.errors import require
 
 DT_PED = 0.05  # pedestrian update period [s] (MODEL.md §11.2)
 
@@ -129,6 +130,15 @@ class RandomWalkParams:
     dt: float = DT_PED
     wall_margin: float | None = None  # centre-to-wall margin defining "inside Ω"; None → radius
 
+    def __post_init__(self) -> None:
+        for name in ("radius", "dt", "v_max"):
+            require(getattr(self, name) > 0, f"RandomWalkParams.{name} must be > 0, got {getattr(self, name)}")
+        for name in ("dv", "v_init", "v_init_min", "robot_clearance", "ped_clearance"):
+            require(getattr(self, name) >= 0, f"RandomWalkParams.{name} must be >= 0, got {getattr(self, name)}")
+        require(self.v_init_min <= self.v_init_max and self.v_init_min < self.v_init * math.sqrt(2),
+                f"RandomWalkParams: initial speeds [{self.v_init_min}, {self.v_init_max}] cannot be drawn with "
+                f"per-axis velocities within +-{self.v_init}")
+
 
 class RandomWalkCrowd(Crowd):
     """v ← clip_{‖v‖≤v_max}(v + U[−dv, dv]²), p ← p + v·Δt_p; respawn (new position and velocity) when the
@@ -207,6 +217,15 @@ class SFMParams:
     waypoint_reach: float = 1.0  # within this of the waypoint, head for the goal
     robot_visible: bool = False  # True: the robot is an extra repulsive agent
     robot_radius: float = 0.36  # r_R [m]
+
+    def __post_init__(self) -> None:
+        for name in ("mass", "tau", "B", "radius", "dt", "v0", "speed_factor"):
+            require(getattr(self, name) > 0, f"SFMParams.{name} must be > 0, got {getattr(self, name)}")
+        for name in ("A", "k", "kappa", "robot_radius", "goal_tol", "min_goal_dist"):
+            require(getattr(self, name) >= 0, f"SFMParams.{name} must be >= 0, got {getattr(self, name)}")
+        require(isinstance(self.substeps, int) and self.substeps >= 1,
+                f"SFMParams.substeps must be an integer >= 1, got {self.substeps}")
+        require(0.0 <= self.anisotropy <= 1.0, f"SFMParams.anisotropy must be in [0, 1], got {self.anisotropy}")
 
 
 class SocialForceCrowd(Crowd):

@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from idc.errors import require
+
 __all__ = ["PointMassParams", "step", "velocity_from_action"]
 
 
@@ -24,10 +26,8 @@ class PointMassParams:
 
     def __post_init__(self) -> None:
         for name in ("v_max", "decision_period"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"PointMassParams.{name} must be > 0, got {getattr(self, name)}")
-        if self.radius < 0:
-            raise ValueError(f"PointMassParams.radius must be >= 0, got {self.radius}")
+            require(getattr(self, name) > 0, f"PointMassParams.{name} must be > 0, got {getattr(self, name)}")
+        require(self.radius >= 0, f"PointMassParams.radius must be >= 0, got {self.radius}")
 
 
 def velocity_from_action(params: PointMassParams, action):
