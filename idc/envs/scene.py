@@ -31,11 +31,13 @@ polygon edges. How the queries are done:
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
 import pymunk
+from numba import njit
 
 ArrayLike = Any
 DEFAULT_RAY_MAX = 30.0  # cap of the boundary distances d_{±X}, d_{±Y} [m] (MODEL.md §5.1)
@@ -134,6 +136,10 @@ class Scene:
         self._winv = 1.0 / np.abs(self._wab) ** 2
         self._reflex_c = to_complex(self.reflex_vertices)
         self._wends = np.stack([self._wa, self._wa + self._wab])[:, None, :]  # (2, 1, S)
+        # (S, 4) rows (a_x, a_y, b_x, b_y) for the compiled kernels
+        self.wall_rows = np.ascontiguousarray(self.walls.reshape(-1, 4))
+        self.wall_rows.setflags(write=False)
+        self.reflex_rows = np.ascontiguousarray(self.reflex_vertices.reshape(-1, 2))  # for the kernels
         self._space: pymunk.Space | None = None
 
     # ------------------------------------------------------------------ construction helpers
@@ -186,59 +192,45 @@ class Scene:
         return to_real(self.closest_complex(to_complex(p)))
 
     def wall_distance(self, p: ArrayLike) -> np.ndarray:
-        """(M, 2) points → (M,) Euclidean distance to the nearest wall [m] (inside or outside Ω)."""
-        return np.abs(self.wall_offsets(to_complex(p))[0]).min(axis=-1)
+        """(..., 2) points → (...) Euclidean distance to the nearest wall [m] (inside or outside Ω)."""
+        p = _points(p)
+        rows = np.ascontiguousarray(p.reshape(-1, 2))
+        out = np.empty(rows.shape[0])
+        _wall_distance_rows(self.wall_rows, rows, out)
+        return out.reshape(p.shape[:-1])
 
     def ray_distances(self, p: ArrayLike, max_dist: float | None = None) -> np.ndarray:
-        """Boundary distances of MODEL.md §5.1: (M, 2) → (M, 4) = (d₊X, d₋X, d₊Y, d₋Y) [m].
+        """Boundary distances of MODEL.md §5.1: (..., 2) → (..., 4) = (d₊X, d₋X, d₊Y, d₋Y) [m].
 
         Distance along each axis direction to the first wall crossed, capped at ``max_dist`` (default
-        ``ray_max``). Walls parallel to a ray are ignored by that ray.
+        ``ray_max``). Walls parallel to a ray are ignored by that ray. Compiled (:func:`ray_rows`).
         """
         p = _points(p)
         cap = self.ray_max if max_dist is None else float(max_dist)
-        a, b = self.walls[:, 0], self.walls[:, 1]
-        out = np.empty(p.shape[:-1] + (4,))
-        with np.errstate(divide="ignore", invalid="ignore"):
-            for k in (0, 1):  # k = axis of the ray, o = the other axis
-                o = 1 - k
-                den = b[:, o] - a[:, o]
-                s = (p[..., o, None] - a[:, o]) / den
-                ok = (den != 0) & (s >= 0.0) & (s <= 1.0)
-                delta = a[:, k] + s * (b[:, k] - a[:, k]) - p[..., k, None]
-                out[..., 2 * k] = np.where(ok & (delta >= 0), delta, np.inf).min(axis=-1)
-                out[..., 2 * k + 1] = np.where(ok & (delta <= 0), -delta, np.inf).min(axis=-1)
-        return np.minimum(out, cap)
+        rows = np.ascontiguousarray(p.reshape(-1, 2))
+        out = np.empty((rows.shape[0], 4))
+        ray_rows(self.wall_rows, rows, cap, out)
+        return out.reshape(p.shape[:-1] + (4,))
 
     def contains(self, p: ArrayLike, margin: float = 0.0) -> np.ndarray:
         """(..., 2) points → (...) bool: inside the walkable region and ≥ ``margin`` [m] from every wall."""
         p = _points(p)
-        a, b = self.walls[:, 0], self.walls[:, 1]
-        py = p[..., 1, None]
-        straddle = (a[:, 1] > py) != (b[:, 1] > py)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            x_cross = a[:, 0] + (py - a[:, 1]) * (b[:, 0] - a[:, 0]) / (b[:, 1] - a[:, 1])
-        inside = (np.count_nonzero(straddle & (p[..., 0, None] < x_cross), axis=-1) % 2) == 1
-        if margin > 0:
-            inside &= self.wall_distance(p) >= margin
-        return inside
+        rows = np.ascontiguousarray(p.reshape(-1, 2))
+        out = np.empty(rows.shape[0], dtype=np.bool_)
+        _contains_rows(self.wall_rows, rows, float(margin), out)
+        return out.reshape(p.shape[:-1])
 
     # ------------------------------------------------------------------ routing (MODEL.md §10.2)
     def path_blocked(self, p: ArrayLike, q: ArrayLike, clearance: float = 0.55) -> np.ndarray:
         """(M, 2), (M, 2) → (M,) bool: segment p→q crosses a wall or passes within ``clearance`` of a reflex
-        corner (scene 1: the block corner (15.5, 7.7))."""
-        zp, zq = to_complex(p)[..., None], to_complex(q)[..., None]
-        pq = zq - zp
-        # proper crossing: p, q on opposite sides of the wall line and the wall ends on opposite sides of pq
-        side_w = ((np.stack([zp, zq]) - self._wa) * self._wab_conj).imag  # (2, M, S)
-        side_pq = ((self._wends - zp) * pq.conj()).imag  # (2, M, S)
-        blocked = ((side_w[0] * side_w[1] < 0) & (side_pq[0] * side_pq[1] < 0)).any(axis=-1)
-        if len(self.reflex_vertices) and clearance > 0:
-            v = self._reflex_c
-            t = ((v - zp) * pq.conj()).real / np.maximum((pq * pq.conj()).real, 1e-18)
-            np.minimum(np.maximum(t, 0.0, out=t), 1.0, out=t)
-            blocked |= (np.abs(zp + t * pq - v) < clearance).any(axis=-1)
-        return blocked
+        corner (scene 1: the block corner (15.5, 7.7)). Compiled (:func:`path_blocked_1`)."""
+        p, q = _points(p), _points(q)
+        shape = np.broadcast_shapes(p.shape, q.shape)
+        P = np.ascontiguousarray(np.broadcast_to(p, shape).reshape(-1, 2))
+        Q = np.ascontiguousarray(np.broadcast_to(q, shape).reshape(-1, 2))
+        out = np.empty(P.shape[0], dtype=np.bool_)
+        _path_blocked_rows(self.wall_rows, self.reflex_rows, P, Q, float(clearance), out)
+        return out.reshape(shape[:-1])
 
     def route(self, p: ArrayLike, goal: ArrayLike, clearance: float = 0.55) -> np.ndarray:
         """Next target (M, 2) for walkers at ``p`` heading for ``goal`` (MODEL.md §10.2, scene 1).
@@ -266,27 +258,19 @@ class Scene:
             self._space = space
         return self._space
 
-    def sweep_hits(self, p0: ArrayLike, p1: ArrayLike, radius: float,
-                   margin: float = 1e-3) -> tuple[np.ndarray, np.ndarray]:
+    def sweep_hits(self, p0: ArrayLike, p1: ArrayLike, radius: float) -> tuple[np.ndarray, np.ndarray]:
         """Continuous collision of discs of ``radius`` [m] moving straight from p0 to p1 (both (M, 2)).
 
         Returns ``hit`` (M,) bool and ``frac`` (M,) in [0, 1], the fraction of the move at first contact
-        (1.0 when there is no hit, 0.0 when the start disc already overlaps a wall). A vectorised prefilter
-        (start distance to the nearest wall < radius + |p1 − p0| + margin) selects the few movers that can
-        touch a wall; only those are queried with pymunk's exact ``segment_query_first``.
+        (1.0 when there is no hit, 0.0 when the start disc already overlaps a wall). Compiled
+        (:func:`sweep_rows`: the moving centre cast against every wall's capsule); the tests check it
+        against pymunk's ``segment_query_first`` on :attr:`space`.
         """
-        p0, p1 = _points(p0).reshape(-1, 2), _points(p1).reshape(-1, 2)
-        d0 = self.wall_distance(p0)
-        step = np.hypot(*(p1 - p0).T)
-        hit = d0 < radius
-        frac = np.where(hit, 0.0, 1.0)
-        near = ~hit & (step > 0) & (d0 < radius + step + margin)
-        if near.any():
-            space, flt = self.space, pymunk.ShapeFilter()
-            for i in np.flatnonzero(near):
-                info = space.segment_query_first(tuple(p0[i]), tuple(p1[i]), float(radius), flt)
-                if info is not None:
-                    hit[i], frac[i] = True, min(max(float(info.alpha), 0.0), 1.0)
+        p0 = np.ascontiguousarray(_points(p0).reshape(-1, 2))
+        p1 = np.ascontiguousarray(_points(p1).reshape(-1, 2))
+        frac = np.empty(p0.shape[0])
+        hit = np.empty(p0.shape[0], dtype=np.bool_)
+        sweep_rows(self.wall_rows, p0, p1, float(radius), hit, frac)
         return hit, frac
 
     # ------------------------------------------------------------------ sampling
@@ -303,30 +287,13 @@ class Scene:
         points). Within a round a candidate is kept if no earlier valid candidate conflicts with it (a
         conservative, loop-free greedy). Raises ``RuntimeError`` if ``max_rounds`` rounds do not suffice.
         """
-        lo, hi = np.array(self.bounds[:2]), np.array(self.bounds[2:])
-        av = None if avoid is None else _points(avoid).reshape(-1, 2)
-        if av is not None and len(av) == 0:
-            av = None
-        if av is not None:
-            dist = min_sep if avoid_dist is None else avoid_dist
-            av_d = np.broadcast_to(np.asarray(dist, dtype=np.float64), (len(av),))
-        out = np.empty((0, 2))
-        for _ in range(max_rounds):
-            need = n - len(out)
-            if need <= 0:
-                return out
-            c = rng.uniform(lo, hi, size=(2 * need + 8, 2))
-            ok = self.contains(c, margin)
-            if av is not None:
-                ok &= (np.hypot(*(c[:, None] - av).transpose(2, 0, 1)) >= av_d).all(axis=1)
-            if min_sep > 0 and len(out):
-                ok &= (np.hypot(*(c[:, None] - out).transpose(2, 0, 1)) >= min_sep).all(axis=1)
-            c = c[ok]
-            if min_sep > 0 and len(c) > 1:
-                close = np.hypot(*(c[:, None] - c).transpose(2, 0, 1)) < min_sep
-                c = c[~np.triu(close, 1).any(axis=0)]
-            out = np.concatenate([out, c[:need]])
-        if len(out) >= n:
+        av = np.empty((0, 2)) if avoid is None else np.ascontiguousarray(_points(avoid).reshape(-1, 2))
+        dist = min_sep if avoid_dist is None else avoid_dist
+        av_d = np.ascontiguousarray(np.broadcast_to(np.asarray(dist, dtype=np.float64), (len(av),)))
+        xmin, ymin, xmax, ymax = self.bounds
+        out, count = _sample_free(rng, self.wall_rows, xmin, ymin, xmax, ymax, int(n), float(margin), av, av_d,
+                                  float(min_sep), int(max_rounds))
+        if count >= n:
             return out
         raise RuntimeError(f"scene '{self.name}': could not place {n} points (margin={margin}, "
                            f"min_sep={min_sep}) in {max_rounds} rounds")
@@ -358,3 +325,210 @@ def make_box_scene(xmin: float, ymin: float, xmax: float, ymax: float, name: str
     if not (xmax > xmin and ymax > ymin):
         raise ValueError(f"empty box [{xmin}, {xmax}]x[{ymin}, {ymax}]")
     return Scene(name=name, polygon=[(xmin, ymin), (xmax, ymin), (xmax, ymax), (xmin, ymax)], **kwargs)
+
+
+# ---------------------------------------------------------------------- compiled kernels (walls as (S, 4) rows)
+@njit(cache=True, inline="always")
+def wall_distance_1(W, x, y):
+    """Distance from (x, y) to the nearest of the walls W (S, 4) [m] (point-to-segment projection)."""
+    best = np.inf
+    for k in range(W.shape[0]):
+        ax, ay, abx, aby = W[k, 0], W[k, 1], W[k, 2] - W[k, 0], W[k, 3] - W[k, 1]
+        zx, zy = x - ax, y - ay
+        t = (zx * abx + zy * aby) / (abx * abx + aby * aby)
+        t = min(max(t, 0.0), 1.0)
+        d = math.hypot(zx - t * abx, zy - t * aby)
+        best = min(best, d)
+    return best
+
+
+@njit(cache=True)
+def _contains_rows(W, P, margin, out):
+    """Crossing-number point-in-polygon over all walls (holes by parity), and wall distance ≥ margin if > 0."""
+    for m in range(P.shape[0]):
+        out[m] = inside_1(W, P[m, 0], P[m, 1], margin)
+
+
+@njit(cache=True)
+def _wall_distance_rows(W, P, out):
+    for m in range(P.shape[0]):
+        out[m] = wall_distance_1(W, P[m, 0], P[m, 1])
+
+
+@njit(cache=True, inline="always")
+def _first_root(px, py, dx, dy, cx, cy, r):
+    """Smallest alpha >= 0 with |p + alpha d - c| = r for a centre p outside the circle (inf if none)."""
+    fx, fy = px - cx, py - cy
+    a = dx * dx + dy * dy
+    b = fx * dx + fy * dy
+    c = fx * fx + fy * fy - r * r
+    disc = b * b - a * c
+    if b >= 0.0 or disc < 0.0 or a == 0.0:  # moving away, or the line misses the circle
+        return np.inf
+    return (-b - math.sqrt(disc)) / a
+
+
+@njit(cache=True, inline="always")
+def sweep_1(W, x0, y0, x1, y1, r):
+    """First contact of a disc of radius r moving straight from (x0, y0) to (x1, y1) with the walls W.
+
+    Returns the fraction of the move at first contact in [0, 1] (0 when the start disc already overlaps a
+    wall, i.e. its centre is closer than r) or -1 when there is none. The centre is cast against each wall's
+    capsule (the segment dilated by r): its two sides and its two end circles."""
+    if wall_distance_1(W, x0, y0) < r:
+        return 0.0
+    dx, dy = x1 - x0, y1 - y0
+    if dx == 0.0 and dy == 0.0:
+        return -1.0
+    best = np.inf
+    for k in range(W.shape[0]):
+        ax, ay, bx, by = W[k, 0], W[k, 1], W[k, 2], W[k, 3]
+        ex, ey = bx - ax, by - ay
+        el = math.hypot(ex, ey)
+        nx, ny = -ey / el, ex / el  # unit normal
+        s0 = nx * (x0 - ax) + ny * (y0 - ay)  # signed distance of the start from the wall line
+        sd = nx * dx + ny * dy
+        if s0 * sd < 0.0:  # moving toward the line: the side face at distance r on the start's side
+            side = r if s0 > 0.0 else -r
+            alpha = (side - s0) / sd
+            if alpha >= 0.0:
+                u = ((x0 + alpha * dx - ax) * ex + (y0 + alpha * dy - ay) * ey) / (el * el)
+                if 0.0 <= u <= 1.0 and alpha < best:
+                    best = alpha
+        alpha = _first_root(x0, y0, dx, dy, ax, ay, r)
+        best = min(best, alpha)
+        alpha = _first_root(x0, y0, dx, dy, bx, by, r)
+        best = min(best, alpha)
+    if best <= 1.0:
+        return max(best, 0.0)
+    return -1.0
+
+
+@njit(cache=True)
+def sweep_rows(W, P0, P1, r, hit, frac):
+    for m in range(P0.shape[0]):
+        f = sweep_1(W, P0[m, 0], P0[m, 1], P1[m, 0], P1[m, 1], r)
+        hit[m] = f >= 0.0
+        frac[m] = f if f >= 0.0 else 1.0
+
+
+@njit(cache=True, inline="always")
+def rays_1(W, x, y, cap, out):
+    """The four axis-ray distances (d+X, d-X, d+Y, d-Y) from (x, y) to the walls W, capped, into ``out``."""
+    px, mx, py, my = np.inf, np.inf, np.inf, np.inf
+    for k in range(W.shape[0]):
+        ax, ay, bx, by = W[k, 0], W[k, 1], W[k, 2], W[k, 3]
+        den = by - ay  # ray along x crosses walls that span y
+        if den != 0.0:
+            s = (y - ay) / den
+            if 0.0 <= s <= 1.0:
+                delta = ax + s * (bx - ax) - x
+                if delta >= 0.0 and delta < px:
+                    px = delta
+                if delta <= 0.0 and -delta < mx:
+                    mx = -delta
+        den = bx - ax
+        if den != 0.0:
+            s = (x - ax) / den
+            if 0.0 <= s <= 1.0:
+                delta = ay + s * (by - ay) - y
+                if delta >= 0.0 and delta < py:
+                    py = delta
+                if delta <= 0.0 and -delta < my:
+                    my = -delta
+    out[0], out[1], out[2], out[3] = min(px, cap), min(mx, cap), min(py, cap), min(my, cap)
+
+
+@njit(cache=True)
+def ray_rows(W, P, cap, out):
+    for m in range(P.shape[0]):
+        rays_1(W, P[m, 0], P[m, 1], cap, out[m])
+
+
+@njit(cache=True, inline="always")
+def path_blocked_1(W, R, px, py, qx, qy, clearance):
+    """Segment p→q properly crosses a wall, or passes within ``clearance`` of a reflex vertex (R (K, 2))."""
+    dx, dy = qx - px, qy - py
+    for k in range(W.shape[0]):
+        ax, ay = W[k, 0], W[k, 1]
+        abx, aby = W[k, 2] - ax, W[k, 3] - ay
+        # p, q on opposite sides of the wall line, and the wall ends on opposite sides of pq
+        sp = (px - ax) * aby - (py - ay) * abx
+        sq = (qx - ax) * aby - (qy - ay) * abx
+        sa = (ax - px) * dy - (ay - py) * dx
+        sb = (W[k, 2] - px) * dy - (W[k, 3] - py) * dx
+        if sp * sq < 0.0 and sa * sb < 0.0:
+            return True
+    if clearance > 0.0:
+        den = max(dx * dx + dy * dy, 1e-18)
+        for k in range(R.shape[0]):
+            t = ((R[k, 0] - px) * dx + (R[k, 1] - py) * dy) / den
+            t = min(max(t, 0.0), 1.0)
+            if math.hypot(px + t * dx - R[k, 0], py + t * dy - R[k, 1]) < clearance:
+                return True
+    return False
+
+
+@njit(cache=True)
+def _path_blocked_rows(W, R, P, Q, clearance, out):
+    for m in range(P.shape[0]):
+        out[m] = path_blocked_1(W, R, P[m, 0], P[m, 1], Q[m, 0], Q[m, 1], clearance)
+
+
+@njit(cache=True)
+def _sample_free(rng, W, xmin, ymin, xmax, ymax, n, margin, av, av_d, min_sep, max_rounds):
+    """:meth:`Scene.sample_free`: (points (n, 2), how many were placed). Each round draws 2·need + 8 candidates
+    (x, y in turn, as ``rng.uniform(lo, hi, (m, 2))`` does), keeps those inside with the margin, clear of the
+    avoid points and of the points kept so far, and drops a candidate closer than ``min_sep`` to any earlier
+    candidate of the round that passed those tests (kept or not)."""
+    out = np.empty((n, 2))
+    count = 0
+    for _ in range(max_rounds):
+        need = n - count
+        if need <= 0:
+            return out, count
+        m = 2 * need + 8
+        c = np.empty((m, 2))
+        for k in range(m):
+            c[k, 0] = rng.uniform(xmin, xmax)
+            c[k, 1] = rng.uniform(ymin, ymax)
+        ok = np.zeros(m, dtype=np.bool_)
+        for k in range(m):
+            x, y = c[k, 0], c[k, 1]
+            good = inside_1(W, x, y, margin)
+            for a in range(av.shape[0]):
+                if good and not math.hypot(x - av[a, 0], y - av[a, 1]) >= av_d[a]:
+                    good = False
+            if good and min_sep > 0.0:
+                for a in range(count):
+                    if not math.hypot(x - out[a, 0], y - out[a, 1]) >= min_sep:
+                        good = False
+                        break
+            ok[k] = good
+        first = count
+        for k in range(m):
+            if not ok[k]:
+                continue
+            keep = True
+            if min_sep > 0.0:
+                for i in range(k):
+                    if ok[i] and math.hypot(c[i, 0] - c[k, 0], c[i, 1] - c[k, 1]) < min_sep:
+                        keep = False
+                        break
+            if keep and count - first < need:
+                out[count, 0], out[count, 1] = c[k, 0], c[k, 1]
+                count += 1
+    return out, count
+
+
+@njit(cache=True, inline="always")
+def inside_1(W, x, y, margin):
+    crossings = 0
+    for k in range(W.shape[0]):
+        ax, ay, bx, by = W[k, 0], W[k, 1], W[k, 2], W[k, 3]
+        if (ay > y) != (by > y) and x < ax + (y - ay) * (bx - ax) / (by - ay):
+            crossings += 1
+    inside = crossings % 2 == 1
+    if inside and margin > 0.0:
+        inside = wall_distance_1(W, x, y) >= margin
+    return inside
