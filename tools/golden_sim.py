@@ -46,7 +46,10 @@ OUT_KEYS = ("reward", "outcome")
 def run_case(name: str, root=None) -> dict[str, np.ndarray]:
     """The recorded arrays of case ``name`` (``root``: the project root of the :data:`NEEDS_ROOT` cases)."""
     from idc.config import load_config
-    from idc.envs.nav_env import make_sim
+    try:  # the stage-side builder (after the task layer); 27a2fd9 had it in the env module
+        from idc.params import make_sim
+    except ImportError:
+        from idc.envs.nav_env import make_sim
 
     overrides, mode, B, steps, scale = CASES[name]
     extra = [f"paths.root={root}"] if root is not None else []

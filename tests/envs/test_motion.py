@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from idc.config import load_config
-from idc.envs.nav_env import make_sim
+from idc.params import make_sim
 
 
 def _sim(overrides, B, mode):
