@@ -5,6 +5,8 @@ Run:  .venv/bin/python bench/bench_rl.py [--iterations 8] [--repeats 3] [--algo 
 
 What is measured, all in this process, interleaved so that each sees the same machine load:
 
+* ``sim``: the bare simulator of the training env (``NavSim.step`` / ``MultiSim.step`` with uniform random
+  actions, auto-reset), no torchrl: what the collector's rows cost on top of it is torchrl's share;
 * ``bare``: ``torchrl.collectors.Collector`` over the training env (``algo.num_envs`` envs,
   ``algo.frames_per_batch`` frames per batch) with a uniform random policy (``RandomPolicy`` of the action
   spec): simulator + collector cost only;
@@ -35,6 +37,21 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import baseline
+
+
+def _sim_batches(sim, frames: int):
+    """Batches of ``frames`` decisions of the bare simulator (random actions in [-1, 1], auto-reset), as an
+    iterator like a collector's."""
+    import numpy as np
+
+    rng = np.random.default_rng(0)
+    sim.reset()
+    while True:
+        for _ in range(frames // sim.B):
+            sim.step(rng.uniform(-1.0, 1.0, (sim.B, sim.act_dim)))
+            if sim.done.any():
+                sim.reset(np.flatnonzero(sim.done))
+        yield None
 
 
 def _rate(it, n_batches: int, frames: int) -> float:
@@ -92,7 +109,8 @@ def main() -> None:
         worker_spec = rl._worker_env(cfg, 0).action_spec  # (num_envs // 2, act_dim)
         multi = rl.make_collector(cfg, env_bare, RandomPolicy(worker_spec), kind="multisync")
 
-    its = {"bare": iter(bare), "policy": iter(polc)}
+    env_sim = rl.make_train_env(cfg, seed=3)
+    its = {"sim": _sim_batches(env_sim.sim, fpb), "bare": iter(bare), "policy": iter(polc)}
     if multi is not None:
         its["multisync"] = iter(multi)
     best = {name: 0.0 for name in [*its, "train"]}

@@ -397,7 +397,7 @@ def _consts(params: FMWRParams) -> tuple:
     return params._kernel_args
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _zdot1(G, DR, CO, CEN, EX, omega_nl, tau_max, eps, ecc, z, T, D, has_d, out):
     """The one copy of the dynamics, for one robot: Eqs. (4)-(9) in body coordinates.
 
@@ -442,7 +442,7 @@ def _zdot1(G, DR, CO, CEN, EX, omega_nl, tau_max, eps, ecc, z, T, D, has_d, out)
         out[r] = v
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _derate(tau, w, omega_nl, tau_max):
     lim = tau_max
     if tau * w > 0.0:
@@ -464,7 +464,7 @@ def _accel_rows(G, DR, CO, CEN, EX, omega_nl, tau_max, eps, ecc, Q, V, T, D, has
         out[n, 0], out[n, 1], out[n, 2] = c * ax - s * ay, s * ax + c * ay, a[2]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _rk4_1(G, DR, CO, CEN, EX, omega_nl, tau_max, eps, ecc, q, qd, T, D, has_d, h, substeps, z, zs, k1, k2,
            k3, k4):
     """One robot: (q, qdot) (3,) each, in place, advanced by ``substeps`` RK4 steps of h with T held.

@@ -27,7 +27,7 @@ from idc.envs.scene import sweep_1
 FMWR, POINT_MASS = 0, 1  # robot kinds of the kernel
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _ped_vel(crowd_pos, ped_prev, crowd_vel, b, i, ped_dt, jump2):
     """Velocity of pedestrian i of env b between its last two updates, or its own after a jump (respawn)."""
     sx, sy = crowd_pos[b, i, 0] - ped_prev[b, i, 0], crowd_pos[b, i, 1] - ped_prev[b, i, 1]

@@ -328,7 +328,7 @@ def make_box_scene(xmin: float, ymin: float, xmax: float, ymax: float, name: str
 
 
 # ---------------------------------------------------------------------- compiled kernels (walls as (S, 4) rows)
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def wall_distance_1(W, x, y):
     """Distance from (x, y) to the nearest of the walls W (S, 4) [m] (point-to-segment projection)."""
     best = np.inf
@@ -355,7 +355,7 @@ def _wall_distance_rows(W, P, out):
         out[m] = wall_distance_1(W, P[m, 0], P[m, 1])
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _first_root(px, py, dx, dy, cx, cy, r):
     """Smallest alpha >= 0 with |p + alpha d - c| = r for a centre p outside the circle (inf if none)."""
     fx, fy = px - cx, py - cy
@@ -368,7 +368,7 @@ def _first_root(px, py, dx, dy, cx, cy, r):
     return (-b - math.sqrt(disc)) / a
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def sweep_1(W, x0, y0, x1, y1, r):
     """First contact of a disc of radius r moving straight from (x0, y0) to (x1, y1) with the walls W.
 
@@ -412,7 +412,7 @@ def sweep_rows(W, P0, P1, r, hit, frac):
         frac[m] = f if f >= 0.0 else 1.0
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def rays_1(W, x, y, cap, out):
     """The four axis-ray distances (d+X, d-X, d+Y, d-Y) from (x, y) to the walls W, capped, into ``out``."""
     px, mx, py, my = np.inf, np.inf, np.inf, np.inf
@@ -445,7 +445,7 @@ def ray_rows(W, P, cap, out):
         rays_1(W, P[m, 0], P[m, 1], cap, out[m])
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def path_blocked_1(W, R, px, py, qx, qy, clearance):
     """Segment p→q properly crosses a wall, or passes within ``clearance`` of a reflex vertex (R (K, 2))."""
     dx, dy = qx - px, qy - py
@@ -521,7 +521,7 @@ def _sample_free(rng, W, xmin, ymin, xmax, ymax, n, margin, av, av_d, min_sep, m
     return out, count
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def inside_1(W, x, y, margin):
     crossings = 0
     for k in range(W.shape[0]):
