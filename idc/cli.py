@@ -9,11 +9,13 @@ Start-up is fast: no torch, torchrl or mlflow import happens before a command ru
 
 from __future__ import annotations
 
+import errno
 import sys
 from typing import List, Optional
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 
 from idc.errors import IdcError
 
@@ -35,8 +37,10 @@ app.add_typer(irl_app, name="irl")
 rl_app = typer.Typer(help="Train and compare navigation policies (A2C / PPO on torchrl).", no_args_is_help=True)
 app.add_typer(rl_app, name="rl")
 
-out = Console(soft_wrap=True)
-err = Console(stderr=True, soft_wrap=True)
+# emoji=False: a file name or message such as "crowds_zara01.txt:100: bad row" is printed as written, never as
+# an emoji; messages are printed with markup=False (a "[...]" in them is text, not a style)
+out = Console(soft_wrap=True, emoji=False)
+err = Console(stderr=True, soft_wrap=True, emoji=False)
 
 OVERRIDES = typer.Argument(None, help="Config overrides, key=value (e.g. scene=corridor reward.force=false).")
 
@@ -57,9 +61,9 @@ def _load(overrides: list[str]):
 
 def _report(result) -> None:
     if result.message:
-        out.print(result.message)
+        out.print(result.message, markup=False, highlight=False)
     for name, path in result.outputs.items():
-        out.print(f"  {name:<14} {path}")
+        out.print(f"  {name:<14} {path}", markup=False, highlight=False)
 
 
 @config_app.command("show")
@@ -218,18 +222,62 @@ def pipeline(overrides: Optional[List[str]] = OVERRIDES) -> None:
     _report(stage.run(cfg, ovs))
 
 
+#: OSError numbers that are the user's environment, not a bug: one line, exit 1
+_ENV_ERRNOS = {errno.ENOSPC, errno.EACCES, errno.EPERM, errno.EROFS, errno.EDQUOT, errno.ENOENT, errno.EIO}
+
+
+def _interrupted(exc: BaseException) -> bool:
+    """Whether ``exc`` is Ctrl-C (typer turns KeyboardInterrupt into a silent exit 130)."""
+    seen = 0
+    while exc is not None and seen < 10:
+        if isinstance(exc, KeyboardInterrupt):
+            return True
+        exc, seen = exc.__cause__ or exc.__context__, seen + 1
+    return False
+
+
+def _interrupt_line() -> str:
+    """One line saying what Ctrl-C kept: the last checkpoint a stage wrote, the output folders left as they
+    were (this run's unfinished files removed)."""
+    from idc import io
+
+    kept, untouched = io.kept(), io.discard_pending()
+    parts = [f"kept {kept}"] if kept else []
+    parts += [f"{d} left as it was" for d in untouched]
+    return "interrupted: " + ("; ".join(parts) if parts else "nothing was written")
+
+
 def main() -> None:
     """Console entry point: user errors become one line on stderr and a non-zero exit, no traceback."""
+    import rich
+
+    rich.reconfigure(emoji=False)  # the progress bars' console
     try:
         app(standalone_mode=True)
     except IdcError as exc:
-        from rich.markup import escape
-
+        _discard()
         err.print(f"[red]error:[/red] {escape(str(exc))}", highlight=False)
         sys.exit(exc.exit_code)
     except KeyboardInterrupt:
-        err.print("interrupted")
+        err.print(_interrupt_line(), markup=False, highlight=False)
         sys.exit(130)
+    except SystemExit as exc:
+        if exc.code == 130 and _interrupted(exc):
+            err.print(_interrupt_line(), markup=False, highlight=False)
+        raise
+    except OSError as exc:
+        if exc.errno not in _ENV_ERRNOS:
+            raise
+        _discard()
+        where = f"{exc.filename}: " if exc.filename else ""
+        err.print(f"[red]error:[/red] {escape(where + (exc.strerror or str(exc)))}", highlight=False)
+        sys.exit(1)
+
+
+def _discard() -> None:
+    from idc import io
+
+    io.discard_pending()
 
 
 if __name__ == "__main__":

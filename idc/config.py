@@ -378,6 +378,165 @@ class Config:
     sweep: SweepConfig = field(default_factory=SweepConfig)
 
 
+# --------------------------------------------------------------------------------------------- value rules
+@dataclass(frozen=True)
+class Rule:
+    """The allowed values of one numeric config leaf: finite, within ``[lo, hi]`` (``lo_open``/``hi_open``
+    exclude the bound), a whole number if ``integer``. A list or dict leaf applies it to every element; a
+    ``None`` of an ``Optional`` leaf is always allowed."""
+
+    lo: float | None = None
+    hi: float | None = None
+    lo_open: bool = False
+    hi_open: bool = False
+    integer: bool = False
+
+    def describe(self) -> str:
+        if self.lo is not None and self.hi is not None:
+            text = f"in {'(' if self.lo_open else '['}{self.lo:g}, {self.hi:g}{')' if self.hi_open else ']'}"
+        elif self.lo is not None:
+            text = f"{'>' if self.lo_open else '>='} {self.lo:g}"
+        elif self.hi is not None:
+            text = f"{'<' if self.hi_open else '<='} {self.hi:g}"
+        else:
+            text = "a finite number"
+        if self.integer and self.lo is not None and self.hi is not None and self.hi - self.lo <= 2:
+            values = [f"{v:g}" for v in range(int(self.lo), int(self.hi) + 1)]
+            return " or ".join([", ".join(values[:-1]), values[-1]])
+        if self.integer:
+            return f"{text} (a whole number)"
+        return text if text == "a finite number" else f"{text} (finite)"
+
+    def allows(self, v) -> bool:
+        import math
+
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            return False
+        if self.integer and v != int(v):
+            return False
+        if self.lo is not None and (v <= self.lo if self.lo_open else v < self.lo):
+            return False
+        return not (self.hi is not None and (v >= self.hi if self.hi_open else v > self.hi))
+
+
+COUNT = Rule(lo=1, integer=True)  # a count: 1, 2, ...
+COUNT0 = Rule(lo=0, integer=True)  # 0, 1, ... (0 = off / none)
+SEED = Rule(lo=0, integer=True)  # numpy's generators take non-negative seeds
+POS = Rule(lo=0, lo_open=True)  # > 0: durations, masses, lengths, learning rates
+NONNEG = Rule(lo=0)  # >= 0: weights, clearances, penalties
+FRACTION = Rule(lo=0, hi=1)  # [0, 1]: rates, discount factors
+REAL = Rule()  # any finite number: coordinates, log-sigmas, biases
+
+#: The rule of every numeric leaf of :class:`Config`, by dotted key (``tests/test_config.py`` checks that every
+#: int/float leaf, ``Optional`` or inside a list or dict, has one). :func:`validate_values` applies them when a
+#: config is converted, so a bad value is one line naming the key before any stage starts.
+RULES: dict[str, Rule] = {
+    "seed": SEED,
+    # sim
+    "sim.episodes": COUNT, "sim.batch_size": COUNT, "sim.kp": NONNEG, "sim.kv": NONNEG, "sim.v_pref": POS,
+    # scene
+    "scene.polygon": REAL, "scene.waypoints": REAL, "scene.start": REAL, "scene.goal": REAL,
+    "scene.n_pedestrians": COUNT0, "scene.t_max": POS,
+    # crowd
+    "crowd.dv": NONNEG, "crowd.v_max": POS, "crowd.v_init": NONNEG, "crowd.v_init_min": NONNEG,
+    "crowd.v_init_max": NONNEG, "crowd.robot_clearance": NONNEG, "crowd.ped_clearance": NONNEG,
+    "crowd.sfm_v0": NONNEG, "crowd.sfm_lambda": FRACTION, "crowd.replay_time_slack": NONNEG,
+    # robot
+    "robot.m_b": POS, "robot.m_w": POS, "robot.r": POS, "robot.a": POS, "robot.b": POS, "robot.I_w": POS,
+    "robot.I_b": POS, "robot.b_v": NONNEG, "robot.tau_c": NONNEG, "robot.eps": POS, "robot.dtau_max": POS,
+    "robot.tau_max": POS, "robot.radius": NONNEG, "robot.v_max": POS,
+    # env
+    "env.batch_size": COUNT, "env.control_dt": POS, "env.decision_steps": COUNT, "env.increment_scale": POS,
+    "env.adm_decision_dt": POS, "env.ped_dt": POS, "env.rk4_substeps": COUNT, "env.goal_eps": POS,
+    "env.r_ped": NONNEG, "env.min_task_distance": NONNEG, "env.t_max": POS,
+    # reward: every weight is >= 0 (the terms carry their signs)
+    **{f"reward.{k}": NONNEG for k in ("c_s", "c_f", "c_o", "c_psi", "c_sq", "c_coll", "c_com", "c_disc",
+                                        "c_acc")},
+    "reward.a_comfort": POS, "reward.F_eps": POS, "reward.v_pref": POS, "reward.d_act": POS,
+    # rl
+    "rl.target_completion": FRACTION, "rl.patience": COUNT, "rl.constant_social": Rule(lo=-1, hi=0),
+    "rl.bc_frames": COUNT0, "rl.bc_epochs": COUNT, "rl.bc_rounds": COUNT, "rl.bc_teacher_params": REAL,
+    "rl.bc_launch_time": NONNEG, "rl.bc_launch_weight": POS, "rl.critic_warmup": COUNT0, "rl.eval_seed": SEED,
+    # algo
+    "algo.lr": POS, "algo.weight_decay": NONNEG, "algo.gamma": FRACTION, "algo.lmbda": FRACTION,
+    "algo.frames_per_batch": COUNT, "algo.num_envs": COUNT, "algo.minibatches": COUNT, "algo.epochs": COUNT,
+    "algo.entropy_coef": NONNEG, "algo.clip_epsilon": POS, "algo.grad_clip": POS,
+    "algo.max_iterations": COUNT0,  # 0: the warm start only
+    "algo.convergence_window": COUNT, "algo.convergence_threshold": NONNEG, "algo.eval_episodes": COUNT,
+    "algo.eval_every": COUNT, "algo.hidden": COUNT, "algo.init_log_std": REAL, "algo.checkpoint_every": COUNT,
+    # irl
+    "irl.rounds": COUNT, "irl.lr": POS, "irl.weight_decay": NONNEG, "irl.hidden": COUNT,
+    "irl.reward_steps": COUNT, "irl.batch": COUNT, "irl.rl_iterations": COUNT, "irl.rl_steps": COUNT,
+    "irl.goed_envs": COUNT, "irl.te_envs": COUNT, "irl.sample_goed": COUNT, "irl.sample_te": COUNT,
+    "irl.te_t_max": POS, "irl.collision_penalty": NONNEG, "irl.learner_radius": NONNEG,
+    "irl.sample_max_steps": COUNT, "irl.rl_lr": POS, "irl.rl_weight_decay": NONNEG, "irl.rl_gamma": FRACTION,
+    "irl.rl_lmbda": FRACTION, "irl.entropy_coef": NONNEG, "irl.rl_minibatches": COUNT, "irl.rl_grad_clip": POS,
+    "irl.policy_hidden": COUNT, "irl.init_log_std": REAL, "irl.rl_epochs": COUNT, "irl.rl_clip_epsilon": POS,
+    "irl.checkpoint_every": COUNT, "irl.auc_max_rows": COUNT0, "irl.reward_init_bias": REAL,
+    "irl.torch_threads": COUNT0, "irl.workers": Rule(lo=0, hi=1, integer=True),
+    "irl.bc_rounds": COUNT0, "irl.bc_frames": COUNT0, "irl.bc_epochs": COUNT0,  # >= 1 when bc_rounds > 0
+    "irl.bc_lr": POS, "irl.bc_log_std": REAL, "irl.bc_hold_rounds": COUNT0, "irl.score_dt": POS,
+    # eval
+    "eval.repeats": COUNT, "eval.seed": SEED, "eval.workers": COUNT0, "eval.batch_size": COUNT,
+    "eval.timing_period": NONNEG, "eval.dt_log": POS, "eval.n_boot": COUNT, "eval.figure_episode": COUNT0,
+    "eval.closeups": COUNT0, "eval.gif_dt": POS, "eval.gif_fps": COUNT, "eval.sf_robot": REAL,
+    # goed
+    "goed.min_frames": Rule(lo=2, integer=True), "goed.min_displacement": NONNEG, "goed.box_pad": NONNEG,
+    "goed.val_fraction": Rule(lo=0, hi=1, hi_open=True), "goed.seed": SEED,
+    # data, launcher, sweep
+    "data.dt": POS,
+    "launcher.ray.num_cpus": COUNT, "launcher.ray.cpus_per_task": POS,
+    "sweep.seeds": SEED,
+}
+
+
+def numeric_leaves(schema=None, prefix: str = "") -> dict[str, type]:
+    """The dotted keys of every int/float leaf of a config dataclass (``Optional``, ``List`` and ``Dict`` of
+    numbers included), with their number type."""
+    import typing
+
+    schema = schema or Config
+    out: dict[str, type] = {}
+    hints = typing.get_type_hints(schema)
+    for f in dataclasses.fields(schema):
+        key, tp = f"{prefix}{f.name}", hints[f.name]
+        if dataclasses.is_dataclass(tp):
+            out.update(numeric_leaves(tp, key + "."))
+            continue
+        while True:  # unwrap Optional[...], List[...], Dict[str, ...]
+            args = [a for a in typing.get_args(tp) if a is not type(None)]
+            if typing.get_origin(tp) in (typing.Union, list, dict) and args:
+                tp = args[-1]
+            else:
+                break
+        if tp in (int, float):
+            out[key] = tp
+    return out
+
+
+def validate_values(cfg: Config) -> None:
+    """Check every numeric leaf of ``cfg`` against :data:`RULES`; the first bad value is a one-line
+    :class:`ConfigError` naming the key, the allowed range and the value."""
+
+    def elements(key: str, v):
+        if isinstance(v, dict):
+            for k, x in v.items():
+                yield from elements(f"{key}.{k}", x)
+        elif isinstance(v, (list, tuple)):
+            for i, x in enumerate(v):
+                yield from elements(f"{key}[{i}]", x)
+        elif v is not None:
+            yield key, v
+
+    for key, rule in RULES.items():
+        value = cfg
+        for part in key.split("."):
+            value = getattr(value, part)
+        for where, v in elements(key, value):
+            if not rule.allows(v):
+                raise ConfigError(f"{where} must be {rule.describe()}, got {v!r}")
+
+
 def group_choices(group: str) -> list[str]:
     """The options of a config group: the YAML files in ``conf/<group>/``."""
     return sorted(p.stem for p in (CONF_DIR / group).glob("*.yaml"))
@@ -497,6 +656,7 @@ def _load_config(overrides: list[str]) -> Config:
         raise ConfigError(f"invalid value for {where}{detail}") from None
     except OmegaConfBaseException as exc:
         raise ConfigError(f"bad config: {_one_line(exc).split(' full_key:')[0]}") from None
+    validate_values(cfg)
     _validate(cfg)
     return cfg
 

@@ -20,7 +20,7 @@ import numpy as np
 from idc import io
 from idc.config import Config, to_yaml
 from idc.errors import IdcError
-from idc.stages import StageResult
+from idc.stages import StageResult, preflight
 
 
 def goed_dir(cfg: Config) -> Path:
@@ -52,6 +52,8 @@ def run(cfg: Config) -> StageResult:
     from idc.envs.scene import make_box_scene
 
     g = cfg.goed
+    dest = goed_dir(cfg)
+    preflight(dest, "goed")
     parts, tracks_by_scene, boxes = [], {}, {}
     for scene in g.scenes:
         tracks = load_tracks(cfg, scene)
@@ -69,15 +71,17 @@ def run(cfg: Config) -> StageResult:
     summary["split"] = {"by": "pedestrian", "val_fraction": g.val_fraction, "seed": g.seed}
     summary["dt"] = {s: cfg.data.dt[s] for s in g.scenes}
 
-    dest = goed_dir(cfg)
-    with io.atomic_path(dest / "goed.parquet") as tmp:
+    unit = io.stage_output(dest, "goed")  # every file of this run, swapped in at once by commit()
+    with io.atomic_path(unit.path / "goed.parquet") as tmp:
         df.to_parquet(tmp, index=False)
-    io.write_json(dest / "summary.json", summary)
-    io.write_text(dest / "config.yaml", to_yaml(cfg))
+    io.write_json(unit.path / "summary.json", summary)
+    io.write_text(unit.path / "config.yaml", to_yaml(cfg))
     scene0 = g.scenes[0]
     episode, frame = _busiest_step(df[df["scene"] == scene0])
-    fig = plot_goed_frame(tracks_by_scene[scene0], df, scene0, episode, frame, dest / "fig_goed_frame.png",
-                          box=boxes[scene0])
+    plot_goed_frame(tracks_by_scene[scene0], df, scene0, episode, frame, unit.path / "fig_goed_frame.png",
+                    box=boxes[scene0])
+    unit.commit()
+    fig = dest / "fig_goed_frame.png"
 
     metrics = {"goed/rows": len(df), "goed/pedestrians": summary["total"]["pedestrians"]}
     with tracking.start_run(cfg, "goed") as run_:
