@@ -694,6 +694,16 @@ def _validate(cfg: Config) -> None:
         )
 
 
+def changed_keys(saved: dict[str, Any], now: dict[str, Any], allowed: tuple[str, ...] = ()) -> list[str]:
+    """The dotted keys whose values differ between two :func:`to_dict` configs, except those matching a
+    pattern of ``allowed`` (``"algo.max_iterations"``, or ``"paths.*"`` for a whole section)."""
+    import fnmatch
+
+    a, b = flatten(saved), flatten(now)
+    keys = sorted(k for k in set(a) | set(b) if a.get(k, "<absent>") != b.get(k, "<absent>"))
+    return [k for k in keys if not any(fnmatch.fnmatchcase(k, pat) for pat in allowed)]
+
+
 def to_dict(cfg: Config) -> dict[str, Any]:
     """A plain, YAML/JSON-friendly dict of a :class:`Config` (enums as their values)."""
 

@@ -14,7 +14,7 @@ from pathlib import Path
 
 from rich.console import Console
 
-_err = Console(stderr=True)
+_err = Console(stderr=True, emoji=False)  # file names print as written
 
 
 def fallback(cfg, path: str | Path, what: str) -> Path:
@@ -30,8 +30,10 @@ def fallback(cfg, path: str | Path, what: str) -> Path:
         return p
     shipped = Path(cfg.paths.models) / rel
     if shipped.is_file():
-        _err.print(f"[dim]{what}: {p} not found; using the shipped {shipped} (models/MANIFEST.json says where "
-                   f"it came from)[/dim]")
+        from rich.markup import escape
+
+        _err.print(f"[dim]{escape(f'{what}: {p} not found; using the shipped {shipped}')} (models/MANIFEST.json "
+                   f"says where it came from)[/dim]", highlight=False)
         return shipped
     return p
 

@@ -111,6 +111,9 @@ def make_social_fn(cfg):
         raise SocialRewardMissing(
             f"{path}: no learned social reward; run `idc irl train` first, set reward.social_path, "
             "or train without R_s (reward.social=false)")
+    from idc import io
+
+    io.verify_unit(path.parent, need=[path.name])  # not a reward beside another run's files
     net = load_reward(path, expected_feature_names=SOCIAL_LAYOUT.names)
     net.eval()
 
@@ -499,8 +502,9 @@ class Trainer:
                                settings=self.settings(), config=config, optimizer=self.optim,
                                git_commit=git_commit, extra=extra)
 
-    def checkpoint(self, path) -> Path:
-        """Atomically write everything a resume needs (networks, optimiser, torch RNG, env state, curves)."""
+    def checkpoint(self, path, extra: dict | None = None) -> Path:
+        """Atomically write everything a resume needs (networks, optimiser, torch RNG, env state, curves);
+        ``extra`` adds entries (the stage records the run's config there, for the resume check)."""
         payload = {
             "kind": CHECKPOINT_KIND, "format": CHECKPOINT_FORMAT,
             "actor": self.nets.actor.state_dict(), "critic": self.nets.critic.state_dict(),
@@ -508,7 +512,7 @@ class Trainer:
             "env": self.env.snapshot(), "iteration": self.iteration, "frames": self.frames,
             "converged_at": -1 if self.converged_at is None else self.converged_at,
             "curves": json.dumps(self.curves), "layout": self.layout.to_dict(), "mode": self.mode,
-            "best": self.best or {}, "bc_stats": json.dumps(self.bc_stats or {}),
+            "best": self.best or {}, "bc_stats": json.dumps(self.bc_stats or {}), **(extra or {}),
         }
         with atomic_path(path) as tmp, open(tmp, "wb") as fh:
             torch.save(payload, fh)
@@ -519,14 +523,7 @@ class Trainer:
     def load_checkpoint(self, path) -> None:
         """Restore a :meth:`checkpoint` (must be called before the collector starts)."""
         path = Path(path)
-        if not path.is_file():
-            raise pol.CheckpointError(f"{path}: no training checkpoint to resume from")
-        try:
-            p = torch.load(path, map_location="cpu", weights_only=True)
-        except Exception as exc:
-            raise pol.CheckpointError(f"{path}: corrupt or unreadable training checkpoint ({exc!s:.200})") from exc
-        if not isinstance(p, dict) or p.get("kind") != CHECKPOINT_KIND or p.get("format") != CHECKPOINT_FORMAT:
-            raise pol.CheckpointError(f"{path}: not an idc training checkpoint (format {CHECKPOINT_FORMAT})")
+        p = read_checkpoint(path)
         try:
             self.layout.check_compatible(p["layout"])
         except ValueError as exc:
@@ -549,6 +546,42 @@ class Trainer:
         self.curves = json.loads(p["curves"])
         self.best = dict(p["best"]) if p.get("best") else None
         self.bc_stats = json.loads(p.get("bc_stats") or "{}") or None
+
+
+_KINDS = {
+    "idc.policy": "a policy file (policy.pt or last.pt of `idc rl train`)",
+    "idc.reward_net": "a reward file (reward.pt of `idc irl train`)",
+    "idc.irl_checkpoint": "an IRL resume checkpoint (outputs/irl/<scene>/checkpoint.pt of `idc irl train`)",
+}
+
+
+def describe_file(payload) -> str:
+    """What a loaded ``.pt`` payload is, in words (for wrong-kind messages)."""
+    if not isinstance(payload, dict):
+        return f"a pickled {type(payload).__name__}, not an idc file"
+    kind = payload.get("kind")
+    if kind == CHECKPOINT_KIND:
+        return f"an RL training checkpoint of format {payload.get('format')!r}"
+    if kind in _KINDS:
+        return _KINDS[kind]
+    return f"a file of kind {kind!r}" if kind is not None else "a dict without an idc 'kind' entry"
+
+
+def read_checkpoint(path) -> dict:
+    """The payload of a training checkpoint (:meth:`Trainer.checkpoint`); a missing or unreadable file, or a
+    file of another kind or format, is a one-line ``CheckpointError`` saying what the file is."""
+    path = Path(path)
+    if not path.is_file():
+        raise pol.CheckpointError(f"{path}: no training checkpoint to resume from")
+    try:
+        p = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:
+        raise pol.CheckpointError(f"{path}: corrupt or unreadable training checkpoint ({exc!s:.200})") from exc
+    if not isinstance(p, dict) or p.get("kind") != CHECKPOINT_KIND or p.get("format") != CHECKPOINT_FORMAT:
+        raise pol.CheckpointError(
+            f"{path}: this is {describe_file(p)}, not an idc training checkpoint (kind {CHECKPOINT_KIND!r}, "
+            f"format {CHECKPOINT_FORMAT}); resume reads the run's checkpoint.pt")
+    return p
 
 
 def imitates(cfg) -> bool:
@@ -635,6 +668,9 @@ def make_trainer(cfg, social_fn=None, bc_progress=None, warm_start: bool = True)
     eval_sim = make_batch_sim(ecfg, max(1, cfg.algo.eval_episodes), social_fn=social_fn, seed=cfg.rl.eval_seed)
     nets = pol.make_policy(cfg, env.sim.obs_dim, env.sim.act_dim, seed=cfg.seed)
     if cfg.rl.init_policy:  # curriculum / fine-tuning: start from a trained policy with the same layout
+        from idc import io
+
+        io.verify_unit(Path(cfg.rl.init_policy).parent, need=[Path(cfg.rl.init_policy).name])
         warm = pol.load_policy(cfg.rl.init_policy, expected_layout=env.sim.layout)
         if warm.mode != env.sim.s.mode:
             raise pol.CheckpointError(f"{cfg.rl.init_policy}: trained in mode {warm.mode!r}, this config is "

@@ -28,7 +28,7 @@ from pathlib import Path
 from idc import io
 from idc.config import Config, to_yaml
 from idc.errors import ConfigError
-from idc.stages import StageResult
+from idc.stages import StageResult, preflight
 
 
 def out_dir(cfg: Config) -> Path:
@@ -58,10 +58,15 @@ def run(cfg: Config) -> StageResult:
     _validate(cfg)
     e = cfg.eval
     specs = policies.resolve_specs(cfg)  # every learned file checked before any work
+    for s in specs:  # a policy.pt beside another run's files (a killed or mixed run folder) is refused
+        if s.path:
+            io.verify_unit(Path(s.path).parent, need=[Path(s.path).name])
     scene_cfgs = {s: runner.scene_config(cfg, s) for s in e.scenes}
     runner.check_learned(scene_cfgs, specs)  # a policy that does not fit its env fails here, not mid-run
     names = [s.name for s in specs]
     jobs = runner.plan_jobs(cfg, scene_cfgs, specs)
+    final = out_dir(cfg)
+    preflight(final, "eval")
     t0 = time.perf_counter()
     results = parallel.run_jobs(jobs, e.workers, label="eval", launcher=cfg.launcher)
     sim_wall = time.perf_counter() - t0
@@ -80,7 +85,8 @@ def run(cfg: Config) -> StageResult:
     info = {"repeats": e.repeats, "crowd": e.crowd.value, "task": e.task.value, "robots": robots,
             "robot_visible": visible}
 
-    dest = out_dir(cfg)
+    unit = io.stage_output(final, "eval")  # tables, figures and GIFs go in together (commit below)
+    dest = unit.path
     outputs: dict[str, Path] = {}
     for scene in e.scenes:
         d = dest / scene
@@ -98,18 +104,20 @@ def run(cfg: Config) -> StageResult:
     mj = report.metrics_json(summary, ratio)
     io.write_json(dest / "metrics.json", mj)
     io.write_text(dest / "config.yaml", to_yaml(cfg))
-    outputs.update({"table": dest / "table.md", "summary": dest / "summary.csv",
-                    "episodes": dest / "episodes.csv", "metrics": dest / "metrics.json"})
+    outputs.update({"table": final / "table.md", "summary": final / "summary.csv",
+                    "episodes": final / "episodes.csv", "metrics": final / "metrics.json"})
 
     t1 = time.perf_counter()
     if e.figures or e.gif:
         calls = _figure_calls(cfg, dest, summary, traces, names, specs)
         paths = parallel.run_calls(calls, e.workers, label="figures")
-        outputs["figures"] = dest
+        outputs["figures"] = final
         n_fig = len(paths)
     else:
         n_fig = 0
     fig_wall = time.perf_counter() - t1
+    unit.commit()
+    dest = final
 
     flat = report.mlflow_metrics(summary, ratio)
     flat["eval/wall_time_s"] = sim_wall

@@ -20,16 +20,17 @@ def raw_dir(cfg: Config) -> Path:
 
 def run(cfg: Config) -> StageResult:
     from rich.console import Console
+    from rich.markup import escape
 
     from idc.data.fetch import fetch
 
-    console = Console(stderr=True)
+    console = Console(stderr=True, emoji=False)
     dest = raw_dir(cfg)
     events: list[str] = []
 
     def say(msg: str) -> None:
         events.append(msg)
-        console.print(f"[dim]{msg}[/dim]", highlight=False)
+        console.print(f"[dim]{escape(msg)}[/dim]", highlight=False)
 
     files = fetch(cfg.data.source, dest, progress=say)
     nothing = any("nothing to do" in e for e in events)

@@ -30,7 +30,7 @@ import numpy as np
 from idc import io
 from idc.config import Config, IrlConfig, to_dict, to_yaml
 from idc.errors import IdcError
-from idc.stages import StageResult
+from idc.stages import StageResult, preflight
 
 CHECKPOINT_KIND = "idc.irl_checkpoint"
 CHECKPOINT_FORMAT = 1
@@ -54,6 +54,7 @@ def load_goed(cfg: Config):
     path = goed_dir(cfg) / "goed.parquet"
     if not path.is_file():
         raise IdcError(f"{path}: no GOED; run `idc goed build` first")
+    io.verify_unit(path.parent, need=[path.name])  # not a GOED beside another build's files
     df = pd.read_parquet(path)
     missing = {"episode", "step", "split", "scene", "action_vx", "action_vy",
                *(f"f{i:02d}" for i in range(24))} - set(df.columns)
@@ -168,13 +169,12 @@ def _metrics(rows: list[dict], auc: dict, wall: float, rounds_run: int) -> dict:
 def _train(cfg: Config, state, envs, expert_feats, expert_hist, val, rows: list[dict], ckpt: Path,
            mlrun) -> list[dict]:
     """The round loop with its progress bar, per-round MLflow metrics and atomic checkpoints."""
-    import pandas as pd
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
     from idc.algos import ciirl, irl_eval
     from idc.algos.maxent import NonFiniteError
 
-    irl, net, dest = cfg.irl, state.net, ckpt.parent
+    irl, net = cfg.irl, state.net
     last_good = rows[-1]["round"] if rows else None
     with Progress(TextColumn("[bold]irl[/bold] {task.description}"), BarColumn(),
                   TextColumn("{task.completed}/{task.total} rounds"), TextColumn("{task.fields[stats]}"),
@@ -207,8 +207,8 @@ def _train(cfg: Config, state, envs, expert_feats, expert_hist, val, rows: list[
                 f"GOED {row['loss_goed']:.3f}  TE {row['loss_te']:.3f}  AUC {row['heldout_auc']:.2f}  "
                 f"success {row['success_goed']:.0%}"))
             if state.round % max(1, irl.checkpoint_every) == 0 or state.round > irl.rounds:
-                _save_checkpoint(ckpt, state, rows, cfg)
-                io.write_csv(dest / "curves.csv", pd.DataFrame(rows))
+                _save_checkpoint(ckpt, state, rows, cfg)  # in place; curves.csv is written with the outputs
+                io.note_kept(f"{ckpt} (round {k}; continue with irl.resume=true)")
                 last_good = k
     return rows
 
@@ -234,6 +234,7 @@ def run(cfg: Config) -> StageResult:
     dest = irl_dir(cfg)
     ckpt = dest / "checkpoint.pt"
     goed = load_goed(cfg)
+    preflight(dest, "irl")
     train, val = goed[goed["split"] == "train"], goed[goed["split"] == "val"]
     expert_np, expert_hist = ciirl.expert_arrays(train, max_steps=irl.sample_max_steps)
     expert_feats = torch.as_tensor(expert_np, dtype=torch.float32)
@@ -271,13 +272,17 @@ def run(cfg: Config) -> StageResult:
             metrics["expert_l_sq_val"] = ref
             metrics["expert_loss_val"] = ref / rows[0]["l_sq_goed"] if rows[0]["l_sq_goed"] > 0 else math.nan
         metrics["monitor_estimator"] = irl.monitor_estimator
-        save_reward(dest / "reward.pt", net, config=to_dict(cfg), extra={
+        # one unit: the resume checkpoint (updated in place) and `idc irl score`'s scores/ carry over
+        unit = io.stage_output(dest, "irl", keep=("checkpoint.pt", "scores"))
+        save_reward(unit.path / "reward.pt", net, config=to_dict(cfg), extra={
             "layout": SOCIAL_LAYOUT.to_dict(), "rounds": metrics["rounds"], "stage": "irl",
             "metrics": _finite(metrics)})
-        io.write_csv(dest / "curves.csv", pd.DataFrame(rows))
-        io.write_json(dest / "metrics.json", metrics)
-        io.write_text(dest / "config.yaml", to_yaml(cfg))
-        fig = plot_reward_loss(dest / "fig_reward_loss.png", rows)
+        io.write_csv(unit.path / "curves.csv", pd.DataFrame(rows))
+        io.write_json(unit.path / "metrics.json", metrics)
+        io.write_text(unit.path / "config.yaml", to_yaml(cfg))
+        plot_reward_loss(unit.path / "fig_reward_loss.png", rows)
+        unit.commit()
+        fig = dest / "fig_reward_loss.png"
         mlrun.log_metrics({f"irl/final/{k}": v for k, v in _finite(metrics).items()})
         mlrun.log_artifacts(dest)
     msg = (f"idc irl train: {metrics['rounds']} rounds in {wall:.0f} s; reward loss GOED "
@@ -313,6 +318,7 @@ def score(cfg: Config, path: str | Path) -> StageResult:
     """
     import torch
     from rich.console import Console
+    from rich.markup import escape
     from rich.table import Table
 
     from idc.data.ethucy import read_trajectories
@@ -346,14 +352,14 @@ def score(cfg: Config, path: str | Path) -> StageResult:
     out = irl_dir(cfg) / "scores" / f"{path.stem}.csv"
     io.write_csv(out, per)
 
-    table = Table(title=f"R_θ on {path.name} ({len(per)} pedestrians, {len(df)} steps)")
+    table = Table(title=escape(f"R_θ on {path.name} ({len(per)} pedestrians, {len(df)} steps)"))
     for c in ("ped", "steps", "mean reward", "min", "max"):
         table.add_column(c, justify="right")
     show = per if len(per) <= 20 else per.iloc[np.r_[0:10, len(per) - 10:len(per)]]
     for row in show.itertuples():
         table.add_row(str(row.ped), str(row.steps), f"{row.mean_reward:.4f}", f"{row.min_reward:.4f}",
                       f"{row.max_reward:.4f}")
-    Console(stderr=True).print(table)
+    Console(stderr=True, emoji=False).print(table)
     metrics = {"irl/score/pedestrians": float(len(per)), "irl/score/steps": float(len(df)),
                "irl/score/mean_reward": float(r.mean()),
                "irl/score/mean_of_pedestrian_means": float(per["mean_reward"].mean())}

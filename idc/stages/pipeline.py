@@ -119,7 +119,7 @@ def run(cfg: Config, overrides: list[str]) -> StageResult:
     from idc import tracking
 
     profile, rest = split_profile(overrides)
-    console = Console(stderr=True, highlight=False)
+    console = Console(stderr=True, highlight=False, emoji=False)
     seconds: dict[str, float] = {}
     t_all = time.perf_counter()
     with tracking.start_run(cfg, "pipeline", run_name=f"pipeline-{cfg.profile_name}") as parent:

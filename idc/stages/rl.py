@@ -21,14 +21,23 @@ Outputs:
 
 from __future__ import annotations
 
+import json
 import math
 import time
 from pathlib import Path
 
 from idc import io
-from idc.config import Config, to_dict, to_yaml
-from idc.errors import IdcError
-from idc.stages import StageResult
+from idc.config import Config, changed_keys, flatten, to_dict, to_yaml
+from idc.errors import ConfigError, IdcError
+from idc.stages import StageResult, preflight
+
+#: The config keys a resume (``--resume``) may change (docs/RESUME.md): the budget and the stopping rules, the
+#: run's name, where results and runs are recorded, and the sections ``idc rl train`` does not read. Any other
+#: difference from the config the checkpoint was made with is refused, naming the keys.
+RESUME_MAY_CHANGE = ("rl.resume", "rl.run_name", "rl.tag", "algo.max_iterations", "algo.checkpoint_every",
+                     "algo.stop_at_convergence", "rl.patience", "rl.target_completion", "profile_name",
+                     "paths.*", "tracking.*", "launcher.*", "sim.episodes", "sim.batch_size", "eval.*", "irl.*",
+                     "sweep.*")
 
 
 def run_name(cfg: Config) -> str:
@@ -136,14 +145,40 @@ def tar_figure(path: Path, runs: dict[str, list[dict]]) -> Path:
                        ylims=(None, (-0.02, 1.02)))
 
 
-def _write_outputs(cfg: Config, tr, dest: Path, stop: str, wall: float, commit: str) -> tuple[dict, dict]:
+def check_resume(ckpt: Path, cfg: Config) -> None:
+    """Refuse to resume ``ckpt`` with a config that differs from the one it was made with, except in the keys
+    of :data:`RESUME_MAY_CHANGE` (a wrong-kind file is refused by :func:`idc.algos.rl.read_checkpoint`)."""
+    from rich.console import Console
+
+    from idc.algos.rl import read_checkpoint
+
+    p = read_checkpoint(ckpt)
+    if "config" not in p:  # a checkpoint of an idc that did not record it
+        Console(stderr=True, emoji=False, highlight=False).print(
+            f"rl: {ckpt} records no config (an older idc); resuming without checking it", markup=False)
+        return
+    saved, now = json.loads(p["config"]), to_dict(cfg)
+    diff = changed_keys(saved, now, RESUME_MAY_CHANGE)
+    if diff:
+        a, b = flatten(saved), flatten(now)
+        shown = ", ".join(f"{k} {a.get(k)!r} -> {b.get(k)!r}" for k in diff[:6])
+        raise ConfigError(f"{ckpt}: resume refuses a changed config ({shown}{', ...' if len(diff) > 6 else ''}); "
+                          f"resume may change only {', '.join(RESUME_MAY_CHANGE)} (docs/RESUME.md); drop "
+                          f"--resume to start afresh")
+
+
+def _write_outputs(cfg: Config, tr, dest: Path, stop: str, wall: float, commit: str,
+                   name: str | None = None) -> tuple[dict, dict]:
+    """Write the run's files into ``dest`` (the unit's temp folder); ``name`` is the run's name (the final
+    folder's name)."""
     import pandas as pd
 
+    name = name or dest.name
     io.write_csv(dest / "curves.csv", pd.DataFrame(tr.curves))
     metrics = _summary(tr, stop, wall)
     if tr.bc_stats:
         metrics.update(tr.bc_stats)
-    metrics.update({"run": dest.name, "mode": tr.mode, "algo": cfg.algo.name.value,
+    metrics.update({"run": name, "mode": tr.mode, "algo": cfg.algo.name.value,
                     "reward_force": cfg.reward.force, "reward_social": cfg.reward.social, "git_commit": commit})
     tr.save_policy(dest / "policy.pt", config=to_dict(cfg), git_commit=commit,
                    which="best" if cfg.rl.keep_best else "last")
@@ -155,7 +190,7 @@ def _write_outputs(cfg: Config, tr, dest: Path, stop: str, wall: float, commit: 
     io.write_json(dest / "metrics.json", metrics)
     io.write_text(dest / "config.yaml", to_yaml(cfg))
     outputs = {"policy": dest / "policy.pt", "curves": dest / "curves.csv", "metrics": dest / "metrics.json",
-               "checkpoint": dest / "checkpoint.pt", **_figures(dest, tr.curves, dest.name)}
+               "checkpoint": dest / "checkpoint.pt", **_figures(dest, tr.curves, name)}
     return metrics, outputs
 
 
@@ -167,9 +202,17 @@ def run(cfg: Config) -> StageResult:
 
     dest = out_dir(cfg)
     ckpt = dest / "checkpoint.pt"
-    social_fn = rl.make_social_fn(cfg)
     if cfg.rl.resume and not ckpt.is_file():
         raise IdcError(f"{ckpt}: rl.resume=true but there is no checkpoint to resume from")
+    if cfg.rl.resume:
+        check_resume(ckpt, cfg)
+    preflight(dest, "rl")
+    social_fn = rl.make_social_fn(cfg)
+    record = {"config": json.dumps(to_dict(cfg))}  # in every checkpoint, for the resume check
+
+    def checkpoint() -> None:
+        tr.checkpoint(ckpt, extra=record)
+        io.note_kept(f"{ckpt} (iteration {tr.iteration}; continue with --resume)")
     warm = rl.imitates(cfg) and not cfg.rl.resume
     with Progress(TextColumn("[bold]rl[/bold] warm start ({task.fields[teacher]} DAgger)"), BarColumn(),
                   TextColumn("{task.completed}/{task.total} rounds"), TextColumn("{task.fields[stats]}"),
@@ -198,7 +241,7 @@ def run(cfg: Config) -> StageResult:
             while stop is None:
                 row = tr.iterate()
                 if tr.iteration % max(1, a.checkpoint_every) == 0:
-                    tr.checkpoint(ckpt)
+                    checkpoint()
                 last_tar = next((r["tar"] for r in reversed(tr.curves) if math.isfinite(r["tar"])), float("nan"))
                 last_c = next((r["eval_completion"] for r in reversed(tr.curves)
                                if math.isfinite(r["eval_completion"])), float("nan"))
@@ -210,14 +253,18 @@ def run(cfg: Config) -> StageResult:
         except rl.NonFiniteLossError:
             import pandas as pd
 
-            io.write_csv(dest / "curves.csv", pd.DataFrame(tr.curves))
+            # the diverged run's curves, beside (not in) the folder's last complete unit
+            io.write_csv(dest / "curves-diverged.csv", pd.DataFrame(tr.curves))
             tr.close()
             raise
         finally:
             tr.close()
-        tr.checkpoint(ckpt)
+        checkpoint()
         wall = time.perf_counter() - t_start
-        metrics, outputs = _write_outputs(cfg, tr, dest, stop, wall, commit)
+        unit = io.stage_output(dest, "rl", keep=("checkpoint.pt",))  # the resume state carries over as is
+        metrics, files = _write_outputs(cfg, tr, unit.path, stop, wall, commit, name=dest.name)
+        unit.commit()
+        outputs = {k: dest / p.relative_to(unit.path) for k, p in files.items()}
         mlrun.log_metrics({f"rl/{k}": v for k, v in metrics.items()
                            if isinstance(v, (int, float)) and not isinstance(v, bool)})
         mlrun.log_artifacts(dest)
@@ -273,8 +320,12 @@ def compare(cfg: Config, runs: list[str]) -> StageResult:
                      f"TAR std(last 10) {row['tar_std_last10'] if row['tar_std_last10'] is None else round(row['tar_std_last10'], 2)!s:>7}  "
                      f"completion {row['final_completion']!s:>5}")
     dest = Path(cfg.paths.outputs) / "rl" / ("compare-" + "+".join(curves))
-    outputs = {"fig_losses": losses_figure(dest / "fig_losses.png", curves),
-               "fig_tar": tar_figure(dest / "fig_tar.png", curves),
-               "table": io.write_csv(dest / "compare.csv", pd.DataFrame(table))}
+    preflight(dest, "rl compare")
+    unit = io.stage_output(dest, "rl_compare")
+    losses_figure(unit.path / "fig_losses.png", curves)
+    tar_figure(unit.path / "fig_tar.png", curves)
+    io.write_csv(unit.path / "compare.csv", pd.DataFrame(table))
+    unit.commit()
+    outputs = {"fig_losses": dest / "fig_losses.png", "fig_tar": dest / "fig_tar.png", "table": dest / "compare.csv"}
     msg = "\n".join([f"idc rl compare: {len(curves)} run(s)", *lines])
     return StageResult("rl_compare", outputs, {}, msg)

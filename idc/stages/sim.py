@@ -19,7 +19,7 @@ import numpy as np
 
 from idc import io
 from idc.config import Config, to_yaml
-from idc.stages import StageResult
+from idc.stages import StageResult, preflight
 
 OUTCOMES = {1: "goal", 2: "collision", 3: "timeout"}
 MAX_FIGURES = 2
@@ -38,12 +38,14 @@ def run(cfg: Config) -> StageResult:
     from idc.envs.controllers import scripted
     from idc.envs.nav_env import make_sim
 
+    dest = out_dir(cfg)
+    preflight(dest, "sim")
+    unit = io.stage_output(dest, "sim")  # figures are drawn into it as episodes end; committed at the end
     B = min(cfg.sim.batch_size, cfg.sim.episodes)
     sim = make_sim(cfg, batch_size=B)
     rng = np.random.default_rng([cfg.seed, 7])
     rows, ped_rows, episodes = [], [], []
     ep_seeds = [cfg.seed * 100_003 + k for k in range(cfg.sim.episodes)]
-    dest = out_dir(cfg)
     figures: dict[str, Path] = {}
     with Progress(TextColumn("[bold]sim[/bold] {task.description}"), BarColumn(),
                   TextColumn("{task.completed}/{task.total} episodes"), TimeElapsedColumn(),
@@ -81,12 +83,12 @@ def run(cfg: Config) -> StageResult:
                     "start": sim.start[i].tolist(), "goal": sim.goal[i].tolist(),
                 })
                 if k < MAX_FIGURES:
-                    figures.update(_figures(dest, k, cfg, sim, ep_rows, traj[i]))
+                    figures.update(_figures(unit.path, k, cfg, sim, ep_rows, traj[i]))
                 progress.advance(task)
 
     df = pd.DataFrame(rows)
-    io.write_csv(dest / "episodes.csv", df)
-    io.write_csv(dest / "pedestrians.csv", pd.DataFrame(ped_rows))
+    io.write_csv(unit.path / "episodes.csv", df)
+    io.write_csv(unit.path / "pedestrians.csv", pd.DataFrame(ped_rows))
     outcomes = [e["outcome"] for e in episodes]
     summary = {
         "episodes": episodes,
@@ -94,8 +96,10 @@ def run(cfg: Config) -> StageResult:
         "collision_rate": outcomes.count("collision") / len(outcomes),
         "timeout_rate": outcomes.count("timeout") / len(outcomes),
     }
-    io.write_json(dest / "summary.json", summary)
-    io.write_text(dest / "config.yaml", to_yaml(cfg))
+    io.write_json(unit.path / "summary.json", summary)
+    io.write_text(unit.path / "config.yaml", to_yaml(cfg))
+    unit.commit()
+    figures = {k: dest / p.relative_to(unit.path) for k, p in figures.items()}
     metrics = {f"sim/{k}": v for k, v in summary.items() if k.endswith("_rate")}
     with tracking.start_run(cfg, "sim") as run_:
         run_.log_metrics(metrics)

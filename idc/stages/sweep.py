@@ -37,7 +37,7 @@ from pathlib import Path
 from idc import io
 from idc.config import Config, to_yaml
 from idc.errors import ConfigError
-from idc.stages import StageResult
+from idc.stages import StageResult, preflight
 
 PARENT_VAR = "IDC_PARENT_RUN_ID"  # read by idc.tracking.start_run
 COLUMNS = ("seed", "run", "iterations", "frames", "stop_reason", "final_completion", "best_completion",
@@ -113,16 +113,20 @@ def train_seed(task: SeedTask) -> dict:
 
 
 def _land(res: dict) -> int:
-    """Write the files a Ray task sent back unless this process already sees them; returns how many."""
-    dest, n = Path(res["dest"]), 0
-    for rel, data in (res["files"] or {}).items():
-        p = dest / rel
-        if p.is_file() and p.read_bytes() == data:
-            continue
-        with io.atomic_path(p) as tmp:
+    """Write the files a Ray task sent back unless this process already sees them; returns how many differed.
+    If any differs, the whole set is written as one unit (:func:`idc.io.stage_output`), never file by file."""
+    dest, files = Path(res["dest"]), res["files"] or {}
+    differ = [rel for rel, data in files.items()
+              if not ((dest / rel).is_file() and (dest / rel).read_bytes() == data)]
+    if not differ:
+        return 0
+    sent = json.loads(files[io.MANIFEST]) if io.MANIFEST in files else {}
+    unit = io.stage_output(dest, sent.get("stage", "rl"), keep=tuple(sent.get("mutable", ())))
+    for rel, data in files.items():
+        with io.atomic_path(unit.path / rel) as tmp:
             tmp.write_bytes(data)
-        n += 1
-    return n
+    unit.commit()
+    return len(differ)
 
 
 def _row(res: dict) -> dict:
@@ -181,13 +185,13 @@ def _on_ray(cfg: Config, cfgs: list[Config], parent_run: str | None) -> list[dic
 def _one_after_the_other(cfgs: list[Config]) -> list[dict]:
     from rich.console import Console
 
-    console = Console(stderr=True)
+    console = Console(stderr=True, emoji=False)
     results = []
     for k, c in enumerate(cfgs):
         results.append(train_seed(SeedTask(c)))
         r = results[-1]
         console.print(f"rl sweep: {k + 1}/{len(cfgs)} {r['run']} done in {r['task_wall_s']:.1f} s",
-                      highlight=False)
+                      highlight=False, markup=False)
     return results
 
 
@@ -206,6 +210,7 @@ def run(cfg: Config) -> StageResult:
 
     rl.make_social_fn(cfgs[0])  # a missing or bad reward file fails here, before any run starts
     name, dest = sweep_name(cfg), out_dir(cfg)
+    preflight(dest, "sweep")
     t0 = time.perf_counter()
     with contextlib.ExitStack() as stack:
         if on_ray:
@@ -224,9 +229,11 @@ def run(cfg: Config) -> StageResult:
         agg.update({"seeds": [int(s) for s in df["seed"]], "launcher": cfg.launcher.name,
                     "sweep_wall_s": wall, "sum_task_wall_s": serial,
                     "speedup_vs_serial_tasks": serial / max(wall, 1e-9)})
-        io.write_csv(dest / "summary.csv", df)
-        io.write_json(dest / "metrics.json", agg)
-        io.write_text(dest / "config.yaml", to_yaml(cfg))
+        unit = io.stage_output(dest, "sweep")
+        io.write_csv(unit.path / "summary.csv", df)
+        io.write_json(unit.path / "metrics.json", agg)
+        io.write_text(unit.path / "config.yaml", to_yaml(cfg))
+        unit.commit()
         flat = {f"sweep/{k}": v for k, v in agg.items()
                 if isinstance(v, (int, float)) and not isinstance(v, bool)}
         mlrun.log_metrics(flat)
