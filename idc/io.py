@@ -146,6 +146,16 @@ def _probe(folder: Path) -> None:
         os.unlink(name)
 
 
+def _nearest_existing(path: Path) -> Path:
+    for p in path.parents:
+        try:
+            if p.is_dir():
+                return p
+        except OSError:
+            continue
+    return path
+
+
 def preflight(dest: str | Path, stage: str) -> str:
     """Check, before any work, that ``dest`` (a stage's output folder) can be written: its parent is created
     if need be, a file is created and removed in the parent (where the unit's temp folder goes) and in
@@ -154,7 +164,11 @@ def preflight(dest: str | Path, stage: str) -> str:
     dest = Path(dest)
     where = dest.parent
     try:
-        where.mkdir(parents=True, exist_ok=True)
+        try:
+            where.mkdir(parents=True, exist_ok=True)
+        except OSError:
+            where = _nearest_existing(where)  # name the folder that refuses
+            raise
         _probe(where)
         if dest.is_dir():
             where = dest

@@ -86,10 +86,9 @@ def test_bad_eval_settings_are_config_errors(tmp_path):
     from idc.stages import evaluate
 
     for ov in ("eval.repeats=0", "eval.figure_episode=7", "eval.scenes=[eth,eth]", "eval.scenes=[nowhere]"):
-        cfg = load_config([f"paths.root={tmp_path}", "tracking.enabled=false", "profile=quick",
-                           "eval.policies=[goal_pd]", ov])
-        with pytest.raises(ConfigError):
-            evaluate.run(cfg)
+        with pytest.raises(ConfigError):  # eval.repeats=0 is refused by load_config itself (config.RULES)
+            evaluate.run(load_config([f"paths.root={tmp_path}", "tracking.enabled=false", "profile=quick",
+                                      "eval.policies=[goal_pd]", ov]))
     assert not (tmp_path / "outputs").exists()  # nothing written
 
 
