@@ -11,7 +11,8 @@
 #   every profile has an rl key and a missing key is an error). A launcher (local | ray) is not a param:
 #   every launcher gives the same results.
 # * outs: what the stage writes; paths depend on the config alone. Large binary outputs are cached;
-#   checkpoints persist so that a stopped run can resume.
+#   checkpoints persist so that a stopped run can resume. Each stage folder's manifest.json lists the files of
+#   the run that wrote it (docs/RESUME.md): `idc eval`, run here, refuses a policy beside another run's files.
 # MLflow: each stage's run is tagged with its DVC stage (DVC_STAGE), e.g. `rl@idc_sran`.
 stages:
   fetch:
@@ -51,6 +52,8 @@ stages:
       - data/goed/fig_goed_frame.png:
           cache: false
       - data/goed/config.yaml:
+          cache: false
+      - data/goed/manifest.json:    # the unit's file list (idc/io.py): readers refuse a mixed folder
           cache: false
     metrics:
       - data/goed/summary.json:
@@ -122,6 +125,8 @@ stages:
       - outputs/irl/eth/fig_reward_loss.png:
           cache: false
       - outputs/irl/eth/config.yaml:
+          cache: false
+      - outputs/irl/eth/manifest.json:
           cache: false
     metrics:
       - outputs/irl/eth/metrics.json:
@@ -205,6 +210,8 @@ stages:
             cache: false
         - outputs/rl/${key}-eth-social_force-ppo-fast/config.yaml:
             cache: false
+        - outputs/rl/${key}-eth-social_force-ppo-fast/manifest.json:
+            cache: false
       metrics:
         - outputs/rl/${key}-eth-social_force-ppo-fast/metrics.json:
             cache: false
@@ -273,6 +280,8 @@ stages:
       - outputs/eval/table.md:
           cache: false
       - outputs/eval/config.yaml:
+          cache: false
+      - outputs/eval/manifest.json:
           cache: false
     metrics:
       - outputs/eval/metrics.json:

@@ -419,6 +419,15 @@ def test_resume_allow_list_is_documented():
         assert f"`irl.{key}`" in text, key
 
 
+@pytest.mark.parametrize("override", ["reward.c_f=nan", "data.dt.zara01=-0.4", "algo.max_iterations=-1",
+                                      "data.dt.zara01=nan", "reward.c_f=-1", "eval.n_boot=-5"])
+def test_docs_quote_the_current_value_errors(override):
+    with pytest.raises(ConfigError) as exc:
+        load_config(["profile=quick", override])
+    docs = (REPO / "docs" / "TROUBLESHOOTING.md").read_text() + (REPO / "docs" / "RESUME.md").read_text()
+    assert f"error: {exc.value}" in docs
+
+
 # --------------------------------------------------------------------------------------------- console
 def test_file_names_and_messages_print_literally(tmp_path):
     bad = tmp_path / "crowds_zara01.txt:100:"
@@ -454,7 +463,10 @@ def test_interrupt_line_says_what_was_kept(tmp_path):
 def test_ctrl_c_prints_one_line(tmp_path):
     """A real SIGINT during `idc sim`: exit 130, one line, the unfinished unit removed."""
     env = {**os.environ, "MPLBACKEND": "Agg", "IDC_DATA_SOURCE": str(DATA_SOURCE)}
-    cmd = [sys.executable, "-m", "idc", "sim", "sim.episodes=500", "sim.batch_size=1", f"paths.root={tmp_path}",
+    # Python's Ctrl-C handler set explicitly: a test run from a background shell starts with SIGINT ignored
+    boot = ("import runpy, signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
+            "sys.argv = ['idc', *sys.argv[1:]]; runpy.run_module('idc', run_name='__main__')")
+    cmd = [sys.executable, "-c", boot, "sim", "sim.episodes=500", "sim.batch_size=1", f"paths.root={tmp_path}",
            "tracking.enabled=false"]
     proc = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     sim_root = tmp_path / "outputs" / "sim"

@@ -163,8 +163,8 @@ def check_resume(ckpt: Path, cfg: Config) -> None:
         a, b = flatten(saved), flatten(now)
         shown = ", ".join(f"{k} {a.get(k)!r} -> {b.get(k)!r}" for k in diff[:6])
         raise ConfigError(f"{ckpt}: resume refuses a changed config ({shown}{', ...' if len(diff) > 6 else ''}); "
-                          f"resume may change only {', '.join(RESUME_MAY_CHANGE)} (docs/RESUME.md); drop "
-                          f"--resume to start afresh")
+                          "resume may change only the budget, the stopping rules and bookkeeping keys such as "
+                          "algo.max_iterations (docs/RESUME.md lists them); drop --resume to start afresh")
 
 
 def _write_outputs(cfg: Config, tr, dest: Path, stop: str, wall: float, commit: str,
