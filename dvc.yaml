@@ -21,6 +21,7 @@ stages:
       - idc/data/eth_ucy.sha256
       - idc/config.py
       - idc/data/fetch.py
+      - idc/io.py
       - idc/stages/fetch.py
     params:
       - conf/data/default.yaml:
