@@ -23,11 +23,12 @@ class StageResult:
 
 
 def preflight(dest: Path, stage: str) -> None:
-    """:func:`idc.io.preflight` (writable output folder, else one line naming it), and print its line (the
-    folder and the free space) to stderr."""
+    """:func:`idc.io.preflight` (writable output folder, else one line naming it), print its line (the folder
+    and the free space) to stderr, and remove what killed runs left there (:func:`idc.io.clean_leftovers`)."""
     from rich.console import Console
 
     from idc import io
 
     line = io.preflight(dest, stage)
+    io.clean_leftovers(dest)
     Console(stderr=True, emoji=False, highlight=False).print(line, markup=False)
