@@ -195,6 +195,7 @@ def _write_outputs(cfg: Config, tr, dest: Path, stop: str, wall: float, commit: 
 
 
 def run(cfg: Config) -> StageResult:
+    from rich.markup import escape
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
     from idc import tracking
@@ -235,7 +236,7 @@ def run(cfg: Config) -> StageResult:
             TextColumn("[bold]rl[/bold] {task.description}"), BarColumn(),
             TextColumn("{task.completed}/{task.total} it"), TextColumn("{task.fields[stats]}"),
             TimeElapsedColumn(), TimeRemainingColumn(), transient=True) as progress:
-        task = progress.add_task(dest.name, total=a.max_iterations, completed=tr.iteration, stats="")
+        task = progress.add_task(escape(dest.name), total=a.max_iterations, completed=tr.iteration, stats="")
         stop = tr.should_stop()
         try:
             while stop is None:
