@@ -24,6 +24,7 @@ from typer.testing import CliRunner
 
 from idc import io
 from idc.config import RULES, Config, ConfigError, load_config, numeric_leaves, to_dict, validate_values
+from idc.errors import IdcError
 from tests.conftest import DATA_SOURCE, REPO
 
 
@@ -392,6 +393,27 @@ def test_resume_refuses_a_changed_config_naming_the_keys(tmp_path):
                                           "eval.repeats=7"]))
     code, _, err = invoke_main("rl", "train", *base, "--resume", "algo.lr=0.01")
     assert code == 2 and f"algo.lr {cfg.algo.lr!r} -> 0.01" in one_error_line(err)
+
+
+def test_irl_resume_refuses_a_changed_learner_env(tmp_path):
+    from idc.stages import irl
+
+    cfg = load_config(["profile=quick", "tracking.enabled=false"])
+    ckpt = tmp_path / "checkpoint.pt"
+    torch.save({"kind": irl.CHECKPOINT_KIND, "format": irl.CHECKPOINT_FORMAT, "state": {}, "rows": [{"round": 0}],
+                "settings": irl._irl_settings(cfg), "config": json.dumps(to_dict(cfg))}, ckpt)
+
+    class State:
+        round = 1
+
+        def load_state_dict(self, state):
+            self.loaded = state
+
+    with pytest.raises(IdcError, match=r"other settings \(env\.r_ped, robot\.v_max\)"):
+        irl._load_checkpoint(ckpt, State(), load_config(["profile=quick", "env.r_ped=0.3", "robot.v_max=1.0"]))
+    resumed = State()  # more rounds, a key of another stage: resumes
+    rows = irl._load_checkpoint(ckpt, resumed, load_config(["profile=quick", "irl.rounds=9", "eval.repeats=9"]))
+    assert resumed.loaded == {} and rows == [{"round": 0}]
 
 
 def test_resume_names_what_a_wrong_file_is(tmp_path):

@@ -21,6 +21,7 @@ may grow). A non-finite loss stops the run with one line naming the round; the l
 
 from __future__ import annotations
 
+import json
 import math
 import time
 from pathlib import Path
@@ -36,6 +37,10 @@ CHECKPOINT_KIND = "idc.irl_checkpoint"
 CHECKPOINT_FORMAT = 1
 #: IRL keys that may differ between a checkpoint and the run resuming it
 _RESUME_FREE = {"rounds", "resume", "checkpoint_every", "auc_max_rows", "reward_path", "score_dt"}
+#: The sections of the whole config a resume compares besides :func:`_irl_settings` (docs/RESUME.md): the
+#: learner's scene, crowd, env, robot and reward (:func:`idc.algos.ciirl.learner_config` starts from them), and
+#: the sampling intervals of the data
+_RESUME_COMPARED = ("scene.*", "crowd.*", "env.*", "robot.*", "reward.*", "data.dt.*")
 
 
 class IrlDivergedError(IdcError):
@@ -76,7 +81,7 @@ def _save_checkpoint(path: Path, state, rows: list[dict], cfg: Config) -> None:
     import torch
 
     payload = {"kind": CHECKPOINT_KIND, "format": CHECKPOINT_FORMAT, "state": state.state_dict(),
-               "rows": rows, "settings": _irl_settings(cfg)}
+               "rows": rows, "settings": _irl_settings(cfg), "config": json.dumps(to_dict(cfg))}
     with io.atomic_path(path) as tmp:
         torch.save(payload, tmp)
 
@@ -101,6 +106,16 @@ def _load_checkpoint(path: Path, state, cfg: Config) -> list[dict]:
                     if saved["irl"].get(k) != now["irl"].get(k)] + [d for d in diff if d != "irl"]
         raise IdcError(f"{path}: checkpoint was made with other settings ({', '.join(diff)}); "
                        "resume with the same config or start afresh (irl.resume=false)")
+    if "config" in payload:  # checkpoints since the whole config was recorded: the learner's env too
+        import fnmatch
+
+        from idc.config import changed_keys
+
+        diff = [k for k in changed_keys(json.loads(payload["config"]), to_dict(cfg))
+                if any(fnmatch.fnmatchcase(k, pat) for pat in _RESUME_COMPARED)]
+        if diff:
+            raise IdcError(f"{path}: checkpoint was made with other settings ({', '.join(diff)}); "
+                           "resume with the same config or start afresh (irl.resume=false)")
     state.load_state_dict(payload["state"])
     return list(payload["rows"])[: state.round]
 
