@@ -11,7 +11,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from idc.config import Config
-from idc.stages import StageResult
+from idc.stages import StageResult, preflight
 
 
 def raw_dir(cfg: Config) -> Path:
@@ -26,6 +26,7 @@ def run(cfg: Config) -> StageResult:
 
     console = Console(stderr=True, emoji=False)
     dest = raw_dir(cfg)
+    preflight(dest, "fetch")
     events: list[str] = []
 
     def say(msg: str) -> None:
