@@ -11,7 +11,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from idc.config import Config
-from idc.stages import StageResult
+from idc.stages import StageResult, preflight
 
 
 def raw_dir(cfg: Config) -> Path:
@@ -22,16 +22,18 @@ def raw_dir(cfg: Config) -> Path:
 
 def run(cfg: Config) -> StageResult:
     from rich.console import Console
+    from rich.markup import escape
 
     from idc.data.fetch import fetch
 
-    console = Console(stderr=True)
+    console = Console(stderr=True, emoji=False)
     dest = raw_dir(cfg)
+    preflight(dest, "fetch")
     events: list[str] = []
 
     def say(msg: str) -> None:
         events.append(msg)
-        console.print(f"[dim]{msg}[/dim]", highlight=False)
+        console.print(f"[dim]{escape(msg)}[/dim]", highlight=False)
 
     files = fetch(cfg.data.source, dest, progress=say)
     nothing = any("nothing to do" in e for e in events)
