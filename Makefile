@@ -2,7 +2,9 @@
 #   make demo   the whole pipeline end to end (fetch, GOED, IRL, 3 RL variants, eval) on a small profile
 #   make test   the test suite (what CI runs)
 # Both create the virtual environment .venv on first use.
-# PROFILE=quick (default for the demo, ~2 min) | default (tens of minutes) | paper (the paper's budgets, hours).
+# PROFILE=quick (~2 min) | default (tens of minutes) | paper (the paper's budgets, hours). By default the
+# profile of params.yaml (quick), the one the committed dvc.lock was made with: after `make demo`,
+# `dvc status` says the pipeline is up to date.
 
 PYTHON ?= python3.11
 VENV   ?= .venv
@@ -10,7 +12,7 @@ BIN    := $(VENV)/bin
 # The ETH/UCY files are fetched from here (a local directory or an http(s) URL base).
 export IDC_DATA_SOURCE ?= $(abspath ../shared/data/eth_ucy)
 
-PROFILE ?= quick
+PROFILE ?= $(shell sed -n 's/^profile: *//p' params.yaml)
 IDC    := $(BIN)/idc
 
 .PHONY: demo pipeline test venv lint bench clean

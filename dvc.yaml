@@ -10,8 +10,12 @@
 #   (applied last, so it overrides the group files; the RL stages take the whole profile file, since not
 #   every profile has an rl key and a missing key is an error). A launcher (local | ray) is not a param:
 #   every launcher gives the same results.
-# * outs: what the stage writes; paths depend on the config alone. Large binary outputs are cached;
-#   checkpoints persist so that a stopped run can resume.
+# * outs: what the stage computes; paths depend on the config alone. Large binary outputs are cached. Every
+#   out is content-stable: the same config and inputs give the same bytes (no timings, dates, paths or git
+#   commit in them), so a committed dvc.lock matches a fresh `make demo`. What is not content is written
+#   beside them and not declared: run.json (MLflow run id, git commit, timings), timings.csv / timing_*.csv,
+#   config.yaml (the whole resolved config, paths included) and the resume checkpoints.
+# * metrics: headline.json, a few figures per stage for `dvc metrics show`; the rest are in metrics.json.
 # MLflow: each stage's run is tagged with its DVC stage (DVC_STAGE), e.g. `rl@idc_sran`.
 stages:
   fetch:
@@ -50,10 +54,10 @@ stages:
       - data/goed/goed.parquet
       - data/goed/fig_goed_frame.png:
           cache: false
-      - data/goed/config.yaml:
+      - data/goed/summary.json:
           cache: false
     metrics:
-      - data/goed/summary.json:
+      - data/goed/headline.json:
           cache: false
 
   irl:
@@ -89,6 +93,7 @@ stages:
       - idc/io.py
       - idc/models/policy.py
       - idc/models/reward_net.py
+      - idc/plots.py
       - idc/shipped.py
       - idc/stages/fetch.py
       - idc/stages/goed.py
@@ -114,17 +119,14 @@ stages:
       - conf/robot/point_mass.yaml:
     outs:
       - outputs/irl/eth/reward.pt
-      - outputs/irl/eth/checkpoint.pt:
-          cache: false
-          persist: true
       - outputs/irl/eth/curves.csv:
           cache: false
       - outputs/irl/eth/fig_reward_loss.png:
           cache: false
-      - outputs/irl/eth/config.yaml:
+      - outputs/irl/eth/metrics.json:
           cache: false
     metrics:
-      - outputs/irl/eth/metrics.json:
+      - outputs/irl/eth/headline.json:
           cache: false
 
   rl:
@@ -194,19 +196,16 @@ stages:
         - conf/crowd/social_force.yaml:
       outs:
         - outputs/rl/${key}-eth-social_force-ppo-fast/policy.pt
-        - outputs/rl/${key}-eth-social_force-ppo-fast/checkpoint.pt:
-            cache: false
-            persist: true
         - outputs/rl/${key}-eth-social_force-ppo-fast/curves.csv:
             cache: false
         - outputs/rl/${key}-eth-social_force-ppo-fast/fig_losses.png:
             cache: false
         - outputs/rl/${key}-eth-social_force-ppo-fast/fig_tar.png:
             cache: false
-        - outputs/rl/${key}-eth-social_force-ppo-fast/config.yaml:
+        - outputs/rl/${key}-eth-social_force-ppo-fast/metrics.json:
             cache: false
       metrics:
-        - outputs/rl/${key}-eth-social_force-ppo-fast/metrics.json:
+        - outputs/rl/${key}-eth-social_force-ppo-fast/headline.json:
             cache: false
 
   eval:
@@ -245,8 +244,9 @@ stages:
       - idc/stages/fetch.py
       - idc/stages/goed.py
     # Learned policies carry their own env settings; the scripted baselines read sim.kp/kv/v_pref.
-    # eval.figures=false / eval.gif=false skip the figures, so no figure is an out of its own: the per-scene
-    # ones are in the declared scene folders; fig_acc_bars.png is a plot only.
+    # The outs are the results without the computation times (those differ between two runs of the same
+    # config; they are in timing_*.csv and table.md). table.md, the per-scene folders (figures, GIFs,
+    # per-scene tables) and config.yaml are reports: written on every run, not tracked by DVC.
     params:
       - conf/config.yaml:
           - seed
@@ -260,22 +260,16 @@ stages:
       - conf/env/default.yaml:
       - conf/robot/fmwr.yaml:
     outs:
-      - outputs/eval/eth:
-          cache: false
-      - outputs/eval/corridor:
-          cache: false
       - outputs/eval/episodes.csv:
           cache: false
       - outputs/eval/summary.csv:
           cache: false
       - outputs/eval/paired.csv:
           cache: false
-      - outputs/eval/table.md:
-          cache: false
-      - outputs/eval/config.yaml:
+      - outputs/eval/metrics.json:
           cache: false
     metrics:
-      - outputs/eval/metrics.json:
+      - outputs/eval/headline.json:
           cache: false
 
 # `dvc plots show` (and `dvc plots diff` between experiments): the learning curves and the figures.

@@ -2,5 +2,6 @@
 #   quick    seconds per stage (tests, smoke runs; the whole pipeline in about two minutes)
 #   default  the whole pipeline end to end on a laptop (tens of minutes)
 #   paper    the paper's budgets (hours)
-# Switch it by editing this line, or for one experiment: `dvc exp run -S profile=paper`.
-profile: default
+# `make demo` runs this profile too (Makefile), so that `dvc status` after it says up to date (dvc.lock is
+# committed for it). Switch it by editing this line, or for one experiment: `dvc exp run -S profile=paper`.
+profile: quick

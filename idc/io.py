@@ -65,3 +65,19 @@ def save_figure(fig, path: str | Path, dpi: int = 120) -> Path:
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=dpi, bbox_inches="tight", format=Path(path).suffix.lstrip(".") or "png")
     return Path(path)
+
+
+#: what marks a figure as a measurement of time rather than a result: it differs between two runs of the same
+#: config, so it stays out of the stage's content files (metrics.json, curves.csv, model files) and goes to the
+#: run record / timings sidecar instead (docs/PIPELINE.md, "content-stable outputs")
+TIMING_MARKERS = ("seconds", "wall", "fps", "time_rl", "time_sample", "time_reward", "time_bc", "decision_ms",
+                  "decision_cpu_ms", "comp_time")
+
+
+def is_timing(name: str) -> bool:
+    return any(m in name for m in TIMING_MARKERS)
+
+
+def split_timings(d: dict) -> tuple[dict, dict]:
+    """``(the entries that are not timings, the timings)`` of a flat dict (:func:`is_timing` on the keys)."""
+    return ({k: v for k, v in d.items() if not is_timing(k)}, {k: v for k, v in d.items() if is_timing(k)})

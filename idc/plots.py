@@ -22,6 +22,12 @@ def _plt():
     return plt
 
 
+def curve_marker(n_points: int, most: int = 30) -> str | None:
+    """The marker of a curve of ``n_points``: dots on a short curve (a lone point draws no line, so a
+    one-iteration run would look empty), none on a long one."""
+    return "o" if n_points <= most else None
+
+
 def _draw_scene(ax, walls: np.ndarray) -> None:
     for seg in walls:
         ax.plot(seg[:, 0], seg[:, 1], color="0.15", lw=2.0, solid_capstyle="round")

@@ -2,22 +2,41 @@
 
 Broad ``except Exception`` here is deliberate: tracking must never break a stage.
 
-One MLflow run per stage call, tagged with the git commit, the idc stage, the profile and the DVC stage
-(:func:`dvc_stage`). ``idc pipeline`` groups its stages' runs under one parent run (``IDC_PARENT_RUN_ID``).
-The store is ``cfg.tracking.uri`` if set, else ``MLFLOW_TRACKING_URI`` if set,
-else a SQLite file ``mlflow.db`` under ``cfg.paths.root`` (artifacts under ``mlartifacts/`` beside it), which
+One MLflow run per stage call, open for the whole stage: its start time is the stage process's own start
+(:func:`process_start_ms`), its end the stage's last write. It is tagged with the git commit and whether the
+working tree had uncommitted changes, the idc stage, the pipeline's profile, the DVC stage
+(:func:`dvc_stage`) and the runner. ``idc pipeline`` groups its stages' runs under one parent run
+(``IDC_PARENT_RUN_ID``); under ``dvc repro`` the stages of one ``dvc repro`` call find or open their parent run
+themselves (:func:`_dvc_parent`). Run names are ``<what>-<profile>-<config hash>-<time>``, so two runs of
+one stage never share a name.
+
+The store is ``cfg.tracking.uri`` if set, else ``MLFLOW_TRACKING_URI`` if set, else a SQLite file
+``mlflow.db`` under ``cfg.paths.root`` (artifacts under ``mlartifacts/`` beside it), which
 ``mlflow ui --backend-store-uri sqlite:///mlflow.db`` shows. ``tracking.enabled=false`` turns it off.
+A SQLite store is opened under a file lock (``mlflow.db.lock``), so that two stages starting at once on a
+fresh store do not both create its tables.
 
 Tracking never costs a result: if MLflow fails (server down, store locked, bad URI), the stage goes on, its
-files are still written, and one line says that tracking failed.
+files are still written, and one line says that tracking failed. A server that does not answer is tried once,
+for 10 s (``MLFLOW_HTTP_REQUEST_MAX_RETRIES=0``, ``MLFLOW_HTTP_REQUEST_TIMEOUT=10`` unless set).
+
+Lineage lives in small run records (``run.json``, :func:`write_run_record`) beside a stage's model file: the
+MLflow run id, the git commit and the stage's timings. They are sidecars: no later stage depends on them,
+so the model files themselves hold only what determines them (docs/PIPELINE.md).
 """
 
 from __future__ import annotations
 
+import atexit
 import contextlib
+import hashlib
+import json
 import logging
 import os
 import subprocess
+import sys
+import time
+import warnings
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -26,7 +45,10 @@ from rich.console import Console
 
 from idc.config import Config, flatten, to_dict
 
-_err = Console(stderr=True)
+_err = Console(stderr=True, highlight=False, emoji=False, markup=True)
+
+#: the sidecar of a stage folder: MLflow run id, git commit, timings (not a DVC dependency of anything)
+RUN_RECORD = "run.json"
 
 
 def tracking_uri(cfg: Config) -> str:
@@ -48,6 +70,17 @@ def git_commit(root: str | Path = ".") -> str:
         return "unknown"
 
 
+def git_dirty(root: str | Path = ".") -> str:
+    """``"true"`` if the working tree has changes not in HEAD (modified, staged or new files that git does not
+    ignore), ``"false"`` if it is clean, ``"unknown"`` outside a git checkout."""
+    try:
+        out = subprocess.run(["git", "status", "--porcelain"], cwd=root, capture_output=True, text=True,
+                             timeout=10, check=True)
+        return "true" if out.stdout.strip() else "false"
+    except Exception:  # noqa: BLE001
+        return "unknown"
+
+
 def dvc_stage(stage: str) -> str:
     """The DVC stage this process runs, for the ``idc.dvc_stage`` tag: ``DVC_STAGE`` (set by ``dvc repro`` /
     ``dvc exp run`` for every command, e.g. ``rl@idc_sran``; dvc/stage/run.py), else ``IDC_PIPELINE_STAGE``
@@ -62,30 +95,132 @@ def runner() -> str:
     return "pipeline" if os.environ.get("IDC_PIPELINE_STAGE") else "cli"
 
 
+def pipeline_profile(cfg: Config) -> str:
+    """The profile of the pipeline this stage belongs to, for the ``idc.profile`` tag: ``IDC_PIPELINE_PROFILE``
+    (set by ``idc pipeline``), else under DVC the ``profile`` of ``params.yaml`` (what dvc.yaml substitutes),
+    else the stage's own. fetch and goed take no profile, yet their runs carry the pipeline's."""
+    env = os.environ.get("IDC_PIPELINE_PROFILE")
+    if env:
+        return env
+    if os.environ.get("DVC_STAGE"):
+        import yaml
+
+        params = Path(os.environ.get("DVC_ROOT", ".")) / "params.yaml"
+        with contextlib.suppress(Exception):
+            value = (yaml.safe_load(params.read_text()) or {}).get("profile")
+            if value:
+                return str(value)
+    return cfg.profile_name
+
+
+def config_hash(cfg: Config) -> str:
+    """sha256 of the resolved config less where things are written and logged (paths, tracking, launcher):
+    equal for two runs of the same settings."""
+    d = {k: v for k, v in to_dict(cfg).items() if k not in {"paths", "tracking", "launcher"}}
+    return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def run_label(cfg: Config, what: str) -> str:
+    """A distinct run name: ``<what>-<pipeline profile>-<first 6 hex of the config hash>-<MMDD-HHMMSS>``."""
+    return f"{what}-{pipeline_profile(cfg)}-{config_hash(cfg)[:6]}-{time.strftime('%m%d-%H%M%S')}"
+
+
+def process_start_ms() -> int:
+    """When this process started (ms since the epoch): a stage's run covers its imports too."""
+    try:
+        import psutil
+
+        return int(psutil.Process().create_time() * 1000)
+    except Exception:  # noqa: BLE001
+        return int(time.time() * 1000)
+
+
+def file_sha256(path: str | Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def write_run_record(folder: str | Path, run: Run, stage: str, **fields: Any) -> Path:
+    """Write ``<folder>/run.json``: the MLflow run (id, experiment, store; null when tracking was off or
+    failed), the git commit and dirty flag, the stage and any ``fields`` (timings). Written with the stage's
+    outputs; never read by a later stage's computation, only for lineage tags."""
+    from idc import io
+
+    record = {"stage": stage, "mlflow_run_id": run.run_id if run.active else None,
+              "mlflow_experiment_id": run.experiment_id if run.active else None,
+              "tracking_uri": run.uri if run.active else None,
+              "git_commit": git_commit(), "git_dirty": git_dirty(),
+              "written": time.strftime("%Y-%m-%dT%H:%M:%S%z"), **fields}
+    return io.write_json(Path(folder) / RUN_RECORD, record)
+
+
+def read_run_record(folder: str | Path) -> dict:
+    """The run record of a stage folder, ``{}`` if it has none (a shipped model, an older run)."""
+    try:
+        return json.loads((Path(folder) / RUN_RECORD).read_text())
+    except (OSError, ValueError):
+        return {}
+
+
+def lineage_tags(prefix: str, path: str | Path) -> dict[str, str]:
+    """``<prefix>.path``, ``<prefix>.sha256`` and ``<prefix>.run_id`` (from the file's run record, ``none``
+    without one) of an input model file, for the tags of the run that reads it."""
+    path = Path(path)
+    tags = {f"{prefix}.path": str(path)}
+    try:
+        tags[f"{prefix}.sha256"] = file_sha256(path)
+    except OSError:
+        tags[f"{prefix}.sha256"] = "missing"
+    tags[f"{prefix}.run_id"] = read_run_record(path.parent).get("mlflow_run_id") or "none"
+    return tags
+
+
+def _dataset(name: str, path: str | Path, sha: str, df=None):
+    """An ``mlflow.data`` dataset of a local file: from ``df`` (schema, rows) or, without it, its source and
+    hash only."""
+    import mlflow.data
+
+    source = str(Path(path).resolve())
+    if df is not None:
+        return mlflow.data.from_pandas(df, source=source, name=name)
+    from mlflow.data.meta_dataset import MetaDataset
+    from mlflow.data.sources import LocalArtifactDatasetSource
+
+    return MetaDataset(LocalArtifactDatasetSource(source), name=name, digest=sha[:16])
+
+
 class Run:
     """A handle on the active MLflow run; every method is a no-op once tracking is off or has failed."""
 
-    def __init__(self, mlflow_module=None, run_id: str | None = None, experiment_id: str | None = None):
+    def __init__(self, mlflow_module=None, run_id: str | None = None, experiment_id: str | None = None,
+                 uri: str | None = None):
         self._mlflow = mlflow_module
         self.run_id = run_id
         self.experiment_id = experiment_id
+        self.uri = uri
         self.failed: str | None = None
 
     @property
     def active(self) -> bool:
         return self._mlflow is not None and self.failed is None
 
-    def _call(self, fn_name: str, *args, **kwargs) -> None:
+    def _call(self, fn_name: str, *args, **kwargs):
         if not self.active:
-            return
+            return None
         try:
-            getattr(self._mlflow, fn_name)(*args, **kwargs)
+            return getattr(self._mlflow, fn_name)(*args, **kwargs)
         except Exception as exc:  # noqa: BLE001 - tracking must never break a stage
             self._fail(exc)
+            return None
 
     def _fail(self, exc: BaseException) -> None:
         self.failed = " ".join(str(exc).split())[:300]
-        _err.print(f"[yellow]warning: MLflow tracking failed ({self.failed}); results are still written.")
+        from rich.markup import escape
+
+        _err.print(f"[yellow]warning: MLflow tracking failed ({escape(self.failed)}); results are still written.")
 
     def log_params(self, params: dict[str, Any]) -> None:
         clean = {k: (str(v)[:500]) for k, v in params.items()}
@@ -111,8 +246,49 @@ class Run:
         if Path(directory).is_dir():
             self._call("log_artifacts", str(directory), artifact_path=artifact_path)
 
+    def log_text(self, text: str, artifact_file: str) -> None:
+        self._call("log_text", text, artifact_file)
+
     def set_tags(self, tags: dict[str, Any]) -> None:
         self._call("set_tags", {k: str(v) for k, v in tags.items()})
+
+    def log_dataset(self, name: str, path: str | Path, context: str, df=None) -> None:
+        """Log an input dataset (``mlflow.data``) with the sha256 of its file as the input's ``sha256`` tag and
+        as the run tag ``idc.input.<name>.sha256``. ``df`` (a DataFrame of the file's rows) gives MLflow the
+        schema and row count; without it only the source and the hash are recorded."""
+        if not self.active:
+            return
+        try:
+            sha = file_sha256(path)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # "can be interpreted in multiple ways": both are local files
+                ds = _dataset(name, path, sha, df)
+            self._mlflow.log_input(ds, context=context, tags={"sha256": sha})
+            self._mlflow.set_tags({f"idc.input.{name}.sha256": sha, f"idc.input.{name}.path": str(path)})
+        except Exception as exc:  # noqa: BLE001
+            self._fail(exc)
+
+    def log_model(self, module, name: str, input_example) -> str | None:
+        """Log a torch module as an MLflow model (``mlflow.pytorch``) with ``input_example`` (which also gives
+        its signature); returns its model URI (also the run tag ``idc.model.<name>``), loadable with
+        ``mlflow.pytorch.load_model``. The requirements are given, not inferred (inference runs the model
+        in a subprocess)."""
+        if not self.active:
+            return None
+        try:
+            import mlflow.pytorch
+            import torch
+
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                info = mlflow.pytorch.log_model(
+                    module, name=name, input_example=input_example, serialization_format="pickle",
+                    pip_requirements=[f"torch=={torch.__version__.split('+')[0]}"])
+            self._mlflow.set_tag(f"idc.model.{name}", info.model_uri)
+            return info.model_uri
+        except Exception as exc:  # noqa: BLE001
+            self._fail(exc)
+            return None
 
 
 def _check_sqlite(uri: str) -> None:
@@ -131,54 +307,143 @@ def _check_sqlite(uri: str) -> None:
         con.close()
 
 
+@contextlib.contextmanager
+def _store_lock(uri: str) -> Iterator[None]:
+    """Hold ``<db>.lock`` while a SQLite store is opened: MLflow creates and migrates the tables of a fresh
+    store on first use, and two processes doing it at once fail (``duplicate column name: step``). A server
+    store (http) serialises this itself."""
+    path = uri[len("sqlite:///"):] if uri.startswith("sqlite:///") else ""
+    if not path or path == ":memory:" or not Path(path).parent.is_dir():
+        yield
+        return
+    from filelock import FileLock
+
+    with FileLock(f"{path}.lock", timeout=120):
+        yield
+
+
 def _quiet_logs() -> None:
     for name in ("alembic", "mlflow", "urllib3", "git"):
         logging.getLogger(name).setLevel(logging.WARNING)
 
 
+def _experiment_id(mlflow, cfg: Config, uri: str) -> str:
+    exp = mlflow.get_experiment_by_name(cfg.tracking.experiment)
+    if exp is not None:
+        return exp.experiment_id
+    art = (Path(cfg.paths.root) / "mlartifacts").resolve().as_uri() if uri.startswith("sqlite:") else None
+    return mlflow.create_experiment(cfg.tracking.experiment, artifact_location=art)
+
+
+def _repro_id() -> str | None:
+    """An id of the ``dvc repro`` / ``dvc exp run`` process that runs this stage (its pid and start time),
+    the same for every stage it runs; ``None`` outside DVC."""
+    if not os.environ.get("DVC_STAGE"):
+        return None
+    try:
+        import psutil
+
+        for proc in psutil.Process().parents():
+            cmd = proc.cmdline()
+            if any(Path(c).name == "dvc" for c in cmd[:2]) or cmd[1:3] == ["-m", "dvc"]:
+                return f"{proc.pid}-{int(proc.create_time() * 1000)}"
+    except Exception:  # noqa: BLE001
+        return None
+    return None
+
+
+def _dvc_parent(mlflow, cfg: Config, exp_id: str, repro: str) -> str:
+    """The parent run of the ``dvc repro`` call ``repro``: found by its ``idc.dvc_repro`` tag, or opened by
+    its first stage (under the store lock, so one per call). Each stage marks it FINISHED (or FAILED) when
+    it ends, so the parent spans the first stage's start to the last stage's end."""
+    from mlflow.tracking import MlflowClient
+
+    client = MlflowClient()
+    found = client.search_runs([exp_id], filter_string=f"tags.`idc.dvc_repro` = '{repro}'", max_results=1)
+    if found:
+        client.update_run(found[0].info.run_id, status="RUNNING")
+        return found[0].info.run_id
+    tags = {"idc.stage": "pipeline", "idc.profile": pipeline_profile(cfg), "idc.runner": "dvc",
+            "idc.dvc_repro": repro, "idc.git.dirty": git_dirty(), "mlflow.source.git.commit": git_commit()}
+    parent = client.create_run(exp_id, start_time=process_start_ms(), tags=tags,
+                               run_name=f"dvc-repro-{pipeline_profile(cfg)}-{time.strftime('%m%d-%H%M%S')}")
+    return parent.info.run_id
+
+
+_ended: list[tuple[str, str, str]] = []  # (store, run id, status) of the runs this process ended
+_at_exit: list[bool] = []  # whether _stamp_end_at_exit is registered
+
+
+def _stamp_end_at_exit() -> None:
+    """Move the end of this process's runs to its exit: the stage's process is not over when its body is
+    (MLflow's and torch's exit handlers take a few seconds), and the run should last as long as the stage.
+    Registered before mlflow is imported, so that it runs after mlflow's own exit handlers."""
+    if not _ended:
+        return
+    with contextlib.suppress(Exception):
+        from mlflow.tracking import MlflowClient
+
+        now = int(time.time() * 1000)
+        for uri, run_id, status in _ended:
+            MlflowClient(tracking_uri=uri).set_terminated(run_id, status=status, end_time=now)
+
+
 @contextlib.contextmanager
 def start_run(cfg: Config, stage: str, run_name: str | None = None, tags: dict | None = None) -> Iterator[Run]:
-    """Open one MLflow run for a stage call, log the flattened resolved config as params and tags
-    (git commit, stage, profile, DVC stage, runner); yield a :class:`Run`. Nested under ``IDC_PARENT_RUN_ID``
-    if set. The run ends FINISHED, or FAILED if the body raises (the exception propagates)."""
+    """Open one MLflow run for a stage call, from the start of this process; log the flattened resolved config
+    as params and ``config.yaml`` as an artifact; tag it (git commit, dirty tree, stage, pipeline profile,
+    DVC stage, runner); yield a :class:`Run`. ``run_name`` (default: the stage) is made distinct by
+    :func:`run_label`. Nested under ``IDC_PARENT_RUN_ID`` if set, or under the run of its ``dvc repro`` call.
+    The run ends FINISHED, or FAILED if the body raises (the exception propagates)."""
     if not cfg.tracking.enabled:
         yield Run()
         return
-    # Fail fast instead of retrying for minutes when a tracking server is down.
-    os.environ.setdefault("MLFLOW_HTTP_REQUEST_MAX_RETRIES", "1")
+    # Fail fast instead of retrying for minutes when a tracking server is down: one try of at most 10 s.
+    os.environ.setdefault("MLFLOW_HTTP_REQUEST_MAX_RETRIES", "0")
     os.environ.setdefault("MLFLOW_HTTP_REQUEST_TIMEOUT", "10")
     run = Run()
     started = False
+    dvc_parent = None
+    if not _at_exit and "mlflow" not in sys.modules:
+        atexit.register(_stamp_end_at_exit)
+        _at_exit.append(True)
     try:
         _quiet_logs()
         import mlflow
+        from mlflow.tracking import MlflowClient
+
+        from idc.config import to_yaml
 
         uri = tracking_uri(cfg)
         if uri.startswith("sqlite:///"):
             _check_sqlite(uri)
         mlflow.set_tracking_uri(uri)
-        exp = mlflow.get_experiment_by_name(cfg.tracking.experiment)
-        if exp is None:
-            art = None
-            if uri.startswith("sqlite:"):
-                art = (Path(cfg.paths.root) / "mlartifacts").resolve().as_uri()
-            exp_id = mlflow.create_experiment(cfg.tracking.experiment, artifact_location=art)
-        else:
-            exp_id = exp.experiment_id
         parent = os.environ.get("IDC_PARENT_RUN_ID")
         all_tags = {
             "idc.stage": stage,
-            "idc.profile": cfg.profile_name,
+            "idc.profile": pipeline_profile(cfg),
+            "idc.stage_profile": cfg.profile_name,
             "idc.dvc_stage": dvc_stage(stage),
             "idc.runner": runner(),
+            "idc.config_hash": config_hash(cfg),
+            "idc.git.dirty": git_dirty(),
             "mlflow.source.git.commit": git_commit(),
-            **({"mlflow.parentRunId": parent} if parent else {}),
             **(tags or {}),
         }
-        active = mlflow.start_run(experiment_id=exp_id, run_name=run_name or stage, tags=all_tags)
+        with _store_lock(uri):
+            exp_id = _experiment_id(mlflow, cfg, uri)
+            repro = None if parent else _repro_id()
+            if repro:
+                parent = dvc_parent = _dvc_parent(mlflow, cfg, exp_id, repro)
+            if parent:
+                all_tags["mlflow.parentRunId"] = parent
+            created = MlflowClient().create_run(exp_id, start_time=process_start_ms(), tags=all_tags,
+                                                run_name=run_label(cfg, run_name or stage))
+        active = mlflow.start_run(run_id=created.info.run_id)
         started = True
-        run = Run(mlflow, active.info.run_id, exp_id)
+        run = Run(mlflow, active.info.run_id, exp_id, uri)
         run.log_params(flatten(to_dict(cfg)))
+        run.log_text(to_yaml(cfg), "config.yaml")
     except Exception as exc:  # noqa: BLE001
         run = Run(object())
         run._fail(exc)
@@ -194,6 +459,12 @@ def start_run(cfg: Config, stage: str, run_name: str | None = None, tags: dict |
                 import mlflow
 
                 mlflow.end_run(status=status)
+                _ended.append((run.uri, run.run_id, status))
+                if dvc_parent:
+                    from mlflow.tracking import MlflowClient
+
+                    MlflowClient().set_terminated(dvc_parent, status=status)
+                    _ended.append((run.uri, dvc_parent, status))
             except Exception as exc:  # noqa: BLE001
                 if run.active:
                     run._fail(exc)

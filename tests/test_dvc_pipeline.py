@@ -1,8 +1,9 @@
 """dvc.yaml is the pipeline: its stages run exactly what ``idc pipeline`` runs, declare the paths the stages
-write, and depend on exactly the code they can import. In a temp copy of the repo with the quick profile (cut
-to the smallest budgets, :data:`tests.conftest.TINY`): ``dvc repro`` runs every stage, a second ``dvc repro``
-runs nothing, and changing one reward weight reruns only the three RL stages and the evaluation;
-``dvc metrics/plots/exp show`` read the results; each stage's MLflow run carries its DVC stage name."""
+write, and depend on exactly the code they can import. On the outputs of one ``idc pipeline`` run (what
+``make demo`` runs; :func:`tests.conftest.pipeline_run`, the quick profile cut to :data:`tests.conftest.TINY`)
+with a lock recording them: ``dvc status`` is clean and ``dvc repro`` runs nothing; an identical rerun of a
+stage gives the same bytes (the lock still holds); one param change reruns exactly the stages that depend on
+it, and reverting it brings back the locked bytes; ``dvc metrics/plots/exp show`` read the results."""
 
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ import re
 import shutil
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -21,7 +23,6 @@ import yaml
 
 from idc.config import load_config
 from idc.stages import evaluate, fetch, goed, irl, pipeline, rl
-from tests.conftest import TINY
 
 REPO = Path(__file__).resolve().parent.parent
 BIN = Path(sys.executable).parent
@@ -137,9 +138,19 @@ def test_declared_outputs_are_where_the_stages_write(stages):
     assert {os.path.normpath(e.eval.policy_paths[n]) for n in e.eval.policies if n in e.eval.policy_paths} == policies
     assert policies <= {d.def_path for d in stages["eval"].deps}
     root = os.path.normpath(evaluate.out_dir(e))
-    assert all(p.startswith(root) for p in outs("eval")) and f"{root}/table.md" in outs("eval")
+    assert all(p.startswith(root) for p in outs("eval")) and f"{root}/episodes.csv" in outs("eval")
     metrics = {name: [o.def_path for o in s.outs if o.metric] for name, s in stages.items()}
-    assert all(metrics[name] for name in ALL if name != "fetch"), metrics
+    assert all(len(metrics[name]) == 1 and metrics[name][0].endswith("/headline.json")
+               for name in ALL if name != "fetch"), metrics
+
+
+def test_no_out_holds_run_metadata(stages):
+    """What differs between two runs of the same config (timings, the git commit, absolute paths: run.json,
+    timings.csv, config.yaml, the resume checkpoints) is never an out: a committed dvc.lock matches a rerun."""
+    for name, s in stages.items():
+        for o in s.outs:
+            base = os.path.basename(o.def_path)
+            assert base not in {"run.json", "timings.csv", "config.yaml", "checkpoint.pt", "table.md"}, (name, base)
 
 
 def test_code_deps_are_the_import_closure_of_each_stage(stages):
@@ -187,80 +198,98 @@ def _status(root: Path, env: dict) -> dict:
     return json.loads(_dvc(root, env, "status", "--json").stdout or "{}")
 
 
+def _git(root: Path, env: dict, *args: str) -> str:
+    return subprocess.run(["git", *args], cwd=root, env=env, capture_output=True, text=True, check=True).stdout
+
+
 @pytest.fixture(scope="module")
-def project(tmp_path_factory, data_source):
-    """A copy of the repo's files (tracked and new, as a clean clone of this tree would have them) in which
-    ``dvc repro`` has run once with the quick profile; MLflow logs to the copy's own mlflow.db."""
-    root = tmp_path_factory.mktemp("dvc_project")
-    listed = subprocess.run(["git", "ls-files", "-co", "--exclude-standard", "-z"], cwd=REPO, capture_output=True,
-                            check=True).stdout.decode().split("\0")
-    for rel in filter(None, listed):
-        src = REPO / rel
-        if src.is_file():
-            (root / rel).parent.mkdir(parents=True, exist_ok=True)
-            shutil.copy2(src, root / rel)
-    params = root / "params.yaml"
-    params.write_text(re.sub(r"(?m)^profile: \w+", "profile: quick", params.read_text()))
-    # the orchestration is what is checked here, not the numbers: the quick profile cut to the smallest budgets
-    quick = root / "conf/profile/quick.yaml"
-    profile = yaml.safe_load(quick.read_text())
-    for item in TINY:
-        key, _, value = item.partition("=")
-        if key != "profile":
-            group, _, name = key.partition(".")
-            profile.setdefault(group, {})[name] = yaml.safe_load(value)
-    quick.write_text("# @package _global_\n" + yaml.safe_dump(profile, sort_keys=False))
-    env = {k: v for k, v in os.environ.items()
-           if k not in {"MLFLOW_TRACKING_URI", "IDC_PARENT_RUN_ID", "DVC_STAGE", "IDC_PIPELINE_STAGE", "PYTHONPATH"}}
-    env.update({"PATH": f"{BIN}{os.pathsep}{env.get('PATH', '')}", "IDC_DATA_SOURCE": str(data_source),
-                "MPLBACKEND": "Agg", "DVC_NO_ANALYTICS": "1", "GIT_AUTHOR_NAME": "idc", "GIT_AUTHOR_EMAIL": "idc@test",
-                "GIT_COMMITTER_NAME": "idc", "GIT_COMMITTER_EMAIL": "idc@test"})
-    for cmd in (["init", "-q"], ["add", "-A"], ["commit", "-q", "-m", "copy"]):
-        subprocess.run(["git", *cmd], cwd=root, env=env, check=True, capture_output=True)
-    first = _dvc(root, env, "repro")
-    return root, env, first
+def project(tmp_path_factory, pipeline_run):
+    """A copy of the pipeline run's project (:func:`tests.conftest.pipeline_run`: ``idc pipeline`` ran there
+    once, as ``make demo`` does) whose dvc.lock records those outputs (``dvc commit``), committed: the state
+    of a clone with a committed lock. The tests below rerun stages in it and compare with that lock."""
+    root = tmp_path_factory.mktemp("dvc") / "project"
+    shutil.copytree(pipeline_run.root, root, symlinks=True)
+    env = pipeline_run.env
+    _dvc(root, env, "commit", "--force")
+    _git(root, env, "add", "dvc.lock")
+    _git(root, env, "commit", "-q", "-m", "lock")
+    return root, env
 
 
 @pytest.mark.slow
-def test_repro_runs_every_stage_then_nothing(project):
-    root, env, first = project
-    assert _ran(first) == ALL
-    assert (root / "outputs/eval/table.md").is_file()
-    second = _dvc(root, env, "repro")
-    assert _ran(second) == [] and "Data and pipelines are up to date" in second.stdout
+def test_after_idc_pipeline_dvc_is_up_to_date_and_repro_runs_nothing(project):
+    root, env = project
     assert _status(root, env) == {}
+    again = _dvc(root, env, "repro")
+    assert _ran(again) == [] and "Data and pipelines are up to date" in again.stdout
+    assert _git(root, env, "status", "--porcelain", "dvc.lock") == ""
 
+    show = _dvc(root, env, "metrics", "show").stdout
+    width = max(len(line) for line in show.splitlines())
+    assert width <= 400, f"dvc metrics show is {width} characters wide"
     metrics = json.loads(_dvc(root, env, "metrics", "show", "--json").stdout)[""]["data"]
-    assert {"data/goed/summary.json", "outputs/irl/eth/metrics.json", "outputs/eval/metrics.json"} <= set(metrics)
-    assert metrics[f"{rl_runs()['idc_sran']}/metrics.json"]["data"]["iterations"] >= 1
+    assert {"data/goed/headline.json", "outputs/irl/eth/headline.json", "outputs/eval/headline.json"} <= set(metrics)
+    assert metrics[f"{rl_runs()['idc_sran']}/headline.json"]["data"]["iterations"] >= 1
     plots = json.loads(_dvc(root, env, "plots", "show", "--json").stdout)["data"]
     assert {"irl_reward_loss", "rl_tar", "rl_losses", "outputs/irl/eth/fig_reward_loss.png"} <= set(plots)
     tar = plots["rl_tar"][0]["content"]["data"]["values"]  # the three variants' curves, one point per iteration
-    iterations = sum(metrics[f"{d}/metrics.json"]["data"]["iterations"] for d in rl_runs().values())
+    iterations = sum(metrics[f"{d}/headline.json"]["data"]["iterations"] for d in rl_runs().values())
     assert len(tar) == iterations  # DVC shortens the file names to their distinct part
     assert {p["filename"].split("/")[-2] for p in tar} == {os.path.basename(d) for d in rl_runs().values()}
     exps = json.loads(_dvc(root, env, "exp", "show", "--json").stdout)
     workspace = next(e for e in exps if e["rev"] == "workspace")
     assert workspace["data"]["params"]["params.yaml"]["data"]["profile"] == "quick"
 
+
+@pytest.mark.slow
+def test_an_identical_irl_rerun_gives_the_same_bytes(project):
+    """Content stability: IRL run again (by DVC this time) with the same config writes a byte-identical
+    reward.pt, curves and metrics, so the committed lock still holds and nothing downstream reruns."""
+    root, env = project
+    files = ("reward.pt", "curves.csv", "metrics.json", "headline.json", "fig_reward_loss.png")
+    before = {f: (root / "outputs/irl/eth" / f).read_bytes() for f in files}
+    record = json.loads((root / "outputs/irl/eth/run.json").read_text())
+    proc = _dvc(root, env, "repro", "--force", "--single-item", "--no-run-cache", "irl")
+    assert _ran(proc) == ["irl"]
+    assert {f: (root / "outputs/irl/eth" / f).read_bytes() == b for f, b in before.items()} == dict.fromkeys(
+        files, True)
+    assert json.loads((root / "outputs/irl/eth/run.json").read_text())["mlflow_run_id"] != record["mlflow_run_id"]
+    assert _git(root, env, "diff", "--stat", "dvc.lock") == "" and _status(root, env) == {}
+
+
+@pytest.mark.slow
+def test_one_param_reruns_exactly_its_dependants_and_reverting_it_restores_the_lock(project):
+    """conf/algo/adm_fast.yaml is a param of rl@adm_rl only: changing it reruns that stage and eval (its
+    policy changed), nothing else. Changing it back and rerunning gives byte-for-byte the outputs of the
+    first run: dvc.lock is again the committed one. Each `dvc repro` opens one parent run in MLflow."""
+    root, env = project
+    t_start = int(time.time() * 1000)
+    algo = root / "conf/algo/adm_fast.yaml"
+    text = algo.read_text()
+    assert re.search(r"(?m)^  c_acc: 0\.0$", text)
+    algo.write_text(re.sub(r"(?m)^  c_acc: 0\.0$", "  c_acc: 0.5", text))
+    kept = {p: (root / p).read_bytes() for p in ("data/goed/goed.parquet", "outputs/irl/eth/reward.pt",
+                                                 f"{rl_runs()['idc_sran']}/policy.pt")}
+    proc = _dvc(root, env, "repro")
+    assert _ran(proc) == ["rl@adm_rl", "eval"]
+    assert _status(root, env) == {}
+    assert all((root / p).read_bytes() == b for p, b in kept.items())
+    assert yaml.safe_load((root / rl_runs()["adm_rl"] / "config.yaml").read_text())["reward"]["c_acc"] == 0.5
+    assert _git(root, env, "diff", "--stat", "dvc.lock") != ""
+
+    algo.write_text(text)
+    proc = _dvc(root, env, "repro", "--no-run-cache")  # really run them again, not restored from DVC's cache
+    assert _ran(proc) == ["rl@adm_rl", "eval"]
+    assert _git(root, env, "diff", "dvc.lock") == ""  # the same bytes as the idc pipeline run's
+
     from mlflow.tracking import MlflowClient
 
     client = MlflowClient(tracking_uri=f"sqlite:///{root / 'mlflow.db'}")
     runs = client.search_runs([client.get_experiment_by_name("idc").experiment_id])
-    assert {r.data.tags["idc.dvc_stage"] for r in runs} >= set(ALL) - {"fetch"}  # fetch logs no run
-    assert {r.data.tags["idc.runner"] for r in runs} == {"dvc"}
-
-
-@pytest.mark.slow
-def test_a_reward_weight_reruns_only_rl_and_eval(project):
-    root, env, _ = project
-    reward = root / "conf/reward/default.yaml"
-    text = reward.read_text()
-    assert re.search(r"(?m)^c_o: 0\.01\b", text)
-    reward.write_text(re.sub(r"(?m)^c_o: 0\.01\b", "c_o: 0.02", text))
-    kept = {p: (root / p).read_bytes() for p in ("data/goed/goed.parquet", "outputs/irl/eth/reward.pt")}
-    proc = _dvc(root, env, "repro")
-    assert _ran(proc) == RL_AND_EVAL
-    assert _status(root, env) == {}
-    assert all((root / p).read_bytes() == b for p, b in kept.items())
-    assert yaml.safe_load((root / rl_runs()["idc"] / "config.yaml").read_text())["reward"]["c_o"] == 0.02
+    by_dvc = [r for r in runs if r.data.tags.get("idc.runner") == "dvc" and r.info.start_time >= t_start]
+    parents = [r for r in by_dvc if r.data.tags["idc.stage"] == "pipeline"]
+    assert len(parents) == 2 and {r.info.status for r in parents} == {"FINISHED"}  # one per dvc repro
+    children = [r for r in by_dvc if r.data.tags["idc.stage"] != "pipeline"]
+    assert {r.data.tags["mlflow.parentRunId"] for r in children} == {p.info.run_id for p in parents}
+    assert sorted(r.data.tags["idc.dvc_stage"] for r in children) == ["eval", "eval", "rl@adm_rl", "rl@adm_rl"]
+    assert {r.data.tags["idc.profile"] for r in by_dvc} == {"quick"}

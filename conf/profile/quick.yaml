@@ -9,6 +9,7 @@ algo:                  # RL (idc rl train): each variant trains in a few seconds
   max_iterations: 3
   eval_episodes: 2
   checkpoint_every: 2
+  eval_every: 1        # TAR every iteration: three points on the curve, not one
 rl:                    # warm starts (algo=ppo_fast): a token DAgger pass
   bc_frames: 600
   bc_rounds: 2

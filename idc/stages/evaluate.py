@@ -52,12 +52,54 @@ def _validate(cfg: Config) -> None:
 
 
 def run(cfg: Config) -> StageResult:
+    """Evaluate, with one MLflow run open for the whole stage."""
+    from idc import tracking
+
+    with tracking.start_run(cfg, "eval") as run_:
+        return _run(cfg, run_)
+
+
+def _timing_columns(df) -> list[str]:
+    from idc.io import is_timing
+
+    return [c for c in df.columns if is_timing(c)]
+
+
+def _write_frame(path: Path, df, keys: list[str]) -> None:
+    """``path`` without its timing columns (computation time per decision: it differs between two runs of the
+    same config), and those columns, with ``keys``, in ``timing_<name>`` beside it."""
+    timing = _timing_columns(df)
+    io.write_csv(path, df.drop(columns=timing))
+    io.write_csv(path.with_name(f"timing_{path.name}"), df[[*keys, *timing]])
+
+
+#: the figures of metrics.json that ``dvc metrics show`` prints (the rest: summary.csv, metrics.json)
+HEADLINE = ("completion_rate", "collision_rate")
+
+
+def headline_metrics(summary, learned: list[str], ratio: dict | None) -> dict:
+    """``{scene: {policy: {completion_rate, collision_rate}}}`` of the learned policies, and the IDC-SRAN /
+    ADM-RL peak-acceleration ratio per scene: a narrow ``dvc metrics show``."""
+    from idc.eval.report import _clean
+
+    out: dict = {}
+    for _, r in summary[summary["policy"].isin(learned)].iterrows():
+        out.setdefault(r["scene"], {})[r["policy"]] = {k: _clean(r[k]) for k in HEADLINE}
+    if ratio:
+        out["peak_acceleration_ratio"] = {k: _clean(v) for k, v in ratio.items()}
+    return out
+
+
+def _run(cfg: Config, run_) -> StageResult:
     from idc import tracking
     from idc.eval import parallel, policies, report, runner
 
     _validate(cfg)
     e = cfg.eval
     specs = policies.resolve_specs(cfg)  # every learned file checked before any work
+    for spec in specs:  # lineage: each policy file, its hash and the run that wrote it
+        if spec.path:
+            run_.set_tags(tracking.lineage_tags(f"idc.policy.{spec.name}", spec.path))
     scene_cfgs = {s: runner.scene_config(cfg, s) for s in e.scenes}
     runner.check_learned(scene_cfgs, specs)  # a policy that does not fit its env fails here, not mid-run
     names = [s.name for s in specs]
@@ -82,21 +124,23 @@ def run(cfg: Config) -> StageResult:
 
     dest = out_dir(cfg)
     outputs: dict[str, Path] = {}
+    ep_keys, sum_keys = ["scene", "policy", "episode"], ["scene", "policy"]
     for scene in e.scenes:
         d = dest / scene
-        io.write_csv(d / "episodes.csv", df[df["scene"] == scene])
+        _write_frame(d / "episodes.csv", df[df["scene"] == scene], ep_keys)
         sub = summary[summary["scene"] == scene]
-        io.write_csv(d / "summary.csv", sub)
+        _write_frame(d / "summary.csv", sub, sum_keys)
         scene_ratio = {scene: ratio[scene]} if ratio and scene in ratio else None
         io.write_text(d / "table.md", report.table_markdown(sub, info, scene_ratio,
                                                           paired[paired["scene"] == scene] if len(paired) else None))
-    io.write_csv(dest / "episodes.csv", df)
-    io.write_csv(dest / "summary.csv", summary)
+    _write_frame(dest / "episodes.csv", df, ep_keys)
+    _write_frame(dest / "summary.csv", summary, sum_keys)
     table = report.table_markdown(summary, info, ratio, paired)
     io.write_csv(dest / "paired.csv", paired)
     io.write_text(dest / "table.md", table)
     mj = report.metrics_json(summary, ratio)
-    io.write_json(dest / "metrics.json", mj)
+    io.write_json(dest / "metrics.json", _without_timings(mj))
+    io.write_json(dest / "headline.json", headline_metrics(summary, [s.name for s in specs if s.path], ratio))
     io.write_text(dest / "config.yaml", to_yaml(cfg))
     outputs.update({"table": dest / "table.md", "summary": dest / "summary.csv",
                     "episodes": dest / "episodes.csv", "metrics": dest / "metrics.json"})
@@ -113,9 +157,10 @@ def run(cfg: Config) -> StageResult:
 
     flat = report.mlflow_metrics(summary, ratio)
     flat["eval/wall_time_s"] = sim_wall
-    with tracking.start_run(cfg, "eval") as run_:
-        run_.log_metrics(flat)
-        run_.log_artifacts(dest)
+    run_.log_metrics(flat)
+    tracking.write_run_record(dest, run_, "eval", timings={"simulation_s": sim_wall, "figures_s": fig_wall},
+                              policies={s.name: tracking.lineage_tags("policy", s.path) for s in specs if s.path})
+    run_.log_artifacts(dest)
     n_ep = len(df)
     msg = "\n".join([
         (f"idc eval: {n_ep} episodes ({e.repeats} per policy and scene; {', '.join(names)} in "
@@ -124,6 +169,13 @@ def run(cfg: Config) -> StageResult:
         *_short_table(summary), f"results in {dest}"])
     headline = {k: v for k, v in flat.items() if k.endswith(("completion_rate", "collision_rate"))}
     return StageResult("eval", outputs, headline, msg)
+
+
+def _without_timings(d):
+    """A nested dict less its timing keys (:func:`idc.io.is_timing`)."""
+    if isinstance(d, dict):
+        return {k: _without_timings(v) for k, v in d.items() if not io.is_timing(k)}
+    return d
 
 
 def _short_table(summary) -> list[str]:

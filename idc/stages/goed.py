@@ -45,16 +45,26 @@ def load_tracks(cfg: Config, scene: str):
 
 
 def run(cfg: Config) -> StageResult:
+    """Build, with one MLflow run open for the whole stage."""
+    from idc import tracking
+
+    with tracking.start_run(cfg, "goed") as run_:
+        return _run(cfg, run_)
+
+
+def _run(cfg: Config, run_) -> StageResult:
     import pandas as pd
 
-    from idc import tracking
+    from idc.data.ethucy import SCENE_FILES
     from idc.data.goed import build_goed, fit_walkable_box, goed_summary, plot_goed_frame, split_by_pedestrian
     from idc.envs.scene import make_box_scene
+    from idc.stages.fetch import raw_dir
 
     g = cfg.goed
     parts, tracks_by_scene, boxes = [], {}, {}
     for scene in g.scenes:
         tracks = load_tracks(cfg, scene)
+        run_.log_dataset(f"eth_ucy.{scene}", raw_dir(cfg) / SCENE_FILES[scene], "source")
         box = fit_walkable_box(tracks, g.box_pad)
         box_scene = make_box_scene(*box, name=scene)
         parts.append(build_goed(tracks, scene, cfg.data.dt[scene], box_scene.ray_distances,
@@ -73,6 +83,8 @@ def run(cfg: Config) -> StageResult:
     with io.atomic_path(dest / "goed.parquet") as tmp:
         df.to_parquet(tmp, index=False)
     io.write_json(dest / "summary.json", summary)
+    io.write_json(dest / "headline.json", {"rows": summary["total"]["rows"],
+                                           "pedestrians": summary["total"]["pedestrians"]})
     io.write_text(dest / "config.yaml", to_yaml(cfg))
     scene0 = g.scenes[0]
     episode, frame = _busiest_step(df[df["scene"] == scene0])
@@ -80,9 +92,8 @@ def run(cfg: Config) -> StageResult:
                           box=boxes[scene0])
 
     metrics = {"goed/rows": len(df), "goed/pedestrians": summary["total"]["pedestrians"]}
-    with tracking.start_run(cfg, "goed") as run_:
-        run_.log_metrics(metrics)
-        run_.log_artifacts(dest)
+    run_.log_metrics(metrics)
+    run_.log_artifacts(dest)
     per = ", ".join(f"{s}: {summary['scenes'][s]['pedestrians']} pedestrians / {summary['scenes'][s]['rows']} steps"
                     for s in g.scenes)
     msg = f"idc goed build: {len(df)} expert steps ({per}); split seed {g.seed}"

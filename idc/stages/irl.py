@@ -114,8 +114,11 @@ def plot_reward_loss(path: Path, rows: list[dict]) -> Path:
 
     k = np.array([r["round"] for r in rows])
     fig, ax = plt.subplots(figsize=(6.4, 3.8))
-    ax.plot(k, [r["loss_goed"] for r in rows], lw=1.6, label="interaction with the GOED (E_G)")
-    ax.plot(k, [r["loss_te"] for r in rows], lw=1.6, label="training environment (TE)")
+    from idc.plots import curve_marker
+
+    marker = curve_marker(len(k))
+    ax.plot(k, [r["loss_goed"] for r in rows], lw=1.6, marker=marker, ms=4, label="interaction with the GOED (E_G)")
+    ax.plot(k, [r["loss_te"] for r in rows], lw=1.6, marker=marker, ms=4, label="training environment (TE)")
     ax.axhline(0.1, ls="--", lw=0.9, color="0.4")
     ax.text(k[0], 0.1, " acceptance 0.1", va="bottom", fontsize=8, color="0.3")
     ax.set_xlabel("IRL round")
@@ -165,10 +168,19 @@ def _metrics(rows: list[dict], auc: dict, wall: float, rounds_run: int) -> dict:
     return m
 
 
+def _write_curves(dest: Path, rows: list[dict]) -> None:
+    """``curves.csv`` (what each round computed) and its sidecar ``timings.csv`` (the seconds each round took)."""
+    import pandas as pd
+
+    curves = pd.DataFrame(rows)
+    timing_cols = [c for c in curves.columns if io.is_timing(c)]
+    io.write_csv(dest / "curves.csv", curves.drop(columns=timing_cols))
+    io.write_csv(dest / "timings.csv", curves[["round", *timing_cols]])
+
+
 def _train(cfg: Config, state, envs, expert_feats, expert_hist, val, rows: list[dict], ckpt: Path,
            mlrun) -> list[dict]:
     """The round loop with its progress bar, per-round MLflow metrics and atomic checkpoints."""
-    import pandas as pd
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
     from idc.algos import ciirl, irl_eval
@@ -208,13 +220,32 @@ def _train(cfg: Config, state, envs, expert_feats, expert_hist, val, rows: list[
                 f"success {row['success_goed']:.0%}"))
             if state.round % max(1, irl.checkpoint_every) == 0 or state.round > irl.rounds:
                 _save_checkpoint(ckpt, state, rows, cfg)
-                io.write_csv(dest / "curves.csv", pd.DataFrame(rows))
+                _write_curves(dest, rows)
                 last_good = k
     return rows
 
 
+#: the config sections that determine the reward (the stage's params in dvc.yaml): what reward.pt records
+REWARD_CONFIG_KEYS = ("seed", "scene", "crowd", "robot", "env", "irl", "goed")
+
+
+def reward_config(cfg: Config) -> dict:
+    """The part of the resolved config that determines the reward: :data:`REWARD_CONFIG_KEYS` and
+    ``data.dt``. Keys of later stages (``reward.*``, ``eval.*``), paths and the profile's name are left out,
+    so the same IRL settings give the same file wherever and whatever for."""
+    d = to_dict(cfg)
+    return {**{k: d[k] for k in REWARD_CONFIG_KEYS}, "data": {"dt": d["data"]["dt"]}}
+
+
 def run(cfg: Config) -> StageResult:
-    import pandas as pd
+    """Train, with one MLflow run open for the whole stage."""
+    from idc import tracking
+
+    with tracking.start_run(cfg, "irl", run_name=f"irl-{cfg.scene.name}") as mlrun:
+        return _run(cfg, mlrun)
+
+
+def _run(cfg: Config, mlrun) -> StageResult:
     import torch
 
     from idc import tracking
@@ -223,6 +254,7 @@ def run(cfg: Config) -> StageResult:
     from idc.algos.rl import setup_runtime
     from idc.envs.observation import SOCIAL_LAYOUT
     from idc.models.reward_net import RewardNet, make_reward_optimizer, save_reward
+    from idc.stages.goed import goed_dir
 
     irl = cfg.irl
     if irl.rounds < 1:
@@ -234,6 +266,7 @@ def run(cfg: Config) -> StageResult:
     dest = irl_dir(cfg)
     ckpt = dest / "checkpoint.pt"
     goed = load_goed(cfg)
+    mlrun.log_dataset("goed", goed_dir(cfg) / "goed.parquet", "training", df=goed)
     train, val = goed[goed["split"] == "train"], goed[goed["split"] == "val"]
     expert_np, expert_hist = ciirl.expert_arrays(train, max_steps=irl.sample_max_steps)
     expert_feats = torch.as_tensor(expert_np, dtype=torch.float32)
@@ -254,32 +287,36 @@ def run(cfg: Config) -> StageResult:
     first_round = state.round
     t_start = time.perf_counter()
     threads = torch.get_num_threads()
-    with tracking.start_run(cfg, "irl", run_name=f"irl-{cfg.scene.name}") as mlrun:
-        try:
-            if irl.torch_threads > 0:
-                torch.set_num_threads(int(irl.torch_threads))
-            rows = _train(cfg, state, envs, expert_feats, expert_hist, val, rows, ckpt, mlrun)
-        finally:
-            envs.close()
-            torch.set_num_threads(threads)
-        wall = time.perf_counter() - t_start
-        auc = irl_eval.heldout_auc(net, val, cfg.data.dt, max_rows=irl.auc_max_rows, seed=cfg.seed) \
-            if len(val) else {"auc": math.nan}
-        metrics = _metrics(rows, auc, wall, state.round - first_round)
-        if len(val):  # the monitor's floor: held-out real pedestrians scored like the learner
-            ref = ciirl.expert_reference_l_sq(val, expert_hist, irl.monitor_estimator, irl.sample_max_steps)
-            metrics["expert_l_sq_val"] = ref
-            metrics["expert_loss_val"] = ref / rows[0]["l_sq_goed"] if rows[0]["l_sq_goed"] > 0 else math.nan
-        metrics["monitor_estimator"] = irl.monitor_estimator
-        save_reward(dest / "reward.pt", net, config=to_dict(cfg), extra={
-            "layout": SOCIAL_LAYOUT.to_dict(), "rounds": metrics["rounds"], "stage": "irl",
-            "metrics": _finite(metrics)})
-        io.write_csv(dest / "curves.csv", pd.DataFrame(rows))
-        io.write_json(dest / "metrics.json", metrics)
-        io.write_text(dest / "config.yaml", to_yaml(cfg))
-        fig = plot_reward_loss(dest / "fig_reward_loss.png", rows)
-        mlrun.log_metrics({f"irl/final/{k}": v for k, v in _finite(metrics).items()})
-        mlrun.log_artifacts(dest)
+    try:
+        if irl.torch_threads > 0:
+            torch.set_num_threads(int(irl.torch_threads))
+        rows = _train(cfg, state, envs, expert_feats, expert_hist, val, rows, ckpt, mlrun)
+    finally:
+        envs.close()
+        torch.set_num_threads(threads)
+    wall = time.perf_counter() - t_start
+    auc = irl_eval.heldout_auc(net, val, cfg.data.dt, max_rows=irl.auc_max_rows, seed=cfg.seed) \
+        if len(val) else {"auc": math.nan}
+    metrics = _metrics(rows, auc, wall, state.round - first_round)
+    if len(val):  # the monitor's floor: held-out real pedestrians scored like the learner
+        ref = ciirl.expert_reference_l_sq(val, expert_hist, irl.monitor_estimator, irl.sample_max_steps)
+        metrics["expert_l_sq_val"] = ref
+        metrics["expert_loss_val"] = ref / rows[0]["l_sq_goed"] if rows[0]["l_sq_goed"] > 0 else math.nan
+    metrics["monitor_estimator"] = irl.monitor_estimator
+    # content files hold what determines them; the timings go to the sidecars run.json and timings.csv
+    content, timings = io.split_timings(metrics)
+    save_reward(dest / "reward.pt", net, config=reward_config(cfg), extra={
+        "layout": SOCIAL_LAYOUT.to_dict(), "rounds": metrics["rounds"], "stage": "irl"})
+    _write_curves(dest, rows)
+    io.write_json(dest / "metrics.json", content)
+    io.write_json(dest / "headline.json", {k: content.get(k) for k in ("loss_goed", "loss_te", "heldout_auc")})
+    io.write_text(dest / "config.yaml", to_yaml(cfg))
+    fig = plot_reward_loss(dest / "fig_reward_loss.png", rows)
+    mlrun.log_metrics({f"summary/irl/{k}": v for k, v in _finite(metrics).items()})
+    mlrun.log_model(net, "reward", np.zeros((2, len(SOCIAL_LAYOUT.names)), np.float32))
+    tracking.write_run_record(dest, mlrun, "irl", reward_sha256=tracking.file_sha256(dest / "reward.pt"),
+                              timings=timings)
+    mlrun.log_artifacts(dest)
     msg = (f"idc irl train: {metrics['rounds']} rounds in {wall:.0f} s; reward loss GOED "
            f"{metrics['loss_goed']:.3f}, TE {metrics['loss_te']:.3f}; held-out AUC "
            f"{metrics.get('heldout_auc', math.nan):.3f} (balanced {metrics.get('heldout_auc_balanced', math.nan):.3f}); learner success {metrics['success_goed']:.0%} (GOED) "

@@ -6,7 +6,7 @@ so the two ways of running the pipeline give the same files): fetch, GOED, IRL, 
 ``algo=adm_fast`` whose runs ``idc eval`` reads) and evaluation. The user's overrides (e.g. ``profile=quick``,
 ``paths.root=...``, ``seed=3``) are passed to every stage.
 
-MLflow: one parent run ``pipeline-<profile>`` holds the flattened resolved config as params, the seconds of
+MLflow: one parent run ``pipeline-<profile>-<config hash>-<time>`` holds the flattened resolved config as params, the seconds of
 every stage as metrics (``pipeline/seconds/<stage>``, ``rl.idc`` for ``rl@idc``) and the evaluation table
 as an artifact; each stage's own run is nested under it (``IDC_PARENT_RUN_ID``, read by
 :func:`idc.tracking.start_run`) and tagged with its DVC stage name (``IDC_PIPELINE_STAGE``, the same name
@@ -75,7 +75,7 @@ def _metric(stage_name: str) -> str:
     return f"pipeline/seconds/{stage_name.replace('@', '.')}"
 
 
-def _child_env(parent_run_id: str | None, stage: PipelineStage) -> dict[str, str]:
+def _child_env(parent_run_id: str | None, stage: PipelineStage, profile: str = "default") -> dict[str, str]:
     import idc
 
     env = dict(os.environ)
@@ -85,6 +85,7 @@ def _child_env(parent_run_id: str | None, stage: PipelineStage) -> dict[str, str
     if (pkg_root / "pyproject.toml").is_file():
         env["PYTHONPATH"] = os.pathsep.join([str(pkg_root), *filter(None, [env.get("PYTHONPATH")])])
     env["IDC_PIPELINE_STAGE"] = stage.name
+    env["IDC_PIPELINE_PROFILE"] = profile  # the idc.profile tag of every stage, fetch and goed included
     env.pop("DVC_STAGE", None)  # not run by DVC, even when `idc pipeline` itself is a DVC command
     if parent_run_id:
         env["IDC_PARENT_RUN_ID"] = parent_run_id
@@ -122,14 +123,14 @@ def run(cfg: Config, overrides: list[str]) -> StageResult:
     console = Console(stderr=True, highlight=False)
     seconds: dict[str, float] = {}
     t_all = time.perf_counter()
-    with tracking.start_run(cfg, "pipeline", run_name=f"pipeline-{cfg.profile_name}") as parent:
+    with tracking.start_run(cfg, "pipeline") as parent:
         for i, stage in enumerate(STAGES, 1):
             args = stage_command(stage, profile, rest)
             console.rule(f"[bold]\\[{i}/{len(STAGES)}] {stage.name}[/bold]: {escape('idc ' + ' '.join(args))}",
                          align="left")
             t0 = time.perf_counter()
             code = subprocess.call([sys.executable, "-m", "idc", *args],
-                                   env=_child_env(parent.run_id if parent.active else None, stage))
+                                   env=_child_env(parent.run_id if parent.active else None, stage, profile))
             seconds[stage.name] = time.perf_counter() - t0
             parent.log_metrics({_metric(stage.name): seconds[stage.name]}, step=i)
             if code != 0:

@@ -98,7 +98,7 @@ def _two_panels(path: Path, runs: dict[str, list[dict]], panels, keep=None, ylim
                 yscales=(None, None)) -> Path:
     """One line per run in each of two panels; ``panels`` = ((column, title), (column, title))."""
     from idc.io import save_figure
-    from idc.plots import _plt
+    from idc.plots import _plt, curve_marker
 
     plt = _plt()
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
@@ -106,7 +106,8 @@ def _two_panels(path: Path, runs: dict[str, list[dict]], panels, keep=None, ylim
         rows = [r for r in rows if keep is None or keep(r)]
         it = [r["iteration"] for r in rows]
         for ax, (col, _) in zip(axes, panels):
-            ax.plot(it, [r[col] for r in rows], lw=1.2, label=name)
+            # a short curve (one evaluation on the quick profile) shows its points: a lone point draws no line
+            ax.plot(it, [r[col] for r in rows], lw=1.2, label=name, marker=curve_marker(len(it)), ms=4)
     for ax, (_, title), ylim, yscale in zip(axes, panels, ylims, yscales):
         ax.set_title(title)
         if ylim is not None:
@@ -136,41 +137,95 @@ def tar_figure(path: Path, runs: dict[str, list[dict]]) -> Path:
                        ylims=(None, (-0.02, 1.02)))
 
 
-def _write_outputs(cfg: Config, tr, dest: Path, stop: str, wall: float, commit: str) -> tuple[dict, dict]:
+#: the config sections that determine a policy (the RL stages' params in dvc.yaml): what policy.pt records
+POLICY_CONFIG_KEYS = ("seed", "rl", "algo", "reward", "env", "robot", "scene", "crowd")
+
+
+def policy_config(cfg: Config) -> dict:
+    """The part of the resolved config that determines the policy (:data:`POLICY_CONFIG_KEYS`): no paths,
+    no evaluation or IRL keys, no profile name, so that the same settings give the same file."""
+    d = to_dict(cfg)
+    return {k: d[k] for k in POLICY_CONFIG_KEYS}
+
+
+def _write_curves(dest: Path, curves: list[dict]) -> None:
+    """``curves.csv`` (what each iteration computed) and its sidecar ``timings.csv`` (frames/s, seconds)."""
     import pandas as pd
 
-    io.write_csv(dest / "curves.csv", pd.DataFrame(tr.curves))
+    df = pd.DataFrame(curves)
+    timing_cols = [c for c in df.columns if io.is_timing(c)]
+    io.write_csv(dest / "curves.csv", df.drop(columns=timing_cols))
+    io.write_csv(dest / "timings.csv", df[[c for c in ("iteration", *timing_cols) if c in df]])
+
+
+HEADLINE = ("iterations", "final_tar", "final_completion")
+
+
+def _write_outputs(cfg: Config, tr, dest: Path, stop: str, wall: float) -> tuple[dict, dict, dict]:
+    _write_curves(dest, tr.curves)
     metrics = _summary(tr, stop, wall)
     if tr.bc_stats:
         metrics.update(tr.bc_stats)
     metrics.update({"run": dest.name, "mode": tr.mode, "algo": cfg.algo.name.value,
-                    "reward_force": cfg.reward.force, "reward_social": cfg.reward.social, "git_commit": commit})
-    tr.save_policy(dest / "policy.pt", config=to_dict(cfg), git_commit=commit,
-                   which="best" if cfg.rl.keep_best else "last")
+                    "reward_force": cfg.reward.force, "reward_social": cfg.reward.social})
+    tr.save_policy(dest / "policy.pt", config=policy_config(cfg), which="best" if cfg.rl.keep_best else "last")
     if cfg.rl.keep_best:
-        tr.save_policy(dest / "last.pt", config=to_dict(cfg), git_commit=commit)
+        tr.save_policy(dest / "last.pt", config=policy_config(cfg))
         if tr.best is not None:
             metrics.update({"selected_iteration": tr.best["iteration"],
                             "selected_eval_completion": tr.best["completion"], "selected_tar": tr.best["tar"]})
-    io.write_json(dest / "metrics.json", metrics)
+    content, timings = io.split_timings(metrics)  # the timings go to run.json
+    io.write_json(dest / "metrics.json", content)
+    io.write_json(dest / "headline.json", {k: content.get(k) for k in HEADLINE})
     io.write_text(dest / "config.yaml", to_yaml(cfg))
     outputs = {"policy": dest / "policy.pt", "curves": dest / "curves.csv", "metrics": dest / "metrics.json",
                "checkpoint": dest / "checkpoint.pt", **_figures(dest, tr.curves, dest.name)}
-    return metrics, outputs
+    return metrics, timings, outputs
+
+
+#: curve columns of the deterministic evaluation episodes (logged as rl/eval/<name without eval_>)
+_EVAL_COLUMNS = ("tar", "eval_completion", "eval_collision", "eval_timeout", "eval_peak_acc")
+
+
+def mlflow_curve_name(column: str) -> str:
+    """MLflow name of a curves.csv column: ``rl/eval/…`` (evaluation), ``rl/time/…`` (speed), ``rl/train/…``."""
+    if column in _EVAL_COLUMNS:
+        return f"rl/eval/{column.removeprefix('eval_')}"
+    return f"rl/time/{column}" if io.is_timing(column) else f"rl/train/{column}"
+
+
+def mlflow_run_name(cfg: Config) -> str:
+    """``rl-<variant>-<robot>-<algorithm>``, e.g. ``rl-adm_rl-point_mass-ppo`` (the folder names of the
+    labelled-deviation recipe end in ``ppo-fast`` for all three variants; the run name says what ran)."""
+    variant = cfg.rl.run_name or run_name(cfg).split("-")[0]
+    return f"rl-{variant}-{cfg.robot.kind.value}-{cfg.algo.name.value}"
 
 
 def run(cfg: Config) -> StageResult:
+    """Train, with one MLflow run open for the whole stage (warm start included)."""
+    from idc import tracking
+
+    with tracking.start_run(cfg, "rl", run_name=mlflow_run_name(cfg)) as mlrun:
+        return _run(cfg, mlrun)
+
+
+def _run(cfg: Config, mlrun) -> StageResult:
+    import numpy as np
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
     from idc import tracking
     from idc.algos import rl
+    from idc.models.policy import mean_net
 
     dest = out_dir(cfg)
     ckpt = dest / "checkpoint.pt"
     social_fn = rl.make_social_fn(cfg)
+    if social_fn is not None and cfg.rl.constant_social is None:  # lineage: the reward file and its run
+        mlrun.set_tags(tracking.lineage_tags("idc.reward", rl.social_path(cfg)))
     if cfg.rl.resume and not ckpt.is_file():
         raise IdcError(f"{ckpt}: rl.resume=true but there is no checkpoint to resume from")
     warm = rl.imitates(cfg) and not cfg.rl.resume
+    t_stage = time.perf_counter()
     with Progress(TextColumn("[bold]rl[/bold] warm start ({task.fields[teacher]} DAgger)"), BarColumn(),
                   TextColumn("{task.completed}/{task.total} rounds"), TextColumn("{task.fields[stats]}"),
                   TimeElapsedColumn(), transient=True, disable=not warm) as progress:
@@ -184,14 +239,13 @@ def run(cfg: Config) -> StageResult:
             tr.evaluate_warm_start()
     if cfg.rl.resume:
         tr.load_checkpoint(ckpt)
-    commit = tracking.git_commit()
+    warm_seconds = time.perf_counter() - t_stage
     a = cfg.algo
     t_start = time.perf_counter()
     stop = None
-    with tracking.start_run(cfg, "rl", run_name=dest.name) as mlrun, Progress(
-            TextColumn("[bold]rl[/bold] {task.description}"), BarColumn(),
-            TextColumn("{task.completed}/{task.total} it"), TextColumn("{task.fields[stats]}"),
-            TimeElapsedColumn(), TimeRemainingColumn(), transient=True) as progress:
+    with Progress(TextColumn("[bold]rl[/bold] {task.description}"), BarColumn(),
+                  TextColumn("{task.completed}/{task.total} it"), TextColumn("{task.fields[stats]}"),
+                  TimeElapsedColumn(), TimeRemainingColumn(), transient=True) as progress:
         task = progress.add_task(dest.name, total=a.max_iterations, completed=tr.iteration, stats="")
         stop = tr.should_stop()
         try:
@@ -204,23 +258,26 @@ def run(cfg: Config) -> StageResult:
                                if math.isfinite(r["eval_completion"])), float("nan"))
                 progress.update(task, completed=tr.iteration,
                                 stats=f"{row['fps']:,.0f} frames/s  TAR {last_tar:8.2f}  success {last_c:4.0%}")
-                mlrun.log_metrics({k: v for k, v in row.items() if isinstance(v, (int, float)) and
-                                   math.isfinite(float(v)) and k != "iteration"}, step=tr.iteration)
+                mlrun.log_metrics({mlflow_curve_name(k): v for k, v in row.items()
+                                   if isinstance(v, (int, float)) and math.isfinite(float(v)) and k != "iteration"},
+                                  step=tr.iteration)
                 stop = tr.should_stop()
         except rl.NonFiniteLossError:
-            import pandas as pd
-
-            io.write_csv(dest / "curves.csv", pd.DataFrame(tr.curves))
+            _write_curves(dest, tr.curves)
             tr.close()
             raise
         finally:
             tr.close()
-        tr.checkpoint(ckpt)
-        wall = time.perf_counter() - t_start
-        metrics, outputs = _write_outputs(cfg, tr, dest, stop, wall, commit)
-        mlrun.log_metrics({f"rl/{k}": v for k, v in metrics.items()
-                           if isinstance(v, (int, float)) and not isinstance(v, bool)})
-        mlrun.log_artifacts(dest)
+    tr.checkpoint(ckpt)
+    wall = time.perf_counter() - t_start
+    metrics, timings, outputs = _write_outputs(cfg, tr, dest, stop, wall)
+    mlrun.log_metrics({f"summary/rl/{k}": v for k, v in metrics.items()
+                       if isinstance(v, (int, float)) and not isinstance(v, bool)})
+    net = mean_net(tr.nets.actor)
+    mlrun.log_model(net, "policy", np.zeros((2, tr.layout.dim), np.float32))
+    tracking.write_run_record(dest, mlrun, "rl", policy_sha256=tracking.file_sha256(dest / "policy.pt"),
+                              timings={**timings, "warm_start_s": warm_seconds})
+    mlrun.log_artifacts(dest)
     fmt = lambda v, f: "n/a" if v is None else format(v, f)
     names = ("completion", "collision", "timeout", "peak_acc")
     if tr.iteration == 0 and "warm_tar" in metrics:  # a warm start only: its evaluation is the result
