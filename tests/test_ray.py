@@ -90,9 +90,9 @@ def test_sweep_on_ray_equals_the_sequential_runs(tmp_path, local_ray):
         ca, pa = _run_files(tmp_path / "seq", run)
         cb, pb = _run_files(tmp_path / "ray", run)
         assert list(ca["iteration"]) == [1, 2]
-        clock = [c for c in ca.columns if c.endswith(("fps", "_s"))]  # wall-clock columns (fps, wall_s)
-        assert "fps" in clock and "loss_policy" not in clock
-        pd.testing.assert_frame_equal(ca.drop(columns=clock), cb.drop(columns=clock))
+        # curves.csv holds no wall-clock columns (fps, wall_s: timings.csv), so the two are equal as they are
+        assert not [c for c in ca.columns if c.endswith(("fps", "_s"))]
+        pd.testing.assert_frame_equal(ca, cb)
         for net in ("actor", "critic"):
             assert pa[net].keys() == pb[net].keys()
             for k in pa[net]:

@@ -4,6 +4,14 @@ store that fails (the stage goes on, one warning line)."""
 
 from __future__ import annotations
 
+import hashlib
+import json
+import os
+import re
+import socket
+import threading
+import time
+
 import pytest
 
 from idc import tracking
@@ -58,7 +66,7 @@ def test_a_stage_run_has_the_resolved_config_tags_and_step_metrics(cfg_for, monk
             run.log_metrics({"rl/tar": -10.0 + i, "rl/note": "not a number"}, step=i)
     assert run.active and run.failed is None
     (r,) = _runs(cfg)
-    assert r.info.status == "FINISHED" and r.info.run_name == "idc_sran-eth-random_walk"
+    assert r.info.status == "FINISHED" and r.info.run_name.startswith("idc_sran-eth-random_walk-quick-")
     flat = {k: str(v)[:500] for k, v in flatten(to_dict(cfg)).items()}
     assert r.data.params == flat
     assert r.data.params["seed"] == "5" and r.data.params["profile_name"] == "quick"
@@ -66,7 +74,12 @@ def test_a_stage_run_has_the_resolved_config_tags_and_step_metrics(cfg_for, monk
     assert tags["idc.stage"] == "rl" and tags["idc.profile"] == "quick"
     assert tags["idc.dvc_stage"] == "rl@idc_sran" and tags["idc.runner"] == "dvc"
     assert tags["mlflow.source.git.commit"] == tracking.git_commit()
+    assert tags["idc.git.dirty"] == tracking.git_dirty() and tags["idc.git.dirty"] in {"true", "false"}
+    assert tags["idc.config_hash"] == tracking.config_hash(cfg)
     assert "mlflow.parentRunId" not in tags
+    assert {a.path for a in _client(cfg).list_artifacts(r.info.run_id)} == {"config.yaml"}
+    # the run covers the whole process: it starts when the process did
+    assert r.info.start_time == tracking.process_start_ms()
     history = _client(cfg).get_metric_history(r.info.run_id, "rl/tar")
     assert [(m.step, m.value) for m in history] == [(0, -10.0), (1, -9.0), (2, -8.0)]
     assert "rl/note" not in r.data.metrics
@@ -116,3 +129,134 @@ def test_tracking_off_touches_no_store(tmp_path):
         run.log_metrics({"goed/rows": 3})
     assert not run.active and run.run_id is None
     assert not (tmp_path / "mlflow.db").exists() and not (tmp_path / "mlartifacts").exists()
+
+
+def test_run_names_are_distinct_and_name_profile_and_config():
+    cfg = load_config(["profile=quick", "seed=3"])
+    other = load_config(["profile=quick", "seed=4"])
+    a = tracking.run_label(cfg, "eval")
+    assert re.fullmatch(r"eval-quick-[0-9a-f]{6}-\d{4}-\d{6}", a)
+    assert tracking.config_hash(cfg) != tracking.config_hash(other)
+    assert tracking.config_hash(cfg) == tracking.config_hash(load_config(["profile=quick", "seed=3",
+                                                                          "paths.root=/elsewhere"]))
+
+
+def test_the_pipeline_profile_tags_every_stage(monkeypatch, tmp_path):
+    cfg = load_config([])  # goed's config: no profile
+    for var in ("IDC_PIPELINE_PROFILE", "DVC_STAGE", "DVC_ROOT"):
+        monkeypatch.delenv(var, raising=False)
+    assert tracking.pipeline_profile(cfg) == "default"
+    monkeypatch.setenv("IDC_PIPELINE_PROFILE", "quick")  # idc pipeline profile=quick
+    assert tracking.pipeline_profile(cfg) == "quick"
+    monkeypatch.delenv("IDC_PIPELINE_PROFILE")
+    (tmp_path / "params.yaml").write_text("profile: paper\n")  # dvc repro: the profile of params.yaml
+    monkeypatch.setenv("DVC_STAGE", "goed")
+    monkeypatch.setenv("DVC_ROOT", str(tmp_path))
+    assert tracking.pipeline_profile(cfg) == "paper"
+
+
+def test_lineage_tags_name_the_file_its_hash_and_its_run(tmp_path):
+    (tmp_path / "policy.pt").write_bytes(b"weights")
+    tags = tracking.lineage_tags("idc.policy.x", tmp_path / "policy.pt")
+    assert tags == {"idc.policy.x.path": str(tmp_path / "policy.pt"),
+                    "idc.policy.x.sha256": hashlib.sha256(b"weights").hexdigest(), "idc.policy.x.run_id": "none"}
+    tracking.write_run_record(tmp_path, tracking.Run(object(), "abc", "1", "sqlite:///x"), "rl", timings={"s": 1})
+    assert tracking.lineage_tags("p", tmp_path / "policy.pt")["p.run_id"] == "abc"
+    record = json.loads((tmp_path / "run.json").read_text())
+    assert record["stage"] == "rl" and record["timings"] == {"s": 1} and record["mlflow_experiment_id"] == "1"
+
+
+class _SilentServer:
+    """A TCP server that accepts connections and never answers (a hung tracking server); counts them."""
+
+    def __init__(self):
+        self.sock = socket.socket()
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.listen(16)
+        self.sock.settimeout(0.2)
+        self.accepted, self.conns, self.stop = 0, [], threading.Event()
+        self.thread = threading.Thread(target=self._serve, daemon=True)
+        self.thread.start()
+
+    @property
+    def url(self) -> str:
+        return f"http://127.0.0.1:{self.sock.getsockname()[1]}"
+
+    def _serve(self):
+        while not self.stop.is_set():
+            try:
+                conn, _ = self.sock.accept()
+            except OSError:
+                continue
+            self.accepted += 1
+            self.conns.append(conn)
+
+    def close(self):
+        self.stop.set()
+        self.thread.join(timeout=5)
+        for c in self.conns:
+            c.close()
+        self.sock.close()
+
+
+def test_a_server_that_never_answers_is_tried_once(monkeypatch, tmp_path, capsys):
+    """TROUBLESHOOTING promises one try with a 10 s timeout: idc sets no retry (unless the user set one), so a
+    hung server sees exactly one request and the stage goes on with one warning. (The timeout is cut to 1 s
+    here to keep the test short; the number of tries is what is checked, not a time.)"""
+    for var in ("MLFLOW_HTTP_REQUEST_MAX_RETRIES", "MLFLOW_HTTP_REQUEST_TIMEOUT"):
+        monkeypatch.setenv(var, "x")  # recorded, so that the teardown removes what start_run sets
+        monkeypatch.delenv(var)
+    monkeypatch.delenv("MLFLOW_TRACKING_URI", raising=False)
+    monkeypatch.setenv("MLFLOW_HTTP_REQUEST_TIMEOUT", "1")
+    server = _SilentServer()
+    try:
+        cfg = load_config([f"paths.root={tmp_path}", "tracking.enabled=true", f"tracking.uri={server.url}"])
+        with tracking.start_run(cfg, "goed") as run:
+            run.log_metrics({"goed/rows": 3})
+            run.log_artifacts(tmp_path)
+        assert not run.active
+        assert os.environ["MLFLOW_HTTP_REQUEST_MAX_RETRIES"] == "0"
+        time.sleep(0.5)  # let the accept loop see any late retry
+        assert server.accepted == 1
+    finally:
+        server.close()
+    err = " ".join(capsys.readouterr().err.split())
+    assert err.count("MLflow tracking failed") == 1
+
+
+def _first_run(uri: str, root: str, barrier, queue) -> None:
+    import mlflow  # noqa: F401 - imported before the barrier, so that both processes open the store at once
+
+    from idc import tracking as trk
+    from idc.config import load_config as load
+
+    cfg = load([f"paths.root={root}", "tracking.enabled=true", f"tracking.uri={uri}"])
+    barrier.wait(timeout=120)
+    with trk.start_run(cfg, "goed") as run:
+        run.log_metrics({"goed/rows": 1})
+    queue.put((run.run_id, run.failed))
+
+
+@pytest.mark.slow
+def test_two_first_runs_on_a_fresh_store_both_get_their_run(tmp_path, monkeypatch):
+    """Two stages start at the same moment on a store that does not exist yet: both create their run (without
+    the store lock, one of them lost it to the table creation race: duplicate column name: step)."""
+    import multiprocessing as mp
+
+    monkeypatch.delenv("MLFLOW_TRACKING_URI", raising=False)
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    ctx = mp.get_context("spawn")
+    barrier, queue = ctx.Barrier(2), ctx.Queue()
+    procs = [ctx.Process(target=_first_run, args=(uri, str(tmp_path), barrier, queue)) for _ in range(2)]
+    for p in procs:
+        p.start()
+    results = [queue.get(timeout=300) for _ in procs]
+    for p in procs:
+        p.join(timeout=60)
+    assert [failed for _, failed in results] == [None, None], results
+    from mlflow.tracking import MlflowClient
+
+    client = MlflowClient(tracking_uri=uri)
+    runs = client.search_runs([client.get_experiment_by_name("idc").experiment_id])
+    assert {r.info.run_id for r in runs} == {rid for rid, _ in results}
+    assert {r.info.status for r in runs} == {"FINISHED"}

@@ -106,7 +106,9 @@ def test_lineage_tags_resolve_to_runs_and_file_hashes(pipeline_run, store):
         assert tags["idc.reward.sha256"] == tracking.file_sha256(reward)
     ev = children["eval"].data.tags
     cfg = yaml.safe_load((root / "outputs/eval/config.yaml").read_text())
-    for policy, path in cfg["eval"]["policy_paths"].items():
+    learned = {p: path for p, path in cfg["eval"]["policy_paths"].items() if p in cfg["eval"]["policies"]}
+    assert set(learned) == {"idc_sran", "idc", "adm_rl"}
+    for policy, path in learned.items():
         assert ev[f"idc.policy.{policy}.run_id"] in run_ids
         assert ev[f"idc.policy.{policy}.sha256"] == tracking.file_sha256(root / path)
         rl_run = client.get_run(ev[f"idc.policy.{policy}.run_id"])
@@ -120,14 +122,26 @@ def test_lineage_tags_resolve_to_runs_and_file_hashes(pipeline_run, store):
 
 @pytest.mark.slow
 def test_logged_models_load_and_act_like_the_files(pipeline_run, store):
+    """The policies and the reward logged with mlflow.pytorch give the same outputs as the files."""
+    import mlflow
+
+    _, _, children = store
+    root = pipeline_run.root
+    previous = mlflow.get_tracking_uri()
+    mlflow.set_tracking_uri(f"sqlite:///{root / 'mlflow.db'}")  # the model URIs (models:/<id>) live there
+    try:
+        _compare_models(root, children)
+    finally:
+        mlflow.set_tracking_uri(previous)
+
+
+def _compare_models(root, children):
     import mlflow.pytorch
     import torch
 
     from idc.models.policy import load_policy
     from idc.models.reward_net import load_reward
 
-    _, _, children = store
-    root = pipeline_run.root
     rng = np.random.default_rng(0)
     for name, folder in (("rl@idc_sran", "idc_sran"), ("rl@adm_rl", "adm_rl")):
         policy = load_policy(root / f"outputs/rl/{folder}-eth-social_force-ppo-fast/policy.pt")

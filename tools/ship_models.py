@@ -57,6 +57,11 @@ def main() -> int:
         for f in files:
             shutil.copy2(src / f, dst / f)
         metrics = json.loads((src / "metrics.json").read_text())
+        # the timings and the git commit are in the run record beside the model, not in metrics.json
+        record = json.loads((src / "run.json").read_text()) if (src / "run.json").is_file() else {}
+        metrics.update(record.get("timings", {}))
+        if record.get("git_commit"):
+            metrics["git_commit"] = record["git_commit"]
         cfg = yaml.safe_load((src / "config.yaml").read_text())
         main_file = files[0]
         manifest["entries"].append({

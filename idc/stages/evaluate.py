@@ -73,20 +73,17 @@ def _write_frame(path: Path, df, keys: list[str]) -> None:
     io.write_csv(path.with_name(f"timing_{path.name}"), df[[*keys, *timing]])
 
 
-#: the figures of metrics.json that ``dvc metrics show`` prints (the rest: summary.csv, metrics.json)
-HEADLINE = ("completion_rate", "collision_rate")
-
-
 def headline_metrics(summary, learned: list[str], ratio: dict | None) -> dict:
-    """``{scene: {policy: {completion_rate, collision_rate}}}`` of the learned policies, and the IDC-SRAN /
-    ADM-RL peak-acceleration ratio per scene: a narrow ``dvc metrics show``."""
+    """What ``dvc metrics show`` prints for the evaluation: the completion rate of each learned policy per
+    scene (``completion.<scene>.<policy>``) and the IDC-SRAN / ADM-RL peak-acceleration ratio per scene
+    (``peak_acc_ratio.<scene>``). Everything else is in metrics.json and summary.csv."""
     from idc.eval.report import _clean
 
-    out: dict = {}
+    out: dict = {"completion": {}}
     for _, r in summary[summary["policy"].isin(learned)].iterrows():
-        out.setdefault(r["scene"], {})[r["policy"]] = {k: _clean(r[k]) for k in HEADLINE}
+        out["completion"].setdefault(r["scene"], {})[r["policy"]] = _clean(r["completion_rate"])
     if ratio:
-        out["peak_acceleration_ratio"] = {k: _clean(v) for k, v in ratio.items()}
+        out["peak_acc_ratio"] = {k: _clean(v) for k, v in ratio.items()}
     return out
 
 

@@ -59,7 +59,12 @@ def test_stage_tables_are_consistent(evaluated):
     m = json.loads((dest / "metrics.json").read_text())
     assert set(m) == set(cfg.eval.scenes)
     assert 0.0 <= m["eth"]["goal_pd"]["completion_rate"] <= 1.0
-    assert m["corridor"]["social_force"]["comp_time_ms_mean"] > 0
+    assert "comp_time_ms_mean" not in m["corridor"]["social_force"]  # a timing: in timing_summary.csv
+    timing = pd.read_csv(dest / "timing_summary.csv").set_index(["scene", "policy"])
+    assert timing.loc[("corridor", "social_force"), "comp_time_ms_mean"] > 0
+    assert not [c for c in summary.columns if "comp_time" in c or "decision_ms" in c]
+    head = json.loads((dest / "headline.json").read_text())
+    assert head == {"completion": {}}  # no learned policy here: the headline is the learned policies' rates
 
 
 @pytest.mark.slow

@@ -62,8 +62,14 @@ def test_quick_stage_outputs(trained):
     assert ((curves["reward_expert"] <= 0) & (curves["reward_expert"] >= -1)).all()
     m = json.loads(out["metrics"].read_text())
     assert m["rounds"] == 3 and 0.0 <= m["heldout_auc"] <= 1.0 and m["heldout_pairs"] > 0
-    assert set(m) >= {"loss_goed", "loss_te", "success_goed", "seconds_per_round", "heldout_auc_rot180",
+    assert set(m) >= {"loss_goed", "loss_te", "success_goed", "heldout_auc_rot180",
                       "heldout_auc_rotation", "heldout_auc_speed", "heldout_auc_balanced", "expert_loss_val"}
+    # the timings are in the run record and timings.csv, not in the content files
+    record = json.loads((out["reward"].parent / "run.json").read_text())
+    assert record["timings"]["seconds_per_round"] > 0 and record["timings"]["wall_seconds"] > 0
+    assert not [k for k in m if "seconds" in k] and not [c for c in curves.columns if c.startswith("time_")]
+    timings = pd.read_csv(out["reward"].parent / "timings.csv")
+    assert timings["round"].tolist() == [0, 1, 2, 3] and (timings["time_rl"].iloc[1:] > 0).all()
     assert m["heldout_auc_balanced"] == pytest.approx(0.5 * (m["heldout_auc_rotation"] + m["heldout_auc_speed"]))
     assert m["monitor_estimator"] == cfg.irl.monitor_estimator and m["expert_l_sq_val"] >= 0.0
     for col in ("l_sq_plugin_goed", "l_sq_u_goed", "heldout_auc_balanced"):
@@ -174,7 +180,9 @@ def test_warm_start_runs_once_after_the_baseline_round(goed_root, tmp_path):
     curves = pd.read_csv(res.outputs["curves"])
     warm = [c for c in curves.columns if c.startswith("bc_")]
     assert {"bc_success_0", "bc_success_1", "bc_action_mse", "bc_value_mse", "bc_frames"} <= set(warm)
-    assert curves[warm + ["time_bc"]].notna().sum().eq(1).all() and curves.loc[1, warm].notna().all()
+    timings = pd.read_csv(res.outputs["reward"].parent / "timings.csv")
+    assert curves[warm].notna().sum().eq(1).all() and curves.loc[1, warm].notna().all()
+    assert timings["time_bc"].notna().sum() == 1 and timings.loc[1, "time_bc"] > 0
     cols = ["loss_goed", "loss_te", "l_sq_goed", "reward_policy", "success_goed"]
     pd.testing.assert_frame_equal(curves.loc[[0], cols], base.loc[[0], cols])  # the baseline is untouched
     m = json.loads(res.outputs["metrics"].read_text())

@@ -39,7 +39,9 @@ def test_quick_profile_smoke(tmp_path, variant, name, mode, act_dim):
         assert (dest / f).is_file(), f
     curves = pd.read_csv(dest / "curves.csv")
     assert list(curves["iteration"]) == [1, 2, 3]
-    for col in ("loss_policy", "loss_value", "entropy", "tar", "eval_completion", "eval_collision", "fps",
+    assert (pd.read_csv(dest / "timings.csv")["fps"] > 0).all()  # the speed is a sidecar, not a curve
+    assert not [c for c in curves.columns if "fps" in c or c == "wall_s"]
+    for col in ("loss_policy", "loss_value", "entropy", "tar", "eval_completion", "eval_collision",
                 "r_force", "r_avoidance", "r_collision", "r_completion", "r_social"):
         assert np.isfinite(curves[col]).all(), col
     if "reward.force=false" in variant or mode == "adm":
@@ -70,7 +72,8 @@ def test_zero_iterations_is_a_warm_start_only_run(tmp_path):
     dest = tmp_path / "outputs" / "rl" / "idc_sran-eth-random_walk"
     metrics = json.loads((dest / "metrics.json").read_text())
     assert metrics["iterations"] == 0 and metrics["frames"] == 0 and metrics["selected_iteration"] == 0
-    assert metrics["final_tar"] is None and metrics["fps_mean"] is None
+    assert metrics["final_tar"] is None and "fps_mean" not in metrics
+    assert json.loads((dest / "run.json").read_text())["timings"]["fps_mean"] is None
     assert np.isfinite(metrics["warm_tar"]) and 0 <= metrics["warm_eval_completion"] <= 1
     assert metrics["bc_rounds"] == 2
     assert load_policy(dest / "policy.pt").mode == "idc"
