@@ -126,13 +126,28 @@ def run_label(cfg: Config, what: str) -> str:
 
 
 def process_start_ms() -> int:
-    """When this process started (ms since the epoch): a stage's run covers its imports too."""
+    """When this process started (ms since the epoch)."""
     try:
         import psutil
 
         return int(psutil.Process().create_time() * 1000)
     except Exception:  # noqa: BLE001
         return int(time.time() * 1000)
+
+
+def _cli_process() -> bool:
+    """Whether this process is an ``idc`` command (``idc ...`` or ``python -m idc ...``), not a notebook or
+    a test calling a stage in process."""
+    arg0 = Path(sys.argv[0]) if sys.argv and sys.argv[0] else Path()
+    return arg0.name == "idc" or (arg0.name == "__main__.py" and arg0.parent.name == "idc")
+
+
+def run_start_ms() -> int:
+    """The start of a stage's run: the process start for the first run of an ``idc`` command (the stage's
+    run covers its imports, as the stage's measured time does), else now."""
+    if _cli_process() and not _ended:
+        return process_start_ms()
+    return int(time.time() * 1000)
 
 
 def file_sha256(path: str | Path) -> str:
@@ -365,7 +380,7 @@ def _dvc_parent(mlflow, cfg: Config, exp_id: str, repro: str) -> str:
         return found[0].info.run_id
     tags = {"idc.stage": "pipeline", "idc.profile": pipeline_profile(cfg), "idc.runner": "dvc",
             "idc.dvc_repro": repro, "idc.git.dirty": git_dirty(), "mlflow.source.git.commit": git_commit()}
-    parent = client.create_run(exp_id, start_time=process_start_ms(), tags=tags,
+    parent = client.create_run(exp_id, start_time=run_start_ms(), tags=tags,
                                run_name=f"dvc-repro-{pipeline_profile(cfg)}-{time.strftime('%m%d-%H%M%S')}")
     return parent.info.run_id
 
@@ -404,7 +419,7 @@ def start_run(cfg: Config, stage: str, run_name: str | None = None, tags: dict |
     run = Run()
     started = False
     dvc_parent = None
-    if not _at_exit and "mlflow" not in sys.modules:
+    if not _at_exit and "mlflow" not in sys.modules and _cli_process():
         atexit.register(_stamp_end_at_exit)
         _at_exit.append(True)
     try:
@@ -437,7 +452,7 @@ def start_run(cfg: Config, stage: str, run_name: str | None = None, tags: dict |
                 parent = dvc_parent = _dvc_parent(mlflow, cfg, exp_id, repro)
             if parent:
                 all_tags["mlflow.parentRunId"] = parent
-            created = MlflowClient().create_run(exp_id, start_time=process_start_ms(), tags=all_tags,
+            created = MlflowClient().create_run(exp_id, start_time=run_start_ms(), tags=all_tags,
                                                 run_name=run_label(cfg, run_name or stage))
         active = mlflow.start_run(run_id=created.info.run_id)
         started = True

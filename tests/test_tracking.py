@@ -78,8 +78,11 @@ def test_a_stage_run_has_the_resolved_config_tags_and_step_metrics(cfg_for, monk
     assert tags["idc.config_hash"] == tracking.config_hash(cfg)
     assert "mlflow.parentRunId" not in tags
     assert {a.path for a in _client(cfg).list_artifacts(r.info.run_id)} == {"config.yaml"}
-    # the run covers the whole process: it starts when the process did
-    assert r.info.start_time == tracking.process_start_ms()
+    # in process (not an idc command) the run starts when start_run is called, not when the process did
+    assert r.info.start_time > tracking.process_start_ms()
+    monkeypatch.setattr("sys.argv", ["/venv/bin/idc", "rl", "train"])  # an idc command: from its start
+    monkeypatch.setattr(tracking, "_ended", [])  # (its first run)
+    assert tracking.run_start_ms() == tracking.process_start_ms()
     history = _client(cfg).get_metric_history(r.info.run_id, "rl/tar")
     assert [(m.step, m.value) for m in history] == [(0, -10.0), (1, -9.0), (2, -8.0)]
     assert "rl/note" not in r.data.metrics
@@ -93,7 +96,8 @@ def test_a_stage_run_nests_under_the_pipeline_parent(cfg_for, monkeypatch):
     monkeypatch.setenv("IDC_PIPELINE_STAGE", "eval")
     with tracking.start_run(cfg, "eval"):
         pass
-    p, child = _runs(cfg)
+    runs = {r.data.tags["idc.stage"]: r for r in _runs(cfg)}
+    p, child = runs["pipeline"], runs["eval"]
     assert p.info.run_id == parent.run_id
     assert child.data.tags["mlflow.parentRunId"] == parent.run_id
     assert child.data.tags["idc.dvc_stage"] == "eval" and child.data.tags["idc.runner"] == "pipeline"
@@ -138,7 +142,7 @@ def test_run_names_are_distinct_and_name_profile_and_config():
     assert re.fullmatch(r"eval-quick-[0-9a-f]{6}-\d{4}-\d{6}", a)
     assert tracking.config_hash(cfg) != tracking.config_hash(other)
     assert tracking.config_hash(cfg) == tracking.config_hash(load_config(["profile=quick", "seed=3",
-                                                                          "paths.root=/elsewhere"]))
+                                                                          "tracking.experiment=other"]))
 
 
 def test_the_pipeline_profile_tags_every_stage(monkeypatch, tmp_path):
