@@ -276,9 +276,10 @@ class Run:
         try:
             sha = file_sha256(path)
             with warnings.catch_warnings():
-                warnings.simplefilter("ignore")  # "can be interpreted in multiple ways": both are local files
+                # "can be interpreted in multiple ways" (both are local files); the schema's integer-column hint
+                warnings.simplefilter("ignore")
                 ds = _dataset(name, path, sha, df)
-            self._mlflow.log_input(ds, context=context, tags={"sha256": sha})
+                self._mlflow.log_input(ds, context=context, tags={"sha256": sha})
             self._mlflow.set_tags({f"idc.input.{name}.sha256": sha, f"idc.input.{name}.path": str(path)})
         except Exception as exc:  # noqa: BLE001
             self._fail(exc)

@@ -92,7 +92,7 @@ def test_a_stage_logs_to_a_real_tracking_server(server, tmp_path, data_source):
     client = MlflowClient(tracking_uri=server)  # REST
     exp = client.get_experiment_by_name("idc")
     (run,) = client.search_runs([exp.experiment_id])
-    assert run.info.status == "FINISHED" and run.info.run_name == "goed"
+    assert run.info.status == "FINISHED" and run.info.run_name.startswith("goed-default-")
     assert run.data.params["goed.seed"] == "3" and run.data.params["paths.root"] == str(tmp_path)
     assert run.data.metrics["goed/rows"] == summary["total"]["rows"]
     assert run.data.metrics["goed/pedestrians"] == summary["total"]["pedestrians"]
@@ -102,7 +102,9 @@ def test_a_stage_logs_to_a_real_tracking_server(server, tmp_path, data_source):
     # artifacts went through the server's artifact proxy
     assert run.info.artifact_uri.startswith("mlflow-artifacts:")
     assert {a.path for a in client.list_artifacts(run.info.run_id)} >= {"goed.parquet", "summary.json",
-                                                                       "fig_goed_frame.png", "config.yaml"}
+                                                                       "fig_goed_frame.png", "config.yaml",
+                                                                       "headline.json"}
+    assert {d.dataset.name for d in run.inputs.dataset_inputs} == {"eth_ucy.zara01", "eth_ucy.zara02"}
     got = client.download_artifacts(run.info.run_id, "summary.json", str(tmp_path))
     assert json.loads(Path(got).read_text()) == summary
 
