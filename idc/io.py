@@ -293,7 +293,7 @@ class OutputUnit:
         files = {}
         for p in sorted(self.path.rglob("*")):
             rel = p.relative_to(self.path).as_posix()
-            if not p.is_file() or rel == MANIFEST or rel.split("/")[0] in self.keep:
+            if not p.is_file() or rel == MANIFEST or rel.split("/")[0] in self.keep or is_sidecar(rel):
                 continue
             files[rel] = {"bytes": p.stat().st_size, "sha256": _sha256(p)}
         unit = hashlib.sha256(json.dumps(files, sort_keys=True).encode()).hexdigest()
@@ -389,3 +389,30 @@ def verify_unit(folder: str | Path, need: Iterable[str] = ()) -> dict | None:
                         f"{', ...' if len(bad) > 4 else ''}; {MANIFEST} records the {stage} run "
                         f"{str(m.get('unit', '?'))[:12]}); rerun that stage to rewrite the folder")
     return m
+
+
+#: files of a stage folder that are not content: the run record (MLflow run id, git commit, timings), the
+#: timings sidecars and the whole resolved config (with its absolute paths). The manifest leaves them out, so it
+#: is content-stable like the files it lists (dvc.yaml declares it; a committed dvc.lock must match a fresh run)
+SIDECAR_NAMES = ("run.json", "config.yaml", "timings.csv")
+
+
+def is_sidecar(rel: str) -> bool:
+    name = rel.rsplit("/", 1)[-1]
+    return name in SIDECAR_NAMES or name.startswith("timing_")
+
+
+#: what marks a figure as a measurement of time rather than a result: it differs between two runs of the same
+#: config, so it stays out of the stage's content files (metrics.json, curves.csv, model files) and goes to the
+#: run record / timings sidecar instead (docs/PIPELINE.md, "content-stable outputs")
+TIMING_MARKERS = ("seconds", "wall", "fps", "time_rl", "time_sample", "time_reward", "time_bc", "decision_ms",
+                  "decision_cpu_ms", "comp_time")
+
+
+def is_timing(name: str) -> bool:
+    return any(m in name for m in TIMING_MARKERS)
+
+
+def split_timings(d: dict) -> tuple[dict, dict]:
+    """``(the entries that are not timings, the timings)`` of a flat dict (:func:`is_timing` on the keys)."""
+    return ({k: v for k, v in d.items() if not is_timing(k)}, {k: v for k, v in d.items() if is_timing(k)})

@@ -52,6 +52,42 @@ def _validate(cfg: Config) -> None:
 
 
 def run(cfg: Config) -> StageResult:
+    """Evaluate, with one MLflow run open for the whole stage."""
+    from idc import tracking
+
+    with tracking.start_run(cfg, "eval") as run_:
+        return _run(cfg, run_)
+
+
+def _timing_columns(df) -> list[str]:
+    from idc.io import is_timing
+
+    return [c for c in df.columns if is_timing(c)]
+
+
+def _write_frame(path: Path, df, keys: list[str]) -> None:
+    """``path`` without its timing columns (computation time per decision: it differs between two runs of the
+    same config), and those columns, with ``keys``, in ``timing_<name>`` beside it."""
+    timing = _timing_columns(df)
+    io.write_csv(path, df.drop(columns=timing))
+    io.write_csv(path.with_name(f"timing_{path.name}"), df[[*keys, *timing]])
+
+
+def headline_metrics(summary, learned: list[str], ratio: dict | None) -> dict:
+    """What ``dvc metrics show`` prints for the evaluation: the completion rate of each learned policy per
+    scene (``completion.<scene>.<policy>``) and the IDC-SRAN / ADM-RL peak-acceleration ratio per scene
+    (``peak_acc_ratio.<scene>``). Everything else is in metrics.json and summary.csv."""
+    from idc.eval.report import _clean
+
+    out: dict = {"completion": {}}
+    for _, r in summary[summary["policy"].isin(learned)].iterrows():
+        out["completion"].setdefault(r["scene"], {})[r["policy"]] = _clean(r["completion_rate"])
+    if ratio:
+        out["peak_acc_ratio"] = {k: _clean(v) for k, v in ratio.items()}
+    return out
+
+
+def _run(cfg: Config, run_) -> StageResult:
     from idc import tracking
     from idc.eval import parallel, policies, report, runner
     from idc.stages.sections import eval_scene_config
@@ -59,9 +95,10 @@ def run(cfg: Config) -> StageResult:
     _validate(cfg)
     e = cfg.eval
     specs = policies.resolve_specs(cfg)  # every learned file checked before any work
-    for s in specs:  # a policy.pt beside another run's files (a killed or mixed run folder) is refused
-        if s.path:
-            io.verify_unit(Path(s.path).parent, need=[Path(s.path).name])
+    for spec in specs:  # a policy.pt beside another run's files (a killed or mixed run folder) is refused
+        if spec.path:
+            io.verify_unit(Path(spec.path).parent, need=[Path(spec.path).name])
+            run_.set_tags(tracking.lineage_tags(f"idc.policy.{spec.name}", spec.path))  # lineage: file, hash, run
     scene_cfgs = {s: eval_scene_config(cfg, s) for s in e.scenes}
     runner.check_learned(scene_cfgs, specs)  # a policy that does not fit its env fails here, not mid-run
     names = [s.name for s in specs]
@@ -89,21 +126,23 @@ def run(cfg: Config) -> StageResult:
     unit = io.stage_output(final, "eval")  # tables, figures and GIFs go in together (commit below)
     dest = unit.path
     outputs: dict[str, Path] = {}
+    ep_keys, sum_keys = ["scene", "policy", "episode"], ["scene", "policy"]
     for scene in e.scenes:
         d = dest / scene
-        io.write_csv(d / "episodes.csv", df[df["scene"] == scene])
+        _write_frame(d / "episodes.csv", df[df["scene"] == scene], ep_keys)
         sub = summary[summary["scene"] == scene]
-        io.write_csv(d / "summary.csv", sub)
+        _write_frame(d / "summary.csv", sub, sum_keys)
         scene_ratio = {scene: ratio[scene]} if ratio and scene in ratio else None
         io.write_text(d / "table.md", report.table_markdown(sub, info, scene_ratio,
                                                           paired[paired["scene"] == scene] if len(paired) else None))
-    io.write_csv(dest / "episodes.csv", df)
-    io.write_csv(dest / "summary.csv", summary)
+    _write_frame(dest / "episodes.csv", df, ep_keys)
+    _write_frame(dest / "summary.csv", summary, sum_keys)
     table = report.table_markdown(summary, info, ratio, paired)
     io.write_csv(dest / "paired.csv", paired)
     io.write_text(dest / "table.md", table)
     mj = report.metrics_json(summary, ratio)
-    io.write_json(dest / "metrics.json", mj)
+    io.write_json(dest / "metrics.json", _without_timings(mj))
+    io.write_json(dest / "headline.json", headline_metrics(summary, [s.name for s in specs if s.path], ratio))
     io.write_text(dest / "config.yaml", to_yaml(cfg))
     outputs.update({"table": final / "table.md", "summary": final / "summary.csv",
                     "episodes": final / "episodes.csv", "metrics": final / "metrics.json"})
@@ -122,9 +161,10 @@ def run(cfg: Config) -> StageResult:
 
     flat = report.mlflow_metrics(summary, ratio)
     flat["eval/wall_time_s"] = sim_wall
-    with tracking.start_run(cfg, "eval") as run_:
-        run_.log_metrics(flat)
-        run_.log_artifacts(dest)
+    run_.log_metrics(flat)
+    tracking.write_run_record(dest, run_, "eval", timings={"simulation_s": sim_wall, "figures_s": fig_wall},
+                              policies={s.name: tracking.lineage_tags("policy", s.path) for s in specs if s.path})
+    run_.log_artifacts(dest)
     n_ep = len(df)
     msg = "\n".join([
         (f"idc eval: {n_ep} episodes ({e.repeats} per policy and scene; {', '.join(names)} in "
@@ -133,6 +173,13 @@ def run(cfg: Config) -> StageResult:
         *_short_table(summary), f"results in {dest}"])
     headline = {k: v for k, v in flat.items() if k.endswith(("completion_rate", "collision_rate"))}
     return StageResult("eval", outputs, headline, msg)
+
+
+def _without_timings(d):
+    """A nested dict less its timing keys (:func:`idc.io.is_timing`)."""
+    if isinstance(d, dict):
+        return {k: _without_timings(v) for k, v in d.items() if not io.is_timing(k)}
+    return d
 
 
 def _short_table(summary) -> list[str]:
