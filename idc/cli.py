@@ -128,14 +128,17 @@ def irl_train(
 
 @irl_app.command("score")
 def irl_score(
-    path: str = typer.Argument(..., help="Trajectory file in the ETH/UCY format (frame, ped, x, y)."),
+    path: str = typer.Argument(..., help="ETH/UCY trajectory file: 4 columns (frame, ped, x, y) or the 8 of "
+                                         "obsmat.txt (frame, ped, x, z, y, vx, vz, vy)."),
     overrides: Optional[List[str]] = OVERRIDES,
     reward: Optional[str] = typer.Option(None, help="Reward checkpoint (irl.reward_path; "
-                                                    "default outputs/irl/<scene>/reward.pt)."),
+                                                    "default outputs/irl/<scene>/reward.pt, else the "
+                                                    "shipped models/irl/<scene>/reward.pt)."),
     dt: Optional[float] = typer.Option(None, help="Seconds per frame step (irl.score_dt; default: data.dt of "
                                                   "the scene named in the path)."),
 ) -> None:
-    """Score every pedestrian of a trajectory file with a saved reward (per-pedestrian mean R_theta)."""
+    """Paired AUC of a saved reward on a trajectory file (real next step vs its rotations / speed changes),
+    beside the two no-learning heuristics and the margin over the better one."""
     cfg = _load(_overrides(overrides, **{"irl.reward_path": reward, "irl.score_dt": dt}))
     from idc.stages import irl as stage
 

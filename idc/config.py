@@ -279,6 +279,9 @@ class IrlConfig:
     bc_hold_rounds: int = 0  # rounds 1..bc_hold_rounds after the warm start train the critic only
     reward_path: Optional[str] = None  # idc irl score: reward file (default outputs/irl/<scene>/reward.pt)
     score_dt: Optional[float] = None  # idc irl score: sampling interval [s] (default: from data.dt by name)
+    estimator: str = "maxent"  # reward update: maxent (the linear surrogate of §8.4) | logistic (discriminator form)
+    replay: int = 1  # rounds of learner states pooled into B_pi: 1 = this round's only (§8.7), 0 = every round so far
+    replay_states: int = 0  # learner states kept per round in the replay (0 = all of them)
 
 
 @dataclass

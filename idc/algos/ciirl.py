@@ -579,11 +579,12 @@ class IrlState:
     monitor: reward_loss.RewardLossMonitor
     generator: torch.Generator
     round: int = 0  # rounds completed (0: nothing done yet)
+    replay: list = dataclasses.field(default_factory=list)  # learner states (M_k, 24) of past rounds (irl.replay)
 
     def state_dict(self) -> dict:
         return {"net": self.net.state_dict(), "opt": self.opt.state_dict(), "frl": self.frl.state_dict(),
                 "monitor": self.monitor.state_dict(), "generator": self.generator.get_state(),
-                "torch_rng": torch.get_rng_state(), "round": int(self.round)}
+                "torch_rng": torch.get_rng_state(), "round": int(self.round), "replay": list(self.replay)}
 
     def load_state_dict(self, st: dict) -> None:
         self.net.load_state_dict(st["net"])
@@ -593,6 +594,7 @@ class IrlState:
         self.generator.set_state(st["generator"])
         torch.set_rng_state(st["torch_rng"])
         self.round = int(st["round"])
+        self.replay = list(st.get("replay", []))
 
 
 def _env_clusters(visits: Sequence[Sequence[np.ndarray]]) -> list[np.ndarray]:
@@ -613,6 +615,38 @@ def reward_lr(irl, k: int) -> float:
         frac = min(max(k / max(int(irl.rounds), 1), 0.0), 1.0)
         return float(irl.lr) * 0.5 * (1.0 + math.cos(math.pi * frac))
     raise ConfigError(f"irl.lr_schedule must be constant or cosine, got {irl.lr_schedule!r}")
+
+
+def check_estimator_config(irl) -> None:
+    """ConfigError (exit 2) for bad ``irl.estimator`` / ``irl.replay`` / ``irl.replay_states``."""
+    from idc.algos.maxent import LOSSES
+    from idc.errors import ConfigError
+
+    if irl.estimator not in LOSSES:
+        raise ConfigError(f"irl.estimator must be one of {', '.join(LOSSES)}, got {irl.estimator!r}")
+    if int(irl.replay) < 0:
+        raise ConfigError(f"irl.replay must be >= 0 (0 = every round), got {irl.replay}")
+    if int(irl.replay_states) < 0:
+        raise ConfigError(f"irl.replay_states must be >= 0 (0 = all), got {irl.replay_states}")
+
+
+def replay_policy_states(state: IrlState, fresh: torch.Tensor, irl) -> torch.Tensor:
+    """B_π of this round's reward update: this round's learner states ``fresh`` appended to the replay of
+    ``state`` (at most ``irl.replay_states`` of them, drawn with ``state.generator``), then the states of
+    the last ``irl.replay`` rounds (0: all rounds so far) pooled. With ``irl.replay = 1`` (§8.7) only this
+    round's states, and nothing is kept. A pool over rounds is Guided Cost Learning's background sample
+    (the samples of every past sampling policy; Finn et al. 2016), here with uniform weights."""
+    if int(irl.replay) == 1:
+        state.replay = []
+        return fresh
+    keep = fresh
+    cap = int(irl.replay_states)
+    if cap and fresh.shape[0] > cap:
+        keep = fresh[torch.randperm(fresh.shape[0], generator=state.generator)[:cap]]
+    state.replay.append(keep.clone())
+    if int(irl.replay) > 0:
+        del state.replay[: -int(irl.replay)]
+    return torch.cat([*state.replay[:-1], fresh]) if len(state.replay) > 1 else fresh
 
 
 def irl_round(state: IrlState, envs: IrlEnvs, expert_feats: torch.Tensor, expert_hist: np.ndarray, irl,
@@ -669,8 +703,10 @@ def irl_round(state: IrlState, envs: IrlEnvs, expert_feats: torch.Tensor, expert
     row["reward_lr"] = reward_lr(irl, k)
     for group in state.opt.param_groups:
         group["lr"] = row["reward_lr"]
-    row["maxent_loss"] = reward_update(state.net, state.opt, expert_feats, policy, generator=state.generator,
-                                       steps=irl.reward_steps, batch=irl.batch)
+    contrast = replay_policy_states(state, policy, irl)
+    row["replay_states"] = int(contrast.shape[0])
+    row["maxent_loss"] = reward_update(state.net, state.opt, expert_feats, contrast, generator=state.generator,
+                                       steps=irl.reward_steps, batch=irl.batch, loss=irl.estimator)
     with torch.no_grad():
         row["reward_expert"] = float(state.net(expert_feats).mean())
         row["reward_policy"] = float(state.net(policy).mean())

@@ -17,6 +17,12 @@ moving at a'. Its next features σ' (:func:`shift_next_features`) are σ_{t+1} w
 The ranking accuracy is the paired AUC (:func:`paired_auc`): the fraction of (state, perturbation) pairs
 with R_θ(σ_{t+1}) > R_θ(σ'), ties counting ½, overall, per perturbation, per kind (rotation / speed) and
 balanced (the mean of the two kinds, :func:`kind_aucs`). 0.5 is chance, 1 perfect.
+
+Two scorers that learn nothing set the bar (:data:`HEURISTICS`, :func:`heuristic_scores`), computed on the
+same raw σ of the same pairs: ``goal``, the cosine of the own velocity with the goal vector, and
+``goal_walk``, that cosine minus |speed − 1.3 m/s| (:data:`WALKING_SPEED`). :func:`compare_aucs` scores a
+reward and both heuristics on one set of pairs and gives the reward's margin over the better heuristic,
+overall and per kind.
 """
 
 from __future__ import annotations
@@ -29,7 +35,7 @@ import torch
 
 from idc.envs.observation import N_NEIGHBOURS, PAD_REL_POS, normalise_social
 
-__all__ = ["PERTURBATIONS", "heldout_auc", "kind_aucs", "next_step_pairs", "paired_auc", "perturbation_kind",
+__all__ = ["HEURISTICS", "PERTURBATIONS", "WALKING_SPEED", "compare_aucs", "heldout_auc", "heuristic_scores", "kind_aucs", "next_step_pairs", "paired_auc", "perturbation_kind",
            "perturbed_actions", "shift_next_features"]
 
 #: name -> (rotation [deg], speed factor)
@@ -38,6 +44,10 @@ PERTURBATIONS: dict[str, tuple[float, float]] = {
     "rot180": (180.0, 1.0), "speed_x0.5": (0.0, 0.5), "speed_x1.5": (0.0, 1.5),
 }
 _FEATURES = tuple(f"f{i:02d}" for i in range(24))
+#: m/s, the walking pace of the ``goal_walk`` heuristic
+WALKING_SPEED = 1.3
+#: the no-learning scorers (:func:`heuristic_scores`)
+HEURISTICS = ("goal", "goal_walk")
 
 
 def paired_auc(real, perturbed) -> float:
@@ -174,4 +184,55 @@ def kind_aucs(real, perturbed, names=tuple(PERTURBATIONS)) -> dict[str, float]:
         out[f"auc/{kind}"] = paired_auc(real, p[:, cols]) if cols.size else float("nan")
     present = [out[f"auc/{kd}"] for kd in ("rotation", "speed") if np.any(kinds == kd)]
     out["auc/balanced"] = float(np.mean(present)) if present else float("nan")
+    return out
+
+
+def heuristic_scores(raw, name: str) -> np.ndarray:
+    """A no-learning score of raw σ (..., 24): ``goal`` = cos(own velocity, goal vector) (0 when either is
+    zero), ``goal_walk`` = that cosine − |‖v‖ − :data:`WALKING_SPEED`|."""
+    x = np.asarray(raw, dtype=np.float64)
+    g, v = x[..., 0:2], x[..., 22:24]
+    speed, gn = np.hypot(v[..., 0], v[..., 1]), np.hypot(g[..., 0], g[..., 1])
+    denom = speed * gn
+    cos = np.where(denom > 0, (g * v).sum(-1) / np.where(denom > 0, denom, 1.0), 0.0)
+    if name == "goal":
+        return cos
+    if name == "goal_walk":
+        return cos - np.abs(speed - WALKING_SPEED)
+    raise ValueError(f"unknown heuristic {name!r}; known: {', '.join(HEURISTICS)}")
+
+
+def _aucs(r, p, names) -> dict[str, float]:
+    out = {"auc": paired_auc(r, p)}
+    out.update({f"auc/{m}": paired_auc(r, p[:, j]) for j, m in enumerate(names)})
+    out.update(kind_aucs(r, p, names))
+    return out
+
+
+def compare_aucs(net: torch.nn.Module | None, real, perturbed, names=tuple(PERTURBATIONS)) -> dict[str, float]:
+    """Paired AUCs of ``net`` (if given) and of the :data:`HEURISTICS` on the same pairs of raw σ.
+
+    ``real`` (N, 24), ``perturbed`` (N, K, 24) from :func:`next_step_pairs`. Keys: ``reward/<key>`` and
+    ``<heuristic>/<key>`` for every key of the AUC dict (``auc``, ``auc/<perturbation>``, ``auc/rotation``,
+    ``auc/speed``, ``auc/balanced``), ``margin/<key>`` = the reward's AUC minus the better heuristic's
+    (with ``net``), and ``pairs``.
+    """
+    real = np.asarray(real, dtype=np.float64)
+    pert = np.asarray(perturbed, dtype=np.float64)
+    n, k = pert.shape[:2]
+    out: dict[str, float] = {"pairs": int(n * k)}
+    if n == 0:
+        return out
+    scored = {h: (heuristic_scores(real, h), heuristic_scores(pert, h)) for h in HEURISTICS}
+    if net is not None:
+        with torch.no_grad():
+            r = net(torch.as_tensor(normalise_social(real), dtype=torch.float32)).double().numpy()
+            p = net(torch.as_tensor(normalise_social(pert.reshape(n * k, 24)), dtype=torch.float32))
+        scored = {"reward": (r, p.double().numpy().reshape(n, k)), **scored}
+    res = {name: _aucs(r, p, names) for name, (r, p) in scored.items()}
+    for name, d in res.items():
+        out.update({f"{name}/{key}": v for key, v in d.items()})
+    if net is not None:
+        for key, v in res["reward"].items():
+            out[f"margin/{key}"] = v - max(res[h][key] for h in HEURISTICS)
     return out

@@ -33,12 +33,14 @@ import torch
 from idc.errors import IdcError
 
 __all__ = [
+    "LOSSES",
     "NonFiniteError",
     "chain_adjacency",
     "exact_log_likelihood",
     "exact_loglik_grad",
     "expected_visitation",
     "gcl_weights",
+    "logistic_loss",
     "maxent_loss",
     "path_log_prob",
     "reward_update",
@@ -117,6 +119,41 @@ def maxent_loss(
     return -_weighted_mean(r_e, expert_weights, "expert") + _weighted_mean(r_p, policy_weights, "policy")
 
 
+def logistic_loss(
+    net: torch.nn.Module,
+    expert_feats: torch.Tensor,
+    policy_feats: torch.Tensor,
+) -> torch.Tensor:
+    """The discriminator (logistic) form of the sample-based MaxEnt estimator, a scalar to minimise:
+
+        ℓ(θ) = mean_{B_E} softplus(−g_θ) + mean_{B_π} softplus(g_θ),
+
+    the cross-entropy of telling expert states from learner states with the logit g_θ(σ) (``net.logits``;
+    a net without ``logits`` is used as the logit itself). Its minimiser is g = log μ_E/μ_π, the log density
+    ratio of the two visitation measures (Finn et al. 2016, "A connection between GANs, inverse RL and
+    energy-based models": with the sampler's density absorbed into the learned energy this is GCL's
+    objective). Its gradient is −mean_{B_E} (1 − D) ∂g + mean_{B_π} D ∂g with D = sigmoid(g): the MaxEnt
+    gradient (:func:`maxent_loss`) with each state weighted by how badly it is classified, so states the
+    reward already separates stop pulling it, where the linear surrogate keeps pushing them to the tanh's
+    ends. R_θ = ½(tanh g − 1) is increasing in g, so rankings by R and by g agree.
+    """
+    if expert_feats.ndim != 2 or policy_feats.ndim != 2 or expert_feats.shape[1] != policy_feats.shape[1]:
+        raise ValueError(
+            f"expert and policy features must be (N, D) with the same D, got {tuple(expert_feats.shape)} "
+            f"and {tuple(policy_feats.shape)}"
+        )
+    if expert_feats.shape[0] == 0 or policy_feats.shape[0] == 0:
+        raise ValueError("logistic_loss needs at least one expert and one policy state")
+    logits = getattr(net, "logits", net)
+    g_e = _rewards(logits, expert_feats)
+    g_p = _rewards(logits, policy_feats)
+    return torch.nn.functional.softplus(-g_e).mean() + torch.nn.functional.softplus(g_p).mean()
+
+
+#: the reward-update losses, by ``irl.estimator``
+LOSSES = {"maxent": maxent_loss, "logistic": logistic_loss}
+
+
 def gcl_weights(
     traj_returns: torch.Tensor,
     traj_log_q: torch.Tensor,
@@ -177,8 +214,10 @@ def reward_update(
     steps: int = 10,
     batch: int = 512,
     policy_weights: torch.Tensor | None = None,
+    loss: str = "maxent",
 ) -> float:
-    """Step 3 of the CIIRL loop (MODEL.md §8.7): ``steps`` optimizer steps on :func:`maxent_loss`.
+    """Step 3 of the CIIRL loop (MODEL.md §8.7): ``steps`` optimizer steps on :func:`maxent_loss`
+    (``loss="maxent"``) or :func:`logistic_loss` (``"logistic"``).
 
     Each step draws ``batch`` expert rows of ``expert_feats`` ``(N_E, D)`` and ``batch`` policy rows of
     ``policy_feats`` ``(N_π, D)`` using only ``generator``: without replacement when a set has at least
@@ -194,6 +233,9 @@ def reward_update(
     """
     if steps < 1 or batch < 1:
         raise ValueError(f"steps and batch must be ≥ 1, got steps={steps}, batch={batch}")
+    if loss not in LOSSES:
+        raise ValueError(f"loss must be one of {', '.join(LOSSES)}, got {loss!r}")
+    loss_fn = LOSSES[loss]
     params = [p for p in net.parameters() if p.requires_grad]
     dtype = params[0].dtype if params else torch.get_default_dtype()
     expert_feats = torch.as_tensor(expert_feats, dtype=dtype)
@@ -218,11 +260,11 @@ def reward_update(
             ip = _minibatch(policy_feats.shape[0], batch, generator)
         else:  # importance resampling: uniform mean over rows drawn ∝ w (unbiased for the weighted mean)
             ip = torch.multinomial(policy_weights, batch, replacement=True, generator=generator)
-        loss = maxent_loss(net, expert_feats[ie], policy_feats[ip])
+        value = loss_fn(net, expert_feats[ie], policy_feats[ip])
         opt.zero_grad(set_to_none=True)
-        finite = bool(torch.isfinite(loss))
+        finite = bool(torch.isfinite(value))
         if finite:
-            loss.backward()
+            value.backward()
             finite = all(p.grad is None or bool(torch.isfinite(p.grad).all()) for p in params)
         if not finite:
             net.load_state_dict(net_backup)
@@ -230,10 +272,10 @@ def reward_update(
             opt.zero_grad(set_to_none=True)
             raise NonFiniteError(
                 f"reward_update: non-finite loss or gradient at step {len(losses) + 1}/{steps} "
-                f"(loss={float(loss.detach())}); reward net restored to its state before the update"
+                f"(loss={float(value.detach())}); reward net restored to its state before the update"
             )
         opt.step()
-        losses.append(float(loss.detach()))
+        losses.append(float(value.detach()))
     return sum(losses) / len(losses)
 
 

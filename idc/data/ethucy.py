@@ -1,9 +1,12 @@
-"""Strict reader for the ETH/UCY 4-column trajectory files (Social GAN / Trajectron++ format).
+"""Strict reader for the ETH/UCY trajectory files: 4 columns (Social GAN / Trajectron++) or obsmat's 8.
 
 Format (``shared/data/eth_ucy/README.md``): plain ASCII, no header, one observation per line,
 ``frame_id  pedestrian_id  x  y`` separated by tabs or spaces; ids are integral (written as ``780`` or
 ``780.0``), x, y in metres. The reader checks everything the README promises and raises
 :class:`DataFormatError` with a one-line ``file:line: what is wrong`` message on the first violation.
+A file whose first line has 8 fields is read as the original ETH/UCY ``obsmat.txt``
+(``frame ped pos_x pos_z pos_y v_x v_z v_y``, rows grouped by pedestrian): x = pos_x, y = pos_y, the rows
+ordered by frame; the same checks apply (line numbers are the file's).
 
 Sampling interval: one frame step (10 video frames) is 0.4 s for zara01/zara02 (25 fps UCY video) but
 10/6 × 0.4 s ≈ 0.667 s for eth (the file interpolates the 2.5 Hz ETH annotation, sampled every 6 frames,
@@ -83,11 +86,18 @@ def read_trajectories(path: str | Path, dt: float) -> pd.DataFrame:
 
     tokens = [ln.split() for ln in lines]
     counts = np.fromiter((len(t) for t in tokens), dtype=np.int64, count=len(tokens))
-    bad = np.flatnonzero(counts != 4)
+    width = 8 if counts[0] == 8 else 4  # the 8-column obsmat.txt: frame ped x z y vx vz vy
+    bad = np.flatnonzero(counts != width)
     if bad.size:
         i = int(bad[0])
-        raise DataFormatError(path, i + 1, f"expected 4 fields (frame, pedestrian, x, y), found {counts[i]}"
+        what = "8 fields (frame, pedestrian, x, z, y, vx, vz, vy) like line 1" if width == 8 else \
+            "4 fields (frame, pedestrian, x, y)"
+        raise DataFormatError(path, i + 1, f"expected {what}, found {counts[i]}"
                               + (" (blank line)" if counts[i] == 0 else ""))
+    field = (1, 2, 3, 4)  # the file's field number of each kept column
+    if width == 8:  # keep frame, ped, x, y (obsmat's pos_z, the height, and the velocities are not read)
+        tokens = [[t[0], t[1], t[2], t[4]] for t in tokens]
+        field = (1, 2, 3, 5)
 
     flat = [tok for row in tokens for tok in row]
     try:
@@ -98,12 +108,12 @@ def read_trajectories(path: str | Path, dt: float) -> pd.DataFrame:
                 float(tok)
             except ValueError:
                 raise DataFormatError(path, k // 4 + 1,
-                                      f"field {k % 4 + 1} {tok!r} is not a number") from None
+                                      f"field {field[k % 4]} {tok!r} is not a number") from None
         raise  # pragma: no cover - numpy and float() disagree
     nonfinite = ~np.isfinite(values)
     if nonfinite.any():
         i, j = np.argwhere(nonfinite)[0]
-        raise DataFormatError(path, i + 1, f"field {j + 1} {tokens[i][j]!r} is not finite")
+        raise DataFormatError(path, i + 1, f"field {field[j]} {tokens[i][j]!r} is not finite")
 
     ids = values[:, :2]
     nonint = (ids != np.round(ids)) | (np.abs(ids) > _MAX_ID)
@@ -114,6 +124,10 @@ def read_trajectories(path: str | Path, dt: float) -> pd.DataFrame:
     frame = ids[:, 0].astype(np.int64)
     ped = ids[:, 1].astype(np.int64)
 
+    line = np.arange(1, len(frame) + 1)  # file line of each row
+    if width == 8:  # obsmat.txt lists each pedestrian's rows together: order the rows by frame
+        perm = np.argsort(frame, kind="stable")
+        frame, ped, values, line = frame[perm], ped[perm], values[perm], line[perm]
     back = np.flatnonzero(np.diff(frame) < 0)
     if back.size:
         i = int(back[0]) + 1
@@ -126,9 +140,9 @@ def read_trajectories(path: str | Path, dt: float) -> pd.DataFrame:
     df_s = np.diff(f_s)
     dup = np.flatnonzero(same & (df_s == 0))
     if dup.size:
-        first, second = sorted((int(order[dup[0]]), int(order[dup[0] + 1])))
-        raise DataFormatError(path, second + 1, f"duplicate (frame {frame[second]}, pedestrian "
-                              f"{ped[second]}), first seen on line {first + 1}")
+        first, second = sorted((int(order[dup[0]]), int(order[dup[0] + 1])), key=lambda r: line[r])
+        raise DataFormatError(path, int(line[second]), f"duplicate (frame {frame[second]}, pedestrian "
+                              f"{ped[second]}), first seen on line {line[first]}")
     steps = df_s[same]
     if steps.size:
         vals, cnt = np.unique(steps, return_counts=True)
@@ -144,14 +158,13 @@ def read_trajectories(path: str | Path, dt: float) -> pd.DataFrame:
     off = np.flatnonzero((frame - frame[0]) % step != 0)
     if off.size:
         i = int(off[0])
-        raise DataFormatError(path, i + 1, f"irregular frame step: frame {frame[i]} is off the {step}-frame "
+        raise DataFormatError(path, int(line[i]), f"irregular frame step: frame {frame[i]} is off the {step}-frame "
                               f"grid starting at frame {frame[0]}")
     wrong = np.flatnonzero(same & (df_s != step))
     if wrong.size:
         a, b = int(order[wrong[0]]), int(order[wrong[0] + 1])
-        b_line = max(a, b)
-        raise DataFormatError(path, b_line + 1, f"gap in track of pedestrian {ped[b]}: frame {frame[a]} "
-                              f"(line {a + 1}) to {frame[b]}, expected a step of {step} frames")
+        raise DataFormatError(path, int(max(line[a], line[b])), f"gap in track of pedestrian {ped[b]}: frame "
+                              f"{frame[a]} (line {line[a]}) to {frame[b]}, expected a step of {step} frames")
 
     out = pd.DataFrame({"frame": frame, "ped": ped, "x": values[:, 2], "y": values[:, 3],
                         "t": frame / step * float(dt)})

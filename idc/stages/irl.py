@@ -201,6 +201,8 @@ def _train(cfg: Config, state, envs, expert_feats, expert_hist, val, rows: list[
                 if len(val) else {}
             row["heldout_auc"] = auc.get("auc", math.nan)
             row["heldout_auc_balanced"] = auc.get("auc/balanced", math.nan)
+            for scene, part in val.groupby("scene") if len(val) else ():  # the acceptance is per scene
+                row[f"heldout_auc_{scene}"] = irl_eval.heldout_auc(net, part, cfg.data.dt)["auc"]
             rows.append(row)
             mlrun.log_metrics({f"irl/{n}": v for n, v in _finite(row).items() if n != "round"}, step=k)
             progress.update(task, completed=state.round, stats=(
@@ -230,6 +232,7 @@ def run(cfg: Config) -> StageResult:
     from idc.algos.irl_bc import check_bc_config
 
     check_bc_config(irl)
+    ciirl.check_estimator_config(irl)
     setup_runtime()
     dest = irl_dir(cfg)
     ckpt = dest / "checkpoint.pt"
@@ -266,6 +269,8 @@ def run(cfg: Config) -> StageResult:
         auc = irl_eval.heldout_auc(net, val, cfg.data.dt, max_rows=irl.auc_max_rows, seed=cfg.seed) \
             if len(val) else {"auc": math.nan}
         metrics = _metrics(rows, auc, wall, state.round - first_round)
+        if len(val):  # R_theta against the two no-learning heuristics on the same val pairs, per scene
+            metrics.update(val_comparison(net, val, cfg.data.dt))
         if len(val):  # the monitor's floor: held-out real pedestrians scored like the learner
             ref = ciirl.expert_reference_l_sq(val, expert_hist, irl.monitor_estimator, irl.sample_max_steps)
             metrics["expert_l_sq_val"] = ref
@@ -280,10 +285,14 @@ def run(cfg: Config) -> StageResult:
         fig = plot_reward_loss(dest / "fig_reward_loss.png", rows)
         mlrun.log_metrics({f"irl/final/{k}": v for k, v in _finite(metrics).items()})
         mlrun.log_artifacts(dest)
+    per_scene = "; ".join(
+        f"{sc} {metrics[f'val_{sc}_reward_auc']:.3f} (heuristics {metrics[f'val_{sc}_goal_auc']:.3f} / "
+        f"{metrics[f'val_{sc}_goal_walk_auc']:.3f})" for sc in sorted(val["scene"].unique())
+        if f"val_{sc}_reward_auc" in metrics) if len(val) else ""
     msg = (f"idc irl train: {metrics['rounds']} rounds in {wall:.0f} s; reward loss GOED "
            f"{metrics['loss_goed']:.3f}, TE {metrics['loss_te']:.3f}; held-out AUC "
            f"{metrics.get('heldout_auc', math.nan):.3f} (balanced {metrics.get('heldout_auc_balanced', math.nan):.3f}); learner success {metrics['success_goed']:.0%} (GOED) "
-           f"{metrics['success_te']:.0%} (TE) -> {dest / 'reward.pt'}")
+           f"{metrics['success_te']:.0%} (TE); val AUC by scene: {per_scene} -> {dest / 'reward.pt'}")
     outputs = {"reward": dest / "reward.pt", "curves": dest / "curves.csv", "metrics": dest / "metrics.json",
                "figure": fig, "config": dest / "config.yaml", "checkpoint": ckpt}
     return StageResult("irl", outputs, _finite(metrics), msg)
@@ -303,19 +312,75 @@ def _score_dt(cfg: Config, path: Path) -> float:
     return float(cfg.data.dt[hits[0]])
 
 
+_ROWS = (("all pairs", "auc"), ("rotations", "auc/rotation"), ("speed changes", "auc/speed"),
+         ("balanced", "auc/balanced"))
+
+
+def comparison_table(title: str, cmp: dict):
+    """A rich table of :func:`idc.algos.irl_eval.compare_aucs`: the reward, both heuristics and the margin
+    over the better one, per perturbation, per kind and overall."""
+    from rich.table import Table
+
+    from idc.algos.irl_eval import HEURISTICS, PERTURBATIONS
+
+    has_reward = "reward/auc" in cmp
+    table = Table(title=title)
+    table.add_column("paired AUC")
+    for c in (("R_theta",) if has_reward else ()) + HEURISTICS + (("margin",) if has_reward else ()):
+        table.add_column(c, justify="right")
+    rows = [(m, f"auc/{m}") for m in PERTURBATIONS] + list(_ROWS)
+    for label, key in rows:
+        vals = [cmp[f"{n}/{key}"] for n in (("reward",) if has_reward else ()) + HEURISTICS]
+        if has_reward:
+            vals.append(cmp[f"margin/{key}"])
+        table.add_row(label, *(f"{v:+.3f}" if has_reward and j == len(vals) - 1 else f"{v:.3f}"
+                               for j, v in enumerate(vals)))
+    return table
+
+
+def val_comparison(net, val, dt) -> dict[str, float]:
+    """:func:`idc.algos.irl_eval.compare_aucs` on each scene of the validation rows ``val`` and on all of
+    them: flat keys ``val_<scene>_<scorer>_<auc key>`` (``/`` → ``_``; scene ``all`` pools the scenes)."""
+    from idc.algos import irl_eval
+
+    out: dict[str, float] = {}
+    scenes = sorted(val["scene"].unique())
+    for scene in [*scenes, "all"]:
+        rows = val if scene == "all" else val[val["scene"] == scene]
+        real, pert = irl_eval.next_step_pairs(rows, dt)
+        cmp = irl_eval.compare_aucs(net, real, pert)
+        out.update({f"val_{scene}_{k.replace('/', '_')}": v for k, v in cmp.items()})
+    return out
+
+
+def read_tracks(path: Path, dt: float):
+    """The tracks of an ETH/UCY file (:func:`idc.data.ethucy.read_trajectories`: the 4-column
+    ``frame ped x y`` files and the 8-column ``obsmat.txt`` ones); a bad file is a one-line IdcError."""
+    from idc.data.ethucy import read_trajectories
+
+    try:
+        return read_trajectories(path, dt)
+    except (ValueError, OSError) as exc:
+        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise IdcError(msg if msg.startswith(str(path)) else f"{path}: {msg}") from None
+
+
 def score(cfg: Config, path: str | Path) -> StageResult:
-    """Score an ETH/UCY-format trajectory file with a saved reward: per-pedestrian mean R_θ.
+    """Score an ETH/UCY trajectory file with a saved reward: the paired AUC of :mod:`idc.algos.irl_eval`.
 
     Every pedestrian with at least two rows becomes a goal-oriented episode (goal = its last position), with
     the GOED builder (:func:`idc.data.goed.build_goed`, walkable box fitted to the file, ``goed.box_pad``).
-    Writes ``outputs/irl/<scene>/scores/<file stem>.csv`` (ped, steps, mean/min/max reward) and prints a
-    summary table.
+    Each real next step is paired with its rotated and re-speeded perturbations; the reward and the two
+    no-learning heuristics rank the same pairs. Prints the comparison (overall, per perturbation and kind,
+    the margin over the better heuristic) and writes ``outputs/irl/<scene>/scores/<file stem>.json`` (the
+    comparison) and ``<file stem>.csv`` (per pedestrian: steps, mean/min/max R_θ). Without
+    ``irl.reward_path`` the reward is ``outputs/irl/<scene>/reward.pt``, or the shipped one under ``models/``.
     """
     import torch
     from rich.console import Console
-    from rich.table import Table
 
-    from idc.data.ethucy import read_trajectories
+    from idc import shipped
+    from idc.algos import irl_eval
     from idc.data.goed import FEATURE_COLUMNS, build_goed, fit_walkable_box
     from idc.envs.observation import SOCIAL_LAYOUT, normalise_social
     from idc.envs.scene import make_box_scene
@@ -324,11 +389,14 @@ def score(cfg: Config, path: str | Path) -> StageResult:
     path = Path(path)
     if not path.is_file():
         raise IdcError(f"{path}: no such trajectory file")
-    reward_path = Path(cfg.irl.reward_path) if cfg.irl.reward_path else irl_dir(cfg) / "reward.pt"
+    if cfg.irl.reward_path:
+        reward_path = Path(cfg.irl.reward_path)
+    else:
+        reward_path = shipped.fallback(cfg, irl_dir(cfg) / "reward.pt", "reward")
     net = load_reward(reward_path, expected_feature_names=SOCIAL_LAYOUT.names,
                       expected_layout_version=SOCIAL_LAYOUT.version)
     dt = _score_dt(cfg, path)
-    tracks = read_trajectories(path, dt)
+    tracks = read_tracks(path, dt)
     box = fit_walkable_box(tracks, cfg.goed.box_pad)
     scene = make_box_scene(*box, name=path.stem)
     try:
@@ -338,25 +406,28 @@ def score(cfg: Config, path: str | Path) -> StageResult:
         raise IdcError(f"{path}: {exc}") from None
     if df.empty:
         raise IdcError(f"{path}: no pedestrian with at least two rows to score")
+    real, pert = irl_eval.next_step_pairs(df, dt)
+    if real.shape[0] == 0:
+        raise IdcError(f"{path}: no step with a successor and a speed of at least 0.2 m/s to pair")
+    cmp = irl_eval.compare_aucs(net, real, pert)
     with torch.no_grad():
         feats = normalise_social(df[list(FEATURE_COLUMNS)].to_numpy(np.float64))
         r = net(torch.as_tensor(feats, dtype=torch.float32)).double().numpy()
     per = (df.assign(reward=r).groupby("ped")["reward"]
            .agg(steps="size", mean_reward="mean", min_reward="min", max_reward="max").reset_index())
-    out = irl_dir(cfg) / "scores" / f"{path.stem}.csv"
-    io.write_csv(out, per)
-
-    table = Table(title=f"R_θ on {path.name} ({len(per)} pedestrians, {len(df)} steps)")
-    for c in ("ped", "steps", "mean reward", "min", "max"):
-        table.add_column(c, justify="right")
-    show = per if len(per) <= 20 else per.iloc[np.r_[0:10, len(per) - 10:len(per)]]
-    for row in show.itertuples():
-        table.add_row(str(row.ped), str(row.steps), f"{row.mean_reward:.4f}", f"{row.min_reward:.4f}",
-                      f"{row.max_reward:.4f}")
-    Console(stderr=True).print(table)
+    out_dir = irl_dir(cfg) / "scores"
+    out_csv, out_json = out_dir / f"{path.stem}.csv", out_dir / f"{path.stem}.json"
+    io.write_csv(out_csv, per)
+    io.write_json(out_json, {"file": str(path), "dt": dt, "reward": str(reward_path), "steps": len(df),
+                             "pedestrians": len(per), **cmp})
+    Console(stderr=True).print(comparison_table(
+        f"{path.name}: {real.shape[0]} real next steps x {pert.shape[1]} perturbations, dt {dt:.3f} s "
+        f"(reward {reward_path})", cmp))
     metrics = {"irl/score/pedestrians": float(len(per)), "irl/score/steps": float(len(df)),
-               "irl/score/mean_reward": float(r.mean()),
-               "irl/score/mean_of_pedestrian_means": float(per["mean_reward"].mean())}
-    msg = (f"idc irl score: {len(per)} pedestrians, {len(df)} steps of {path.name}; mean R_θ "
-           f"{r.mean():.4f} (per-pedestrian mean {per['mean_reward'].mean():.4f}) -> {out}")
-    return StageResult("irl-score", {"scores": out}, metrics, msg)
+               **{f"irl/score/{k}": float(v) for k, v in cmp.items()}}
+    better = max(irl_eval.HEURISTICS, key=lambda h: cmp[f"{h}/auc"])
+    msg = (f"idc irl score: {path.name}: paired AUC {cmp['reward/auc']:.3f} (rotations "
+           f"{cmp['reward/auc/rotation']:.3f}, speed {cmp['reward/auc/speed']:.3f}); goal "
+           f"{cmp['goal/auc']:.3f}, goal+walk {cmp['goal_walk/auc']:.3f}; margin over {better} "
+           f"{cmp['margin/auc']:+.3f} -> {out_json}")
+    return StageResult("irl-score", {"scores": out_csv, "comparison": out_json}, metrics, msg)
