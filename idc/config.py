@@ -235,12 +235,12 @@ class AlgoConfig:
 @dataclass
 class IrlConfig:
     rounds: int = 480
-    lr: float = 5.0e-5
+    lr: float = 3.0e-4
     lr_schedule: str = "cosine"  # reward-net lr over the rounds: cosine (to 0 at irl.rounds) | constant
-    weight_decay: float = 1.0e-4
+    weight_decay: float = 1.0e-3
     hidden: List[int] = field(default_factory=lambda: [128, 128, 128])
-    reward_steps: int = 40  # reward (MaxEnt) Adam steps per round
-    batch: int = 512
+    reward_steps: int = 10  # reward (MaxEnt) Adam steps per round
+    batch: int = 256
     rl_iterations: int = 5  # A2C updates per IRL round (MODEL.md §8.7 step 1)
     rl_steps: int = 50  # decisions per env per A2C update
     goed_envs: int = 21  # E_G envs per GOED scene: 2 x 21 x 50 = 2100 decisions (70 %)
@@ -279,7 +279,13 @@ class IrlConfig:
     bc_hold_rounds: int = 0  # rounds 1..bc_hold_rounds after the warm start train the critic only
     reward_path: Optional[str] = None  # idc irl score: reward file (default outputs/irl/<scene>/reward.pt)
     score_dt: Optional[float] = None  # idc irl score: sampling interval [s] (default: from data.dt by name)
-    estimator: str = "maxent"  # reward update: maxent (the linear surrogate of §8.4) | logistic (discriminator form)
+    estimator: str = "conditional"  # reward update: conditional (one-step GCL) | maxent (§8.4) | logistic
+    env_every: int = 20  # conditional: rounds between env phases (forward RL, sampling, monitor)
+    cond_samples: int = 16  # conditional: sampling-policy draws per expert transition
+    sampler_min_std: float = 0.3  # conditional: sampling policy std bounds [m/s]
+    sampler_max_std: float = 1.0
+    sampler_init_std: float = 1.0
+    sampler_lr: float = 1.0e-3
     replay: int = 1  # rounds of learner states pooled into B_pi: 1 = this round's only (§8.7), 0 = every round so far
     replay_states: int = 0  # learner states kept per round in the replay (0 = all of them)
 

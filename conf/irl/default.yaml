@@ -1,16 +1,16 @@
 # MEDIRL / CIIRL (MODEL.md §8): reward net, forward-RL learner, sampling, monitor.
 rounds: 480               # outer IRL rounds (A23)
-lr: 5.0e-5                # reward net Adam [Q]
+lr: 3.0e-4                # reward net Adam [P] (paper: 5e-5 [Q], with the maxent surrogate); docs/DEVIATIONS.md
 lr_schedule: cosine       # reward-net lr over the rounds [P]: cosine (lr/2 (1 + cos(pi k/rounds))) | constant (§8.7). Cosine
                           # held the held-out AUC at 0.83-0.84 from round 80 to 480 (0.838 at 480); constant fell from 0.85
                           # to 0.79 after round 300. docs/DEVIATIONS.md
-weight_decay: 1.0e-4      # L2 inside Adam (A29) [Q]
+weight_decay: 1.0e-3      # L2 inside Adam (A29) [P] (paper 1e-4 [Q]); docs/DEVIATIONS.md
 hidden: [128, 128, 128]   # g_theta hidden layers (A28)
-reward_steps: 40          # reward updates per round [P] (§8.7: 10). Measured at profile=paper with the warm start below:
+reward_steps: 10          # reward updates per round (§8.7: 10; 40 were measured with estimator=maxent) (§8.7: 10). Measured at profile=paper with the warm start below:
                           # 100 gives GOED loss 0.32 / AUC 0.86 at 60 rounds but over 480 rounds AUC 0.68 (the reward
                           # over-fits later learners); 10 without a warm start (the shipped reward): GOED 0.26, AUC 0.78.
                           # See docs/DEVIATIONS.md
-batch: 512                # expert and policy states per reward update
+batch: 256                # expert states (conditional: transitions) and policy states per reward update
 reward_init_bias: 1.0     # initial output bias of g_theta [P]: R starts at 0.5(tanh(1)-1) = -0.12, so that an
                           # expert-length walk to the goal costs less than the -10 of a collision
 torch_threads: 1          # intra-op threads while training (the nets are small; 0 = torch's default)
@@ -71,3 +71,16 @@ bc_log_std: -2.302585092994046  # actor log sigma after the warm start, log 0.1 
                           # held-out AUC 0.789 (previous defaults, the shipped reward: 0.262 / 0.779)
 bc_hold_rounds: 0         # rounds 1 ... bc_hold_rounds update the critic only (30 measured: GOED loss 0.40 while held,
                           # 0.45 at round 60, AUC 0.65 vs 0.75 without holding, at 10 reward steps)
+# step 3, the reward update's estimator and its learner sample B_pi (docs/DEVIATIONS.md)
+estimator: conditional    # [P] conditional: one-step MaxEnt with GCL's importance-sampled partition function and a learned
+                          # sampling policy (idc.algos.conditional) | maxent: the linear surrogate of MODEL.md §8.4 |
+                          # logistic: its discriminator form (idc.algos.maxent). docs/DEVIATIONS.md
+env_every: 20             # conditional: rounds between env phases (the learner's forward RL on R_theta, sampling, the GOED-loss
+                          # monitor); round 0 and the last round always have one. maxent/logistic: every round
+cond_samples: 16          # conditional: sampling-policy draws per expert transition (K)
+sampler_init_std: 1.0     # conditional: the sampling policy q_phi starts at mean 0 with this std [m/s] per axis
+sampler_min_std: 0.3      # ... and keeps its std in [min, max] [m/s]
+sampler_max_std: 1.0
+sampler_lr: 1.0e-3        # ... Adam lr of its importance-weighted maximum-likelihood step
+replay: 1                 # rounds of learner states pooled into B_pi: 1 = this round's (§8.7) | n | 0 = every round so far (GCL)
+replay_states: 0          # learner states kept per round in that pool (0 = all)

@@ -580,11 +580,15 @@ class IrlState:
     generator: torch.Generator
     round: int = 0  # rounds completed (0: nothing done yet)
     replay: list = dataclasses.field(default_factory=list)  # learner states (M_k, 24) of past rounds (irl.replay)
+    sampler: nn.Module | None = None  # irl.estimator=conditional: the sampling policy q_φ and its optimizer
+    sampler_opt: torch.optim.Optimizer | None = None
 
     def state_dict(self) -> dict:
         return {"net": self.net.state_dict(), "opt": self.opt.state_dict(), "frl": self.frl.state_dict(),
                 "monitor": self.monitor.state_dict(), "generator": self.generator.get_state(),
-                "torch_rng": torch.get_rng_state(), "round": int(self.round), "replay": list(self.replay)}
+                "torch_rng": torch.get_rng_state(), "round": int(self.round), "replay": list(self.replay),
+                **({"sampler": self.sampler.state_dict(), "sampler_opt": self.sampler_opt.state_dict()}
+                   if self.sampler is not None else {})}
 
     def load_state_dict(self, st: dict) -> None:
         self.net.load_state_dict(st["net"])
@@ -595,6 +599,9 @@ class IrlState:
         torch.set_rng_state(st["torch_rng"])
         self.round = int(st["round"])
         self.replay = list(st.get("replay", []))
+        if self.sampler is not None and "sampler" in st:
+            self.sampler.load_state_dict(st["sampler"])
+            self.sampler_opt.load_state_dict(st["sampler_opt"])
 
 
 def _env_clusters(visits: Sequence[Sequence[np.ndarray]]) -> list[np.ndarray]:
@@ -618,12 +625,20 @@ def reward_lr(irl, k: int) -> float:
 
 
 def check_estimator_config(irl) -> None:
-    """ConfigError (exit 2) for bad ``irl.estimator`` / ``irl.replay`` / ``irl.replay_states``."""
+    """ConfigError (exit 2) for bad estimator settings (``irl.estimator``, ``irl.replay*``, ``irl.env_every``,
+    ``irl.cond_samples``, ``irl.sampler_*``)."""
     from idc.algos.maxent import LOSSES
     from idc.errors import ConfigError
 
-    if irl.estimator not in LOSSES:
-        raise ConfigError(f"irl.estimator must be one of {', '.join(LOSSES)}, got {irl.estimator!r}")
+    if irl.estimator not in (*LOSSES, "conditional"):
+        raise ConfigError(f"irl.estimator must be one of {', '.join(LOSSES)}, conditional; got {irl.estimator!r}")
+    if int(irl.env_every) < 1:
+        raise ConfigError(f"irl.env_every must be >= 1, got {irl.env_every}")
+    if int(irl.cond_samples) < 1:
+        raise ConfigError(f"irl.cond_samples must be >= 1, got {irl.cond_samples}")
+    if not 0 < float(irl.sampler_min_std) <= float(irl.sampler_max_std):
+        raise ConfigError(f"need 0 < irl.sampler_min_std <= irl.sampler_max_std, got "
+                          f"{irl.sampler_min_std} and {irl.sampler_max_std}")
     if int(irl.replay) < 0:
         raise ConfigError(f"irl.replay must be >= 0 (0 = every round), got {irl.replay}")
     if int(irl.replay_states) < 0:
@@ -649,20 +664,80 @@ def replay_policy_states(state: IrlState, fresh: torch.Tensor, irl) -> torch.Ten
     return torch.cat([*state.replay[:-1], fresh]) if len(state.replay) > 1 else fresh
 
 
+def env_round(irl, k: int) -> bool:
+    """Whether round k runs the env phase (forward RL, sampling, monitor): every ``irl.env_every`` rounds,
+    round 0 (the baseline) and the last round always."""
+    every = max(1, int(irl.env_every))
+    return k % every == 0 or k >= int(irl.rounds)
+
+
+#: curve columns of the env phase, NaN in rounds without one (``irl.env_every`` > 1)
+MONITOR_KEYS = ("loss_goed", "loss_te", "l_sq_goed", "l_sq_te", "l_sq_plugin_goed", "l_sq_plugin_te",
+                "l_sq_u_goed", "l_sq_u_te", "success_goed", "success_te", "collision_goed", "collision_te",
+                "steps_goed", "steps_te", "monitor_states_goed", "monitor_states_te", "reward_policy")
+
+
 def irl_round(state: IrlState, envs: IrlEnvs, expert_feats: torch.Tensor, expert_hist: np.ndarray, irl,
-              seed: int) -> dict[str, float]:
+              seed: int, transitions=None) -> dict[str, float]:
     """One CIIRL round (module docstring); round 0 collects without learning (the untrained policy sets the
     monitor's baseline). Seeds of every env are functions of (``seed``, round), so a resumed run repeats an
     uninterrupted one. Returns the curve row; raises :class:`NonFiniteError` (state of the reward net
-    restored by :func:`idc.algos.maxent.reward_update`)."""
+    restored by :func:`idc.algos.maxent.reward_update`).
+
+    ``irl.estimator = conditional`` updates the reward by :func:`idc.algos.conditional.conditional_update` on
+    the expert ``transitions`` (:func:`idc.algos.conditional.expert_transitions`) with the sampling policy
+    ``state.sampler``; its env phase (the learner in the envs, trained on the current R_θ, and the monitor)
+    runs only in the rounds of :func:`env_round`, the others' monitor columns are NaN."""
     import time
 
     from idc.algos.maxent import reward_update
 
     k = state.round
     row: dict[str, float] = {"round": k}
+    conditional = irl.estimator == "conditional"
+    t0 = t1 = t2 = time.perf_counter()
+    if not conditional or env_round(irl, k):
+        policy = _env_phase(state, envs, expert_hist, irl, seed, k, row)
+        t1, t2 = row.pop("_t1"), row.pop("_t2")
+    else:
+        policy = None
+        row.update(dict.fromkeys(MONITOR_KEYS, math.nan))
+    row["reward_lr"] = reward_lr(irl, k)
+    for group in state.opt.param_groups:
+        group["lr"] = row["reward_lr"]
+    if conditional:
+        from idc.algos.conditional import conditional_update
+
+        if transitions is None or state.sampler is None:
+            raise ValueError("irl.estimator=conditional needs the expert transitions and state.sampler")
+        out = conditional_update(state.net, state.opt, state.sampler, state.sampler_opt, transitions,
+                                 generator=state.generator, steps=irl.reward_steps, batch=irl.batch,
+                                 samples=int(irl.cond_samples))
+        row["maxent_loss"] = out["loss"]
+        row["sampler_ess"], row["sampler_std"] = out["ess"], out["q_std"]
+    else:
+        contrast = replay_policy_states(state, policy, irl)
+        row["replay_states"] = int(contrast.shape[0])
+        row["maxent_loss"] = reward_update(state.net, state.opt, expert_feats, contrast,
+                                           generator=state.generator, steps=irl.reward_steps, batch=irl.batch,
+                                           loss=irl.estimator)
+    with torch.no_grad():
+        row["reward_expert"] = float(state.net(expert_feats).mean())
+        if policy is not None:
+            row["reward_policy"] = float(state.net(policy).mean())
+    t3 = time.perf_counter()
+    row.update({"time_rl": t1 - t0, "time_sample": t2 - t1, "time_reward": t3 - t2})
+    state.round = k + 1
+    return row
+
+
+def _env_phase(state: IrlState, envs: IrlEnvs, expert_hist: np.ndarray, irl, seed: int, k: int,
+               row: dict) -> torch.Tensor:
+    """Steps 1, 2 and 4 of round k (forward RL, sampling, monitor) into ``row`` (with the clock readings
+    ``_t1``, ``_t2`` after steps 1 and 2); returns the sampled learner states B_π (normalised σ)."""
+    import time
+
     visits: list[list[np.ndarray]] = [[] for _ in envs.train]
-    t0 = time.perf_counter()
     for j, env in enumerate(envs.train):
         env.set_seed(int(seed) * 7919 + k * 101 + j)
     if envs.worker is not None:  # the worker's envs compute R_θ(σ) with its copy of the net
@@ -672,7 +747,7 @@ def irl_round(state: IrlState, envs: IrlEnvs, expert_feats: torch.Tensor, expert
     rl = forward_rl(state.frl, envs.train, irl.rl_steps, irl.rl_iterations, state.generator, visits,
                     learn=k > 0, critic_only=irl.bc_rounds > 0 and 1 <= k <= irl.bc_hold_rounds)
     row.update({f"rl_{n}": v for n, v in rl.items()})
-    t1 = time.perf_counter()
+    row["_t1"] = time.perf_counter()
     base = (int(seed) * 1_000_003 + k) * 100
     cap = int(irl.sample_max_steps)
     seeds = [(e, base + j) for j, e in enumerate(envs.sample_goed)] + [(envs.sample_te, base + 99)]
@@ -683,7 +758,7 @@ def irl_round(state: IrlState, envs: IrlEnvs, expert_feats: torch.Tensor, expert
     got.update({id(e): e.end_sample() for e, _ in seeds if _is_remote(e)})
     goed = merge([got[id(e)] for e in envs.sample_goed])
     te = got[id(envs.sample_te)]
-    t2 = time.perf_counter()
+    row["_t2"] = time.perf_counter()
     n_g = len(envs.train_goed)
     est = irl.monitor_estimator
     # one extra_psi list per environment: E_G pools the GOED scenes' envs (offset so that env j of scene 0
@@ -699,18 +774,4 @@ def irl_round(state: IrlState, envs: IrlEnvs, expert_feats: torch.Tensor, expert
                 "collision_goed": sg["collision_rate"], "collision_te": st["collision_rate"],
                 "steps_goed": sg["episode_steps"], "steps_te": st["episode_steps"],
                 "monitor_states_goed": sg["monitor_states"], "monitor_states_te": st["monitor_states"]})
-    policy = torch.as_tensor(np.concatenate([goed.features, te.features]), dtype=torch.float32)
-    row["reward_lr"] = reward_lr(irl, k)
-    for group in state.opt.param_groups:
-        group["lr"] = row["reward_lr"]
-    contrast = replay_policy_states(state, policy, irl)
-    row["replay_states"] = int(contrast.shape[0])
-    row["maxent_loss"] = reward_update(state.net, state.opt, expert_feats, contrast, generator=state.generator,
-                                       steps=irl.reward_steps, batch=irl.batch, loss=irl.estimator)
-    with torch.no_grad():
-        row["reward_expert"] = float(state.net(expert_feats).mean())
-        row["reward_policy"] = float(state.net(policy).mean())
-    t3 = time.perf_counter()
-    row.update({"time_rl": t1 - t0, "time_sample": t2 - t1, "time_reward": t3 - t2})
-    state.round = k + 1
-    return row
+    return torch.as_tensor(np.concatenate([goed.features, te.features]), dtype=torch.float32)

@@ -112,6 +112,7 @@ def plot_reward_loss(path: Path, rows: list[dict]) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    rows = [r for r in rows if math.isfinite(r["loss_goed"])]  # rounds with an env phase
     k = np.array([r["round"] for r in rows])
     fig, ax = plt.subplots(figsize=(6.4, 3.8))
     ax.plot(k, [r["loss_goed"] for r in rows], lw=1.6, label="interaction with the GOED (E_G)")
@@ -136,8 +137,9 @@ def _finite(d: dict) -> dict:
 
 
 def _metrics(rows: list[dict], auc: dict, wall: float, rounds_run: int) -> dict:
-    last = rows[-1]
+    last = rows[-1]  # the last round always has an env phase (ciirl.env_round)
     trained = [r for r in rows if r["round"] > 0]
+    rows = [r for r in rows if math.isfinite(r["loss_goed"])]  # the monitor's rounds
     per_round = np.mean([r["time_rl"] + r["time_sample"] + r["time_reward"] for r in trained]) if trained else 0.0
     m = {
         "rounds": int(last["round"]),
@@ -166,7 +168,7 @@ def _metrics(rows: list[dict], auc: dict, wall: float, rounds_run: int) -> dict:
 
 
 def _train(cfg: Config, state, envs, expert_feats, expert_hist, val, rows: list[dict], ckpt: Path,
-           mlrun) -> list[dict]:
+           mlrun, transitions=None) -> list[dict]:
     """The round loop with its progress bar, per-round MLflow metrics and atomic checkpoints."""
     import pandas as pd
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
@@ -191,7 +193,7 @@ def _train(cfg: Config, state, envs, expert_feats, expert_hist, val, rows: list[
                     task, stats=f"warm start: DAgger round {r + 1}/{irl.bc_rounds}, success {ok:.0%}, mse {mse:.3f}"))
                 bc["time_bc"] = time.perf_counter() - t_bc
             try:
-                row = ciirl.irl_round(state, envs, expert_feats, expert_hist, irl, cfg.seed)
+                row = ciirl.irl_round(state, envs, expert_feats, expert_hist, irl, cfg.seed, transitions)
                 row.update(bc)
             except NonFiniteError as exc:
                 kept = f"last good checkpoint {ckpt} (round {last_good})" if last_good is not None else \
@@ -248,6 +250,14 @@ def run(cfg: Config) -> StageResult:
     state = ciirl.IrlState(net=net, opt=make_reward_optimizer(net, irl.lr, irl.weight_decay),
                            frl=ciirl.make_forward_rl(cfg, seed=cfg.seed + 1), monitor=RewardLossMonitor(),
                            generator=torch.Generator().manual_seed(int(cfg.seed)))
+    transitions = None
+    if irl.estimator == "conditional":  # one-step GCL: expert transitions and the sampling policy q_phi
+        from idc.algos.conditional import SamplingPolicy, expert_transitions
+
+        transitions = expert_transitions(train, cfg.data.dt)
+        state.sampler = SamplingPolicy(init_std=irl.sampler_init_std, min_std=irl.sampler_min_std,
+                                       max_std=irl.sampler_max_std, seed=cfg.seed + 3)
+        state.sampler_opt = torch.optim.Adam(state.sampler.parameters(), lr=irl.sampler_lr)
     rows: list[dict] = []
     if irl.resume:
         if not ckpt.is_file():
@@ -261,7 +271,7 @@ def run(cfg: Config) -> StageResult:
         try:
             if irl.torch_threads > 0:
                 torch.set_num_threads(int(irl.torch_threads))
-            rows = _train(cfg, state, envs, expert_feats, expert_hist, val, rows, ckpt, mlrun)
+            rows = _train(cfg, state, envs, expert_feats, expert_hist, val, rows, ckpt, mlrun, transitions)
         finally:
             envs.close()
             torch.set_num_threads(threads)

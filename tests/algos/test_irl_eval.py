@@ -118,3 +118,44 @@ def test_kind_aucs_weigh_rotation_and_speed_equally():
     assert irl_eval.perturbation_kind("speed_x1.5") == "speed" and irl_eval.perturbation_kind("rot180") == "rotation"
     only_rot = irl_eval.kind_aucs(real, pert[:, :1], names[:1])
     assert np.isnan(only_rot["auc/speed"]) and only_rot["auc/balanced"] == 1.0
+
+
+def test_heuristic_scores_known_values():
+    raw = np.zeros((3, 24))
+    raw[0, 0:2], raw[0, 22:24] = [3.0, 0.0], [1.3, 0.0]  # at walking pace straight at the goal
+    raw[1, 0:2], raw[1, 22:24] = [0.0, 2.0], [-0.5, 0.0]  # across, slow
+    raw[2, 0:2] = [1.0, 1.0]  # standing: no direction, cosine 0
+    np.testing.assert_allclose(irl_eval.heuristic_scores(raw, "goal"), [1.0, 0.0, 0.0])
+    np.testing.assert_allclose(irl_eval.heuristic_scores(raw, "goal_walk"), [1.0, -0.8, -1.3])
+    with pytest.raises(ValueError, match="unknown heuristic"):
+        irl_eval.heuristic_scores(raw, "nope")
+
+
+class _GoalWalk(torch.nn.Module):
+    """The goal_walk heuristic computed from normalised σ (goal not clipped in the toy walk)."""
+
+    def forward(self, x):
+        raw = x.double().numpy().copy()
+        raw[..., 0:2] *= DIST_SCALE
+        raw[..., 22:24] *= 1.5
+        return torch.as_tensor(irl_eval.heuristic_scores(raw, "goal_walk"))
+
+
+def test_compare_aucs_scores_reward_and_heuristics_on_the_same_pairs():
+    df = _straight_walk(n_steps=6, speed=1.3, goal_x=9.0)
+    real, pert = irl_eval.next_step_pairs(df, dt=0.4)
+    cmp = irl_eval.compare_aucs(_NegGoalDistance(), real, pert)
+    assert cmp["pairs"] == 5 * 7
+    assert cmp["reward/auc"] == pytest.approx(6 / 7)  # as in the known-answer test above
+    # at walking pace straight at the goal: every rotation lowers the cosine, both speed changes the pace term
+    assert cmp["goal_walk/auc"] == 1.0 and cmp["goal/auc/rotation"] == 1.0
+    assert cmp["goal/auc/speed"] == pytest.approx(0.5)  # cosine unchanged by a speed change: ties
+    for key in ("auc", "auc/rotation", "auc/speed", "auc/balanced", "auc/speed_x1.5"):
+        best = max(cmp[f"goal/{key}"], cmp[f"goal_walk/{key}"])
+        assert cmp[f"margin/{key}"] == pytest.approx(cmp[f"reward/{key}"] - best)
+    assert cmp["margin/auc/speed_x1.5"] == -1.0
+    same = irl_eval.compare_aucs(_GoalWalk(), real, pert)
+    assert same["margin/auc"] == pytest.approx(0.0, abs=1e-12)  # a reward equal to a heuristic: no margin
+    no_net = irl_eval.compare_aucs(None, real, pert)
+    assert "reward/auc" not in no_net and not any(k.startswith("margin/") for k in no_net)
+    assert no_net["goal_walk/auc"] == cmp["goal_walk/auc"]

@@ -337,3 +337,36 @@ def test_reward_update_with_weights_resamples_and_never_draws_zero_weight_rows()
         reward_update(net, opt, expert, policy, generator=gen(0), policy_weights=torch.zeros(50))
     with pytest.raises(ValueError, match="non-negative"):
         reward_update(net, opt, expert, policy, generator=gen(0), policy_weights=-torch.ones(50))
+
+
+def test_logistic_loss_known_value_and_gradient_direction():
+    from idc.algos.maxent import logistic_loss
+
+    net = RewardNet([f"f{i}" for i in range(24)], "v1", hidden_sizes=(), seed=0)
+    with torch.no_grad():
+        net.g[-1].weight.zero_()
+        net.g[-1].bias.zero_()
+    expert, policy = _data()
+    loss = logistic_loss(net, expert, policy)
+    assert float(loss.detach()) == pytest.approx(2 * math.log(2.0))  # logit 0 everywhere: log 2 per term
+    loss.backward()
+    # expert rows have mean +1 per feature, policy rows −1: descending the loss raises the expert's logit
+    step = -net.g[-1].weight.grad.squeeze(0)
+    assert float(((expert.mean(0) - policy.mean(0)) * step).sum()) > 0
+    with pytest.raises(ValueError, match="at least one"):
+        logistic_loss(net, expert[:0], policy)
+
+
+def test_reward_update_logistic_learns_the_separation_and_checks_the_name():
+    expert, policy = _data()
+    net = RewardNet([f"f{i}" for i in range(24)], "v1", seed=3)
+    opt = make_reward_optimizer(net, lr=1e-3)
+    with torch.no_grad():
+        gap0 = float(net(expert).mean() - net(policy).mean())
+    first = reward_update(net, opt, expert, policy, generator=gen(7), steps=5, batch=256, loss="logistic")
+    later = reward_update(net, opt, expert, policy, generator=gen(8), steps=5, batch=256, loss="logistic")
+    with torch.no_grad():
+        gap1 = float(net(expert).mean() - net(policy).mean())
+    assert later < first and gap1 > gap0 + 0.05
+    with pytest.raises(ValueError, match="loss must be one of"):
+        reward_update(net, opt, expert, policy, generator=gen(7), steps=1, loss="nope")

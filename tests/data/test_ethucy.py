@@ -150,3 +150,23 @@ def test_property_round_trip(tmp_path_factory, data):
     assert df[["frame", "ped"]].to_numpy().tolist() == [[f, p] for f, p, _, _ in rows]
     np.testing.assert_array_equal(df[["x", "y"]].to_numpy(), [[x, y] for _, _, x, y in rows])
     assert df.attrs["frame_step"] == step
+
+
+def test_obsmat_8_columns_read_like_the_4_column_file(tmp_path):
+    """obsmat.txt (frame ped x z y vx vz vy, rows grouped by pedestrian) gives the same tracks."""
+    rows = [ln.split() for ln in GOOD.splitlines()]
+    by_ped = sorted(rows, key=lambda r: float(r[1]))  # obsmat's order: pedestrian by pedestrian
+    obs = tmp_path / "obsmat.txt"
+    obs.write_text("".join(f"  {f}  {p}  {x}  0.0  {y}  0.1  0.0  -0.2\n" for f, p, x, y in by_ped))
+    four = tmp_path / "four.txt"
+    four.write_text(GOOD)
+    a, b = read_trajectories(obs, 0.4), read_trajectories(four, 0.4)
+    pd.testing.assert_frame_equal(a.reset_index(drop=True), b.reset_index(drop=True))
+    bad = tmp_path / "obs_bad.txt"  # a 4-field line in an 8-column file: its file line is named
+    bad.write_text(obs.read_text() + "30.0 1.0 2.5 2.0\n")
+    with pytest.raises(DataFormatError, match=r"obs_bad.txt:6: expected 8 fields"):
+        read_trajectories(bad, 0.4)
+    gap = tmp_path / "obs_gap.txt"  # pedestrian 1 jumps from frame 10 to 30: line 3 of the file
+    gap.write_text(obs.read_text().replace("  20.0  1.0", "  30.0  1.0"))
+    with pytest.raises(DataFormatError, match=r"obs_gap.txt:3: gap in track of pedestrian 1"):
+        read_trajectories(gap, 0.4)
