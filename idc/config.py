@@ -286,6 +286,7 @@ class IrlConfig:
     sampler_max_std: float = 1.0
     sampler_init_std: float = 1.0
     sampler_lr: float = 1.0e-3
+    sampler_broad: float = 0.0  # conditional: fraction of the draws from the initial (broad) sampling policy
     replay: int = 1  # rounds of learner states pooled into B_pi: 1 = this round's only (§8.7), 0 = every round so far
     replay_states: int = 0  # learner states kept per round in the replay (0 = all of them)
 

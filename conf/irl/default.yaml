@@ -82,5 +82,6 @@ sampler_init_std: 1.0     # conditional: the sampling policy q_phi starts at mea
 sampler_min_std: 0.3      # ... and keeps its std in [min, max] [m/s]
 sampler_max_std: 1.0
 sampler_lr: 1.0e-3        # ... Adam lr of its importance-weighted maximum-likelihood step
+sampler_broad: 0.0        # ... fraction of the draws from the initial sampling policy (defensive mixture; 0.5 measured: no gain)
 replay: 1                 # rounds of learner states pooled into B_pi: 1 = this round's (§8.7) | n | 0 = every round so far (GCL)
 replay_states: 0          # learner states kept per round in that pool (0 = all)

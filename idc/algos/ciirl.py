@@ -636,6 +636,8 @@ def check_estimator_config(irl) -> None:
         raise ConfigError(f"irl.env_every must be >= 1, got {irl.env_every}")
     if int(irl.cond_samples) < 1:
         raise ConfigError(f"irl.cond_samples must be >= 1, got {irl.cond_samples}")
+    if not 0.0 <= float(irl.sampler_broad) <= 1.0:
+        raise ConfigError(f"irl.sampler_broad must be in [0, 1], got {irl.sampler_broad}")
     if not 0 < float(irl.sampler_min_std) <= float(irl.sampler_max_std):
         raise ConfigError(f"need 0 < irl.sampler_min_std <= irl.sampler_max_std, got "
                           f"{irl.sampler_min_std} and {irl.sampler_max_std}")
@@ -712,7 +714,8 @@ def irl_round(state: IrlState, envs: IrlEnvs, expert_feats: torch.Tensor, expert
             raise ValueError("irl.estimator=conditional needs the expert transitions and state.sampler")
         out = conditional_update(state.net, state.opt, state.sampler, state.sampler_opt, transitions,
                                  generator=state.generator, steps=irl.reward_steps, batch=irl.batch,
-                                 samples=int(irl.cond_samples))
+                                 samples=int(irl.cond_samples), broad=float(irl.sampler_broad),
+                                 broad_std=float(irl.sampler_init_std))
         row["maxent_loss"] = out["loss"]
         row["sampler_ess"], row["sampler_std"] = out["ess"], out["q_std"]
     else:

@@ -122,10 +122,14 @@ def _successors(tr: Transitions, idx: np.ndarray, actions: np.ndarray) -> np.nda
 
 def conditional_update(net: nn.Module, opt: torch.optim.Optimizer, policy: SamplingPolicy,
                        policy_opt: torch.optim.Optimizer, tr: Transitions, *, generator: torch.Generator,
-                       steps: int, batch: int, samples: int) -> dict[str, float]:
+                       steps: int, batch: int, samples: int, broad: float = 0.0,
+                       broad_std: float = 1.0) -> dict[str, float]:
     """``steps`` reward steps on ℓ(θ) (module docstring), each on ``batch`` expert transitions of ``tr``
-    (drawn with ``generator``) with ``samples`` draws of ``policy`` per transition, each followed by one
-    importance-weighted maximum-likelihood step of ``policy``. Returns the mean loss, the mean effective
+    (drawn with ``generator``) with ``samples`` draws per transition, each followed by one
+    importance-weighted maximum-likelihood step of ``policy``. A fraction ``broad`` of the draws comes from
+    the initial sampling policy (mean 0, std ``broad_std`` [m/s], state-independent) and the weights use the
+    mixture's density (defensive importance sampling), so states far from the experts' steps stay in the
+    background after ``policy`` has narrowed onto them. Returns the mean loss, the mean effective
     sample size of the weights (1 … K + 1) and the policy's mean std [m/s].
 
     Raises :class:`idc.algos.maxent.NonFiniteError` on a NaN/inf loss or gradient (parameters restored)."""
@@ -141,14 +145,21 @@ def conditional_update(net: nn.Module, opt: torch.optim.Optimizer, policy: Sampl
     for step in range(steps):
         idx = torch.randint(0, len(tr), (batch,), generator=generator).numpy()
         s = state_all[idx]
+        n_broad = round(broad * samples)
         with torch.no_grad():
             mean, log_std = policy(s)
             eps = torch.randn((batch, samples, 2), generator=generator)
-            draws = (mean[:, None, :] + log_std.exp()[:, None, :] * eps).double()
-        acts = torch.cat([torch.as_tensor(tr.action[idx])[:, None, :], draws], dim=1)  # j = 0: the expert
+            draws = mean[:, None, :] + log_std.exp()[:, None, :] * eps
+            draws[:, samples - n_broad:] = broad_std * eps[:, samples - n_broad:]
+        acts = torch.cat([torch.as_tensor(tr.action[idx])[:, None, :], draws.double()], dim=1)  # j = 0: expert
         succ = torch.as_tensor(_successors(tr, idx, acts.numpy()), dtype=torch.float32)
-        with torch.no_grad():  # importance weights 1/q of every background member, the expert's included
+        with torch.no_grad():  # importance weights 1/q̄ of every background member, the expert's included
             log_q = policy.log_prob(s, acts.float())
+            if n_broad:
+                log_b = (-0.5 * (acts.float() / broad_std).pow(2) - math.log(broad_std)
+                         - 0.5 * math.log(2 * math.pi)).sum(-1)
+                frac = n_broad / samples
+                log_q = torch.logaddexp(log_q + math.log1p(-frac), log_b + math.log(frac)) if frac < 1 else log_b
         g = logits(succ.reshape(-1, 24)).reshape(batch, samples + 1)
         scores = g - log_q
         loss = (-scores[:, 0] + torch.logsumexp(scores, dim=1)).mean()
