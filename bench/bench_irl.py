@@ -11,9 +11,10 @@ It prints, in one process:
   env and in the TE, with the reference control-step loop (the baseline) and the fast path
   (``NavSim._move_adm``), and their ratio;
 * ``irl round`` — ``idc irl train profile=paper`` for ``--rounds`` rounds after the baseline round 0, without
-  the warm start: the mean seconds per round of forward RL, sampling and the reward update, with
-  ``irl.workers=0`` (every env in this process: the baseline) and ``irl.workers=1`` (the TE's envs and one
-  GOED sampling env in a worker process), and their ratio. Round 0 is left out (it does not learn).
+  the warm start: the mean seconds per round of forward RL, sampling and the reward update with the previous
+  default estimator (``irl.estimator=maxent``, its env phase every round: the baseline, a fifth of the
+  rounds) and the default (``conditional``, the env phase every ``irl.env_every`` rounds), the projection
+  to 480 rounds and their ratio. Round 0 is left out (it does not learn).
 
 The figures are wall-clock time on this machine; nothing else should run meanwhile.
 """
@@ -56,31 +57,38 @@ def bench_adm_step(root: Path, steps: int) -> None:
 
 
 def bench_rounds(root: Path, rounds: int) -> None:
+    """Seconds per round of ``idc irl train profile=paper`` (no warm start), the default estimator
+    (``irl.estimator=conditional``: the env phase every ``irl.env_every`` rounds) against the previous
+    default (``irl.estimator=maxent``: forward RL, sampling and the monitor every round), same process."""
     from idc.stages import irl
 
     res = {}
-    for workers in (0, 1):
+    for est in ("maxent", "conditional"):
+        extra = [f"irl.estimator={est}", *(["irl.reward_steps=40", "irl.batch=512", "irl.lr=5e-5",
+                                            "irl.weight_decay=1e-4"] if est == "maxent" else [])]
+        n = rounds if est == "conditional" else max(2, rounds // 5)  # the old round is ~5x the cost
         with tempfile.TemporaryDirectory() as tmp:
             (Path(tmp) / "data").symlink_to(root.resolve() / "data", target_is_directory=True)
             cfg = load_config(["profile=paper", f"paths.root={tmp}", "tracking.enabled=false",
-                               f"irl.rounds={rounds}", "irl.bc_rounds=0", f"irl.workers={workers}",
-                               f"irl.checkpoint_every={rounds + 1}"])
+                               f"irl.rounds={n}", "irl.bc_rounds=0", f"irl.checkpoint_every={n + 1}", *extra])
+            t0 = time.perf_counter()
             out = irl.run(cfg)
+            wall = time.perf_counter() - t0
             curves = pd.read_csv(out.outputs["curves"]).iloc[1:]
-        res[workers] = curves[["time_rl", "time_sample", "time_reward"]].mean()
-        t = res[workers]
-        print(f"irl round workers={workers}: {t.sum():6.2f} s (forward RL {t['time_rl']:.2f}, sampling "
-              f"{t['time_sample']:.2f}, reward update {t['time_reward']:.2f}); 480 rounds = "
-              f"{t.sum() * 480 / 60:.0f} min", flush=True)
-    a, b = res[0], res[1]
-    print(f"irl round ratio workers=0 / workers=1: {a.sum() / b.sum():.2f}x (forward RL "
-          f"{a['time_rl'] / b['time_rl']:.2f}x, sampling {a['time_sample'] / b['time_sample']:.2f}x)")
+        t = curves[["time_rl", "time_sample", "time_reward"]].mean()
+        res[est] = t
+        print(f"irl round estimator={est:11s} ({n} rounds): {t.sum():6.2f} s per round (forward RL "
+              f"{t['time_rl']:.2f}, sampling {t['time_sample']:.2f}, reward update {t['time_reward']:.2f}); "
+              f"480 rounds = {t.sum() * 480 / 60:.1f} min (stage wall {wall:.0f} s incl. setup and val AUC)",
+              flush=True)
+    a, b = res["maxent"], res["conditional"]
+    print(f"irl round ratio maxent / conditional: {a.sum() / b.sum():.2f}x")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--root", type=Path, default=Path("."), help="project root with data/ fetched and the GOED built")
-    ap.add_argument("--rounds", type=int, default=4, help="rounds timed after round 0")
+    ap.add_argument("--rounds", type=int, default=40, help="rounds timed after round 0 (conditional)")
     ap.add_argument("--steps", type=int, default=200, help="simulator steps per adm-step figure")
     args = ap.parse_args()
     if not (args.root / "data" / "goed" / "goed.parquet").is_file():

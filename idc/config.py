@@ -239,7 +239,7 @@ class IrlConfig:
     lr_schedule: str = "cosine"  # reward-net lr over the rounds: cosine (to 0 at irl.rounds) | constant
     weight_decay: float = 1.0e-3
     hidden: List[int] = field(default_factory=lambda: [128, 128, 128])
-    reward_steps: int = 10  # reward (MaxEnt) Adam steps per round
+    reward_steps: int = 3  # reward Adam steps per round
     batch: int = 256
     rl_iterations: int = 5  # A2C updates per IRL round (MODEL.md §8.7 step 1)
     rl_steps: int = 50  # decisions per env per A2C update
@@ -281,7 +281,7 @@ class IrlConfig:
     score_dt: Optional[float] = None  # idc irl score: sampling interval [s] (default: from data.dt by name)
     estimator: str = "conditional"  # reward update: conditional (one-step GCL) | maxent (§8.4) | logistic
     env_every: int = 20  # conditional: rounds between env phases (forward RL, sampling, monitor)
-    cond_samples: int = 16  # conditional: sampling-policy draws per expert transition
+    cond_samples: int = 32  # conditional: sampling-policy draws per expert transition
     sampler_min_std: float = 0.3  # conditional: sampling policy std bounds [m/s]
     sampler_max_std: float = 1.0
     sampler_init_std: float = 1.0

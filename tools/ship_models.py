@@ -3,7 +3,10 @@ repository, :mod:`idc.shipped`) and write ``models/MANIFEST.json``: for every fi
 ``metrics.json`` headline, the git commit and profile it was trained at, and the command that retrains it.
 
 Run from the repository root after the paper-profile pipeline:
-    .venv/bin/python tools/ship_models.py [--outputs outputs] [--models models]
+    .venv/bin/python tools/ship_models.py [--outputs outputs] [--models models] [--only irl/eth ...]
+
+``--only`` ships just the named folders and keeps the other entries of the existing manifest as they are
+(e.g. a retrained reward beside policies trained earlier).
 """
 
 from __future__ import annotations
@@ -32,7 +35,8 @@ ITEMS = [
     ("rl/adm_rl-eth-social_force-ppo-fast", "idc rl train algo=adm_fast profile=paper algo.max_iterations=80",
      ["policy.pt", "metrics.json", "config.yaml", "curves.csv", "fig_losses.png", "fig_tar.png"]),
 ]
-HEADLINE = ("heldout_auc", "loss_goed", "loss_te", "rounds", "wall_seconds", "iterations", "frames",
+HEADLINE = ("heldout_auc", "val_zara01_reward_auc", "val_zara02_reward_auc", "val_zara01_margin_auc",
+            "val_zara02_margin_auc", "loss_goed", "loss_te", "rounds", "wall_seconds", "iterations", "frames",
             "wall_time_s", "fps_mean", "selected_iteration", "selected_eval_completion", "warm_eval_completion",
             "final_completion", "stop_reason", "git_commit")
 
@@ -42,11 +46,26 @@ def main() -> int:
     ap.add_argument("--outputs", default=str(ROOT / "outputs"))
     ap.add_argument("--models", default=str(ROOT / "models"))
     ap.add_argument("--code", default=None, help="a note on the code the models were trained with (commit)")
+    ap.add_argument("--only", nargs="+", default=None, metavar="FOLDER",
+                    help=f"ship only these folders, keep the manifest's other entries ({', '.join(i[0] for i in ITEMS)})")
     args = ap.parse_args()
     out, models = Path(args.outputs), Path(args.models)
     manifest = {"note": "Trained by idc's own pipeline; `idc eval` uses these when outputs/ lacks them "
                         "(idc/shipped.py). Retrain with the command of each entry.", "entries": []}
-    for rel, cmd, files in ITEMS:
+    items = ITEMS
+    if args.only:
+        unknown = sorted(set(args.only) - {i[0] for i in ITEMS})
+        if unknown:
+            print(f"error: --only {unknown}: not shipped folders ({', '.join(i[0] for i in ITEMS)})", file=sys.stderr)
+            return 2
+        items = [i for i in ITEMS if i[0] in args.only]
+        old = models / "MANIFEST.json"
+        if old.is_file():
+            kept = json.loads(old.read_text())
+            manifest = {**kept, "entries": [e for e in kept.get("entries", [])
+                                            if e["path"].rsplit("/", 1)[0] not in args.only]}
+    entries = {}
+    for rel, cmd, files in items:
         src = out / rel
         missing = [f for f in files if not (src / f).is_file()]
         if missing:
@@ -59,12 +78,15 @@ def main() -> int:
         metrics = json.loads((src / "metrics.json").read_text())
         cfg = yaml.safe_load((src / "config.yaml").read_text())
         main_file = files[0]
-        manifest["entries"].append({
+        entries[rel] = ({
             "path": f"{rel}/{main_file}", "sha256": sha256(dst / main_file), "bytes": (dst / main_file).stat().st_size,
             "command": cmd, "profile": cfg.get("profile_name"), "seed": cfg.get("seed"),
             "metrics": {k: metrics[k] for k in HEADLINE if k in metrics},
         })
         print(f"shipped {dst / main_file} ({(dst / main_file).stat().st_size / 1e3:.0f} kB)")
+    order = {rel: j for j, (rel, _, _) in enumerate(ITEMS)}  # the manifest lists ITEMS in their order
+    manifest["entries"] = sorted([*manifest["entries"], *entries.values()],
+                                 key=lambda e: order.get(e["path"].rsplit("/", 1)[0], len(order)))
     if args.code:
         manifest["code"] = args.code
     (models / "MANIFEST.json").write_text(json.dumps(manifest, indent=2) + "\n")

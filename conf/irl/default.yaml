@@ -6,10 +6,9 @@ lr_schedule: cosine       # reward-net lr over the rounds [P]: cosine (lr/2 (1 +
                           # to 0.79 after round 300. docs/DEVIATIONS.md
 weight_decay: 1.0e-3      # L2 inside Adam (A29) [P] (paper 1e-4 [Q]); docs/DEVIATIONS.md
 hidden: [128, 128, 128]   # g_theta hidden layers (A28)
-reward_steps: 10          # reward updates per round (§8.7: 10; 40 were measured with estimator=maxent) (§8.7: 10). Measured at profile=paper with the warm start below:
-                          # 100 gives GOED loss 0.32 / AUC 0.86 at 60 rounds but over 480 rounds AUC 0.68 (the reward
-                          # over-fits later learners); 10 without a warm start (the shipped reward): GOED 0.26, AUC 0.78.
-                          # See docs/DEVIATIONS.md
+reward_steps: 3           # reward updates per round [P] (§8.7: 10): 480 x 3 = 1,440 steps of the conditional estimator; with more
+                          # (lr 5e-4, 2,400 steps; lr 1e-3, 1,200) its val AUC peaked and then fell (docs/DEVIATIONS.md). The
+                          # maxent estimator was measured at 40 (irl.reward_steps=40 irl.batch=512 irl.lr=5e-5 irl.weight_decay=1e-4)
 batch: 256                # expert states (conditional: transitions) and policy states per reward update
 reward_init_bias: 1.0     # initial output bias of g_theta [P]: R starts at 0.5(tanh(1)-1) = -0.12, so that an
                           # expert-length walk to the goal costs less than the -10 of a collision
@@ -77,7 +76,7 @@ estimator: conditional    # [P] conditional: one-step MaxEnt with GCL's importan
                           # logistic: its discriminator form (idc.algos.maxent). docs/DEVIATIONS.md
 env_every: 20             # conditional: rounds between env phases (the learner's forward RL on R_theta, sampling, the GOED-loss
                           # monitor); round 0 and the last round always have one. maxent/logistic: every round
-cond_samples: 16          # conditional: sampling-policy draws per expert transition (K)
+cond_samples: 32          # conditional: sampling-policy draws per expert transition (K; 16 measured: same val AUC)
 sampler_init_std: 1.0     # conditional: the sampling policy q_phi starts at mean 0 with this std [m/s] per axis
 sampler_min_std: 0.3      # ... and keeps its std in [min, max] [m/s]
 sampler_max_std: 1.0
