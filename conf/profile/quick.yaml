@@ -32,6 +32,8 @@ irl:                   # IRL (idc irl train): the whole stage in a few seconds
   checkpoint_every: 2
   auc_max_rows: 200
   workers: 0           # a worker process takes longer to start than this whole loop
+  env_every: 1         # the env phase (learner, sampling, monitor) every round: the curves have no gaps
+  cond_samples: 4
 eval:                  # evaluation (idc eval): a few episodes, one process, coarse GIFs
   repeats: 3
   batch_size: 3

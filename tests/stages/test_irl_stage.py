@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 
 import numpy as np
 import pandas as pd
@@ -69,6 +70,15 @@ def test_quick_stage_outputs(trained):
     for col in ("l_sq_plugin_goed", "l_sq_u_goed", "heldout_auc_balanced"):
         assert np.isfinite(curves[col]).all(), col
     assert "idc irl train" in res.message
+    # the heuristic comparison per val scene and pooled, beside the GOED loss
+    for scene in ("zara01", "zara02", "all"):
+        for scorer in ("reward", "goal", "goal_walk", "margin"):
+            for key in ("auc", "auc_rotation", "auc_speed", "auc_balanced", "auc_rot180"):
+                assert math.isfinite(m[f"val_{scene}_{scorer}_{key}"]), (scene, scorer, key)
+        best = max(m[f"val_{scene}_goal_auc"], m[f"val_{scene}_goal_walk_auc"])
+        assert m[f"val_{scene}_margin_auc"] == pytest.approx(m[f"val_{scene}_reward_auc"] - best)
+    assert m["val_all_reward_auc"] == pytest.approx(m["heldout_auc"]) or cfg.irl.auc_max_rows
+    assert "zara01" in res.message and "heuristics" in res.message
 
 
 def test_reward_round_trip_and_layout_error(trained, tmp_path):
@@ -105,6 +115,13 @@ def test_score_a_trajectory_file(trained, tmp_path):
     out = irl.score(cfg, track)
     per = pd.read_csv(out.outputs["scores"])
     assert len(per) == out.metrics["irl/score/pedestrians"] > 50
+    cmp = json.loads(out.outputs["comparison"].read_text())
+    assert cmp["pairs"] > 1000 and cmp["reward"].endswith("reward.pt")
+    for key in ("auc", "auc/rotation", "auc/speed", "auc/balanced"):
+        best = max(cmp[f"goal/{key}"], cmp[f"goal_walk/{key}"])
+        assert cmp[f"margin/{key}"] == pytest.approx(cmp[f"reward/{key}"] - best)
+        assert out.metrics[f"irl/score/reward/{key}"] == cmp[f"reward/{key}"]
+    assert "margin over" in out.message
     assert ((per["mean_reward"] <= 0) & (per["mean_reward"] >= -1)).all()
     assert (per["min_reward"] <= per["mean_reward"]).all() and (per["steps"] >= 1).all()
     walk = tmp_path / "walk.txt"  # two people, 3 frames; no scene name in the path
@@ -124,13 +141,15 @@ def test_score_a_trajectory_file(trained, tmp_path):
 
 def test_resume_repeats_the_uninterrupted_run_and_nan_keeps_checkpoint(trained, goed_root, tmp_path,
                                                                        monkeypatch):
-    from idc.algos import maxent
+    from idc.algos import conditional, maxent
     from idc.stages import irl
 
-    _, full = trained
+    cfg, full = trained
     root = _fresh_root(goed_root, tmp_path)
     ckpt = root / "outputs" / "irl" / "eth" / "checkpoint.pt"
-    real_update = maxent.reward_update
+    module, name = (conditional, "conditional_update") if cfg.irl.estimator == "conditional" else \
+        (maxent, "reward_update")
+    real_update = getattr(module, name)
     calls, saved = [], []
 
     def boom_in_round_2(*a, **k):  # rounds 0 and 1 update the reward; round 2's update "diverges"
@@ -140,11 +159,11 @@ def test_resume_repeats_the_uninterrupted_run_and_nan_keeps_checkpoint(trained, 
             raise maxent.NonFiniteError("reward_update: non-finite loss (test)")
         return real_update(*a, **k)
 
-    monkeypatch.setattr(maxent, "reward_update", boom_in_round_2)
+    monkeypatch.setattr(module, name, boom_in_round_2)
     with pytest.raises(irl.IrlDivergedError, match=r"round 2 .*last good checkpoint .*checkpoint\.pt \(round 1\)"):
         irl.run(_cfg(root, "irl.rounds=3", "irl.checkpoint_every=1"))
     assert ckpt.read_bytes() == saved[0]  # the last good checkpoint is kept
-    monkeypatch.setattr(maxent, "reward_update", real_update)
+    monkeypatch.setattr(module, name, real_update)
 
     with pytest.raises(IdcError, match=r"other settings \(irl\.batch\)"):
         irl.run(_cfg(root, "irl.rounds=3", "irl.resume=true", "irl.batch=32"))
@@ -279,3 +298,41 @@ def test_diagnose_tool_scores_the_teacher_and_the_learner(trained, capsys):
     assert tool.main([*ckpt, "--student", "--student-set", "irl.nope=1", *args]) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and err.startswith("error: --student-set:") and "nope" in err
+
+
+def test_score_falls_back_to_the_shipped_reward_and_bad_files_are_one_line(trained, tmp_path, monkeypatch,
+                                                                            capsys):
+    """`idc irl score` on a fresh clone: no outputs/ reward, so the one under paths.models is used (as
+    `idc eval` does with policies); a malformed file or a missing reward is one line, exit 1; a bad
+    estimator exit 2. In-process through the console entry point (idc.cli.main)."""
+    import sys
+
+    from idc import cli
+
+    _, res = trained
+    root = tmp_path / "clone"
+    (root / "models" / "irl" / "eth").mkdir(parents=True)
+    (root / "models" / "irl" / "eth" / "reward.pt").write_bytes(res.outputs["reward"].read_bytes())
+    walk = tmp_path / "walk.txt"  # two people walking 6 frames in a straight line
+    walk.write_text("".join(f"{10 * f}\t{p}\t{0.5 * f + p}\t{2.0 * p}\n" for f in range(6) for p in (1, 2)))
+    bad = tmp_path / "bad.txt"
+    bad.write_text("0 1 2.0 3.0\n10 1 2.5\n")
+
+    def run(*args):
+        monkeypatch.setattr(sys, "argv", ["idc", *args, "tracking.enabled=false"])
+        with pytest.raises(SystemExit) as done:
+            cli.main()
+        cap = capsys.readouterr()
+        return done.value.code or 0, cap.out + cap.err, cap.err
+
+    code, out, _ = run("irl", "score", str(walk), "--dt", "0.4", f"paths.root={root}")
+    assert code == 0, out
+    assert "shipped" in out and "margin over" in out and "goal_walk" in out
+    assert (root / "outputs" / "irl" / "eth" / "scores" / "walk.json").is_file()
+    code, out, err = run("irl", "score", str(bad), "--dt", "0.4", f"paths.root={root}")
+    assert code == 1 and "bad.txt:2: expected 4 fields" in err and "Traceback" not in out
+    assert len(err.strip().splitlines()) == 1
+    code, out, err = run("irl", "score", str(walk), "--dt", "0.4", f"paths.root={tmp_path / 'empty'}")
+    assert code == 1 and "no such reward checkpoint" in err
+    code, out, err = run("irl", "train", f"paths.root={root}", "irl.estimator=nope")
+    assert code == 2 and "irl.estimator" in err
