@@ -27,7 +27,11 @@ One IRL round k ≥ 1 (A23: 480 outer rounds, each with a warm-started forward-R
    which drop the terminal frame) form B_π, normalised exactly as RewardNet expects
    (:data:`idc.envs.observation.SOCIAL_LAYOUT`).
 3. **Reward update**: ``irl.reward_steps`` Adam steps of :func:`idc.algos.maxent.reward_update`
-   (batches of ``irl.batch`` expert and policy states; 40 per round [P], see conf/irl/default.yaml).
+   (``irl.estimator = maxent`` or ``logistic``; batches of ``irl.batch`` expert and policy states, the
+   policy states optionally pooled over rounds, ``irl.replay``), or, with ``irl.estimator = conditional``
+   (the default), of :func:`idc.algos.conditional.conditional_update`: the one-step MaxEnt likelihood of the
+   expert transitions with a learned sampling policy (no learner states needed; the env phase, steps 1, 2
+   and 4, then runs only every ``irl.env_every`` rounds, :func:`env_round`). docs/DEVIATIONS.md.
 4. **Monitor**: the §8.5 reward loss (``irl.monitor_estimator``: the cross-cluster estimate without the
    sampling floor, :func:`idc.algos.reward_loss.squared_error_unbiased`, or the plug-in Eq. (10)) of the E_G
    and TE visitation against the expert histogram (each GOED episode's first ``irl.sample_max_steps`` rows),

@@ -1,4 +1,5 @@
-"""``idc irl train``: learn the social reward R_θ by CIIRL (MODEL.md §8), and ``idc irl score PATH``.
+"""``idc irl train``: learn the social reward R_θ (MODEL.md §8; estimator ``irl.estimator``), and
+``idc irl score PATH``: its paired AUC on any ETH/UCY file against two no-learning heuristics.
 
 Inputs: ``data/goed/goed.parquet`` (``idc goed build``) and the fetched ZARA tracks (GOED-replay envs).
 Outputs under ``outputs/irl/<scene>/`` (``<scene>`` = the TE scene, ``scene=eth`` by default):
@@ -10,7 +11,9 @@ Outputs under ``outputs/irl/<scene>/`` (``<scene>`` = the TE scene, ``scene=eth`
   A2C losses, the MaxEnt surrogate loss, held-out AUC, seconds spent in forward RL / sampling / reward update;
   row 1 also carries the DAgger warm start's figures (``bc_*``, ``time_bc``; ``irl.bc_rounds`` > 0,
   :mod:`idc.algos.irl_bc`), which runs once after round 0 (the untrained baseline) and before round 1;
-* ``metrics.json`` — final and best losses, held-out AUC (overall and per perturbation), timings;
+* ``metrics.json`` — final and best losses, held-out AUC (overall and per perturbation), timings, and per
+  val scene (and pooled, ``all``) the paired AUC of R_θ beside the two no-learning heuristics and the margin
+  over the better one (``val_<scene>_<reward|goal|goal_walk|margin>_<auc key>``, :func:`val_comparison`);
 * ``fig_reward_loss.png`` — the paper's Fig. 5: L̃ on GOED-replay and on the TE per round;
 * ``config.yaml``; ``checkpoint.pt`` — everything a resume needs, written atomically every
   ``irl.checkpoint_every`` rounds and at the end.
