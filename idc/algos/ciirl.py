@@ -27,7 +27,11 @@ One IRL round k ≥ 1 (A23: 480 outer rounds, each with a warm-started forward-R
    which drop the terminal frame) form B_π, normalised exactly as RewardNet expects
    (:data:`idc.envs.observation.SOCIAL_LAYOUT`).
 3. **Reward update**: ``irl.reward_steps`` Adam steps of :func:`idc.algos.maxent.reward_update`
-   (batches of ``irl.batch`` expert and policy states; 40 per round [P], see conf/irl/default.yaml).
+   (``irl.estimator = maxent`` or ``logistic``; batches of ``irl.batch`` expert and policy states, the
+   policy states optionally pooled over rounds, ``irl.replay``), or, with ``irl.estimator = conditional``
+   (the default), of :func:`idc.algos.conditional.conditional_update`: the one-step MaxEnt likelihood of the
+   expert transitions with a learned sampling policy (no learner states needed; the env phase, steps 1, 2
+   and 4, then runs only every ``irl.env_every`` rounds, :func:`env_round`). docs/DEVIATIONS.md.
 4. **Monitor**: the §8.5 reward loss (``irl.monitor_estimator``: the cross-cluster estimate without the
    sampling floor, :func:`idc.algos.reward_loss.squared_error_unbiased`, or the plug-in Eq. (10)) of the E_G
    and TE visitation against the expert histogram (each GOED episode's first ``irl.sample_max_steps`` rows),
@@ -604,11 +608,16 @@ class IrlState:
     monitor: reward_loss.RewardLossMonitor
     generator: torch.Generator
     round: int = 0  # rounds completed (0: nothing done yet)
+    replay: list = dataclasses.field(default_factory=list)  # learner states (M_k, 24) of past rounds (irl.replay)
+    sampler: nn.Module | None = None  # irl.estimator=conditional: the sampling policy q_φ and its optimizer
+    sampler_opt: torch.optim.Optimizer | None = None
 
     def state_dict(self) -> dict:
         return {"net": self.net.state_dict(), "opt": self.opt.state_dict(), "frl": self.frl.state_dict(),
                 "monitor": self.monitor.state_dict(), "generator": self.generator.get_state(),
-                "torch_rng": torch.get_rng_state(), "round": int(self.round)}
+                "torch_rng": torch.get_rng_state(), "round": int(self.round), "replay": list(self.replay),
+                **({"sampler": self.sampler.state_dict(), "sampler_opt": self.sampler_opt.state_dict()}
+                   if self.sampler is not None else {})}
 
     def load_state_dict(self, st: dict) -> None:
         self.net.load_state_dict(st["net"])
@@ -618,6 +627,10 @@ class IrlState:
         self.generator.set_state(st["generator"])
         torch.set_rng_state(st["torch_rng"])
         self.round = int(st["round"])
+        self.replay = list(st.get("replay", []))
+        if self.sampler is not None and "sampler" in st:
+            self.sampler.load_state_dict(st["sampler"])
+            self.sampler_opt.load_state_dict(st["sampler_opt"])
 
 
 def _env_clusters(visits: Sequence[Sequence[np.ndarray]]) -> list[np.ndarray]:
@@ -640,20 +653,123 @@ def reward_lr(irl, k: int) -> float:
     raise ConfigError(f"irl.lr_schedule must be constant or cosine, got {irl.lr_schedule!r}")
 
 
+def check_estimator_config(irl) -> None:
+    """ConfigError (exit 2) for bad estimator settings (``irl.estimator``, ``irl.replay*``, ``irl.env_every``,
+    ``irl.cond_samples``, ``irl.sampler_*``)."""
+    from idc.algos.maxent import LOSSES
+    from idc.errors import ConfigError
+
+    if irl.estimator not in (*LOSSES, "conditional"):
+        raise ConfigError(f"irl.estimator must be one of {', '.join(LOSSES)}, conditional; got {irl.estimator!r}")
+    if int(irl.env_every) < 1:
+        raise ConfigError(f"irl.env_every must be >= 1, got {irl.env_every}")
+    if int(irl.cond_samples) < 1:
+        raise ConfigError(f"irl.cond_samples must be >= 1, got {irl.cond_samples}")
+    if not 0.0 <= float(irl.sampler_broad) <= 1.0:
+        raise ConfigError(f"irl.sampler_broad must be in [0, 1], got {irl.sampler_broad}")
+    if not 0 < float(irl.sampler_min_std) <= float(irl.sampler_max_std):
+        raise ConfigError(f"need 0 < irl.sampler_min_std <= irl.sampler_max_std, got "
+                          f"{irl.sampler_min_std} and {irl.sampler_max_std}")
+    if int(irl.replay) < 0:
+        raise ConfigError(f"irl.replay must be >= 0 (0 = every round), got {irl.replay}")
+    if int(irl.replay_states) < 0:
+        raise ConfigError(f"irl.replay_states must be >= 0 (0 = all), got {irl.replay_states}")
+
+
+def replay_policy_states(state: IrlState, fresh: torch.Tensor, irl) -> torch.Tensor:
+    """B_π of this round's reward update: this round's learner states ``fresh`` appended to the replay of
+    ``state`` (at most ``irl.replay_states`` of them, drawn with ``state.generator``), then the states of
+    the last ``irl.replay`` rounds (0: all rounds so far) pooled. With ``irl.replay = 1`` (§8.7) only this
+    round's states, and nothing is kept. A pool over rounds is Guided Cost Learning's background sample
+    (the samples of every past sampling policy; Finn et al. 2016), here with uniform weights."""
+    if int(irl.replay) == 1:
+        state.replay = []
+        return fresh
+    keep = fresh
+    cap = int(irl.replay_states)
+    if cap and fresh.shape[0] > cap:
+        keep = fresh[torch.randperm(fresh.shape[0], generator=state.generator)[:cap]]
+    state.replay.append(keep.clone())
+    if int(irl.replay) > 0:
+        del state.replay[: -int(irl.replay)]
+    return torch.cat([*state.replay[:-1], fresh]) if len(state.replay) > 1 else fresh
+
+
+def env_round(irl, k: int) -> bool:
+    """Whether round k runs the env phase (forward RL, sampling, monitor): every ``irl.env_every`` rounds,
+    round 0 (the baseline) and the last round always."""
+    every = max(1, int(irl.env_every))
+    return k % every == 0 or k >= int(irl.rounds)
+
+
+#: curve columns of the env phase, NaN in rounds without one (``irl.env_every`` > 1)
+MONITOR_KEYS = ("loss_goed", "loss_te", "l_sq_goed", "l_sq_te", "l_sq_plugin_goed", "l_sq_plugin_te",
+                "l_sq_u_goed", "l_sq_u_te", "success_goed", "success_te", "collision_goed", "collision_te",
+                "steps_goed", "steps_te", "monitor_states_goed", "monitor_states_te", "reward_policy")
+
+
 def irl_round(state: IrlState, envs: IrlEnvs, expert_feats: torch.Tensor, expert_hist: np.ndarray, irl,
-              seed: int) -> dict[str, float]:
+              seed: int, transitions=None) -> dict[str, float]:
     """One CIIRL round (module docstring); round 0 collects without learning (the untrained policy sets the
     monitor's baseline). Seeds of every env are functions of (``seed``, round), so a resumed run repeats an
     uninterrupted one. Returns the curve row; raises :class:`NonFiniteError` (state of the reward net
-    restored by :func:`idc.algos.maxent.reward_update`)."""
+    restored by :func:`idc.algos.maxent.reward_update`).
+
+    ``irl.estimator = conditional`` updates the reward by :func:`idc.algos.conditional.conditional_update` on
+    the expert ``transitions`` (:func:`idc.algos.conditional.expert_transitions`) with the sampling policy
+    ``state.sampler``; its env phase (the learner in the envs, trained on the current R_θ, and the monitor)
+    runs only in the rounds of :func:`env_round`, the others' monitor columns are NaN."""
     import time
 
     from idc.algos.maxent import reward_update
 
     k = state.round
     row: dict[str, float] = {"round": k}
+    conditional = irl.estimator == "conditional"
+    t0 = t1 = t2 = time.perf_counter()
+    if not conditional or env_round(irl, k):
+        policy = _env_phase(state, envs, expert_hist, irl, seed, k, row)
+        t1, t2 = row.pop("_t1"), row.pop("_t2")
+    else:
+        policy = None
+        row.update(dict.fromkeys(MONITOR_KEYS, math.nan))
+    row["reward_lr"] = reward_lr(irl, k)
+    for group in state.opt.param_groups:
+        group["lr"] = row["reward_lr"]
+    if conditional:
+        from idc.algos.conditional import conditional_update
+
+        if transitions is None or state.sampler is None:
+            raise ValueError("irl.estimator=conditional needs the expert transitions and state.sampler")
+        out = conditional_update(state.net, state.opt, state.sampler, state.sampler_opt, transitions,
+                                 generator=state.generator, steps=irl.reward_steps, batch=irl.batch,
+                                 samples=int(irl.cond_samples), broad=float(irl.sampler_broad),
+                                 broad_std=float(irl.sampler_init_std))
+        row["maxent_loss"] = out["loss"]
+        row["sampler_ess"], row["sampler_std"] = out["ess"], out["q_std"]
+    else:
+        contrast = replay_policy_states(state, policy, irl)
+        row["replay_states"] = int(contrast.shape[0])
+        row["maxent_loss"] = reward_update(state.net, state.opt, expert_feats, contrast,
+                                           generator=state.generator, steps=irl.reward_steps, batch=irl.batch,
+                                           loss=irl.estimator)
+    with torch.no_grad():
+        row["reward_expert"] = float(state.net(expert_feats).mean())
+        if policy is not None:
+            row["reward_policy"] = float(state.net(policy).mean())
+    t3 = time.perf_counter()
+    row.update({"time_rl": t1 - t0, "time_sample": t2 - t1, "time_reward": t3 - t2})
+    state.round = k + 1
+    return row
+
+
+def _env_phase(state: IrlState, envs: IrlEnvs, expert_hist: np.ndarray, irl, seed: int, k: int,
+               row: dict) -> torch.Tensor:
+    """Steps 1, 2 and 4 of round k (forward RL, sampling, monitor) into ``row`` (with the clock readings
+    ``_t1``, ``_t2`` after steps 1 and 2); returns the sampled learner states B_π (normalised σ)."""
+    import time
+
     visits: list[list[np.ndarray]] = [[] for _ in envs.train]
-    t0 = time.perf_counter()
     for j, env in enumerate(envs.train):
         env.set_seed(int(seed) * 7919 + k * 101 + j)
     if envs.worker is not None:  # the worker's envs compute R_θ(σ) with its copy of the net
@@ -663,7 +779,7 @@ def irl_round(state: IrlState, envs: IrlEnvs, expert_feats: torch.Tensor, expert
     rl = forward_rl(state.frl, envs.train, irl.rl_steps, irl.rl_iterations, state.generator, visits,
                     learn=k > 0, critic_only=irl.bc_rounds > 0 and 1 <= k <= irl.bc_hold_rounds)
     row.update({f"rl_{n}": v for n, v in rl.items()})
-    t1 = time.perf_counter()
+    row["_t1"] = time.perf_counter()
     base = (int(seed) * 1_000_003 + k) * 100
     cap = int(irl.sample_max_steps)
     seeds = [(e, base + j) for j, e in enumerate(envs.sample_goed)] + [(envs.sample_te, base + 99)]
@@ -674,7 +790,7 @@ def irl_round(state: IrlState, envs: IrlEnvs, expert_feats: torch.Tensor, expert
     got.update({id(e): e.end_sample() for e, _ in seeds if _is_remote(e)})
     goed = merge([got[id(e)] for e in envs.sample_goed])
     te = got[id(envs.sample_te)]
-    t2 = time.perf_counter()
+    row["_t2"] = time.perf_counter()
     n_g = len(envs.train_goed)
     est = irl.monitor_estimator
     # one extra_psi list per environment: E_G pools the GOED scenes' envs (offset so that env j of scene 0
@@ -690,16 +806,4 @@ def irl_round(state: IrlState, envs: IrlEnvs, expert_feats: torch.Tensor, expert
                 "collision_goed": sg["collision_rate"], "collision_te": st["collision_rate"],
                 "steps_goed": sg["episode_steps"], "steps_te": st["episode_steps"],
                 "monitor_states_goed": sg["monitor_states"], "monitor_states_te": st["monitor_states"]})
-    policy = torch.as_tensor(np.concatenate([goed.features, te.features]), dtype=torch.float32)
-    row["reward_lr"] = reward_lr(irl, k)
-    for group in state.opt.param_groups:
-        group["lr"] = row["reward_lr"]
-    row["maxent_loss"] = reward_update(state.net, state.opt, expert_feats, policy, generator=state.generator,
-                                       steps=irl.reward_steps, batch=irl.batch)
-    with torch.no_grad():
-        row["reward_expert"] = float(state.net(expert_feats).mean())
-        row["reward_policy"] = float(state.net(policy).mean())
-    t3 = time.perf_counter()
-    row.update({"time_rl": t1 - t0, "time_sample": t2 - t1, "time_reward": t3 - t2})
-    state.round = k + 1
-    return row
+    return torch.as_tensor(np.concatenate([goed.features, te.features]), dtype=torch.float32)
