@@ -5,7 +5,9 @@ common log period Δt_log = 0.4 s and at the native step (A38), distances and cl
 pedestrians with proxemic time fractions on both (A39), an energy proxy, and decision timing.
 :func:`episode_metrics` flattens them into one row; :func:`summarise` turns a DataFrame of rows into
 Table 1 (rates with Wilson CIs summing to 1, A41; computation time) plus a bootstrap CI on the mean of
-every other metric. Everything is pure numpy/pandas; randomness only through a seeded Generator.
+every other metric. The statistics are scipy.stats' (``binomtest(...).proportion_ci(method="wilson")``,
+``bootstrap(method="percentile")``, the exact binomial test for McNemar); randomness only through a seeded
+Generator.
 
 Conventions:
 
@@ -33,6 +35,7 @@ __all__ = [
     "energy_proxy",
     "episode_metrics",
     "jerk",
+    "mcnemar_exact",
     "min_clearance",
     "min_distance",
     "outcome_rates",
@@ -259,15 +262,17 @@ def episode_metrics(
 
 
 def wilson_interval(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """Wilson score interval for a binomial proportion k/n; (nan, nan) when n = 0."""
+    """Wilson score interval for a binomial proportion k/n; (nan, nan) when n = 0.
+
+    ``scipy.stats.binomtest(k, n).proportion_ci(confidence, method="wilson")`` at the confidence level of
+    ``z`` (two-sided, 0.95 for z = 1.96)."""
     if n <= 0:
         return float("nan"), float("nan")
-    p = k / n
-    z2 = z * z
-    denom = 1.0 + z2 / n
-    centre = (p + z2 / (2 * n)) / denom
-    half = z / denom * np.sqrt(p * (1 - p) / n + z2 / (4 * n * n))
-    return float(max(0.0, centre - half)), float(min(1.0, centre + half))
+    from scipy import stats
+
+    conf = 2.0 * NormalDist().cdf(z) - 1.0
+    ci = stats.binomtest(int(k), int(n)).proportion_ci(confidence_level=conf, method="wilson")
+    return float(max(0.0, ci.low)), float(min(1.0, ci.high))
 
 
 def bootstrap_mean_ci(
@@ -275,7 +280,8 @@ def bootstrap_mean_ci(
 ) -> tuple[float, float, float]:
     """(mean, lo, hi): the sample mean and its percentile-bootstrap (1 − alpha) CI; NaNs are dropped.
 
-    Deterministic for a given Generator state. Empty input gives NaNs; one value gives a zero-width CI.
+    ``scipy.stats.bootstrap(..., method="percentile")`` drawing from ``rng``, so deterministic for a given
+    Generator state. Empty input gives NaNs; one value (or all equal) gives a zero-width CI.
     """
     x = np.asarray(x, dtype=float).ravel()
     x = x[~np.isnan(x)]
@@ -283,15 +289,24 @@ def bootstrap_mean_ci(
     if n == 0:
         return float("nan"), float("nan"), float("nan")
     mean = float(x.mean())
-    if n == 1:
+    if n == 1 or np.all(x == x[0]):
         return mean, mean, mean
-    means = np.empty(n_boot)
-    chunk = max(1, 2_000_000 // n)
-    for s in range(0, n_boot, chunk):
-        e = min(n_boot, s + chunk)
-        means[s:e] = x[rng.integers(0, n, size=(e - s, n))].mean(axis=1)
-    lo, hi = np.quantile(means, [alpha / 2, 1 - alpha / 2])
-    return mean, float(lo), float(hi)
+    from scipy import stats
+
+    res = stats.bootstrap((x,), np.mean, n_resamples=int(n_boot), confidence_level=1.0 - alpha,
+                          method="percentile", vectorized=True, random_state=rng)
+    return mean, float(res.confidence_interval.low), float(res.confidence_interval.high)
+
+
+def mcnemar_exact(b: int, c: int) -> float:
+    """Two-sided exact McNemar p-value for b and c discordant pairs: the exact binomial test of
+    min(b, c) successes in b + c trials at p = ½ (``scipy.stats.binomtest``); 1 without discordant pairs."""
+    n = int(b) + int(c)
+    if n == 0:
+        return 1.0
+    from scipy import stats
+
+    return float(stats.binomtest(min(int(b), int(c)), n, 0.5).pvalue)
 
 
 def outcome_rates(outcomes: Iterable[str], z: float = 1.96) -> dict[str, float]:

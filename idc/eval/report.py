@@ -75,13 +75,7 @@ def peak_ratio(summary: pd.DataFrame, num: str = "idc_sran", den: str = "adm_rl"
     return {str(k): float(v) for k, v in r.items()}
 
 
-def mcnemar_exact(b: int, c: int) -> float:
-    """Two-sided exact McNemar p-value for b and c discordant pairs: 2·P[X ≤ min(b, c)], X ~ Bin(b + c, ½),
-    capped at 1 (hand-written: three lines, and scipy is only a dev dependency)."""
-    n, k = b + c, min(b, c)
-    if n == 0:
-        return 1.0
-    return min(1.0, 2.0 * sum(math.comb(n, i) for i in range(k + 1)) / 2.0**n)
+mcnemar_exact = metrics.mcnemar_exact  # the exact binomial test of scipy.stats
 
 
 def paired_outcomes(df: pd.DataFrame, scenes: Sequence[str], policies: Sequence[str],
