@@ -191,16 +191,37 @@ def eval_(
         None, help="Comma-separated subset, e.g. goal_pd,social_force (eval.policies)."),
     scenes: Optional[str] = typer.Option(None, help="Comma-separated scenes, e.g. eth,corridor (eval.scenes)."),
     workers: Optional[int] = typer.Option(None, help="Worker processes, 0 = all cores (eval.workers)."),
+    conditions: Optional[str] = typer.Option(
+        None, help="Comma-separated conditions: reactive, blind, replay (eval.conditions)."),
+    replay: Optional[str] = typer.Option(
+        None, "--replay", help="An ETH/UCY trajectory file (4 or 8 columns) as the replay scene (eval.replay_file; "
+                               "adds the replay condition)."),
+    replay_dt: Optional[float] = typer.Option(
+        None, "--replay-dt", help="Seconds per frame step of the --replay file (eval.replay_dt; default: known "
+                                  "from the file name, e.g. eth 0.667)."),
+    density: Optional[str] = typer.Option(
+        None, help="Density stress test: comma-separated pedestrian counts, e.g. 5,10,15,25 (eval.density)."),
 ) -> None:
-    """Evaluate policies on paired seeded episodes: Table 1 with 95% CIs, every metric, Figs. 10-16, GIFs."""
+    """Evaluate policies on paired, fair, seeded episodes per condition and scene: the completion table with
+    95% CIs, the oracle bound, paired tests, every metric, Figs. 10-16, GIFs."""
 
     def as_list(value: Optional[str]) -> Optional[str]:
         if value is None:
             return None
         return "[" + ",".join(v.strip() for v in value.split(",") if v.strip()) + "]"
 
+    conds = as_list(conditions)
+    if replay is not None and conditions is None:
+        conds = "[replay]"
+    if replay is not None and "replay" not in (conds or ""):
+        from idc.errors import ConfigError
+
+        raise ConfigError(f"--replay {replay} cannot take effect: --conditions {conditions} lacks replay")
+    path = None if replay is None else "'" + replay.replace("'", "\\'") + "'"
     cfg = _load(_overrides(overrides, **{"eval.repeats": repeats, "eval.policies": as_list(policies),
-                                         "eval.scenes": as_list(scenes), "eval.workers": workers}))
+                                         "eval.scenes": as_list(scenes), "eval.workers": workers,
+                                         "eval.conditions": conds, "eval.replay_file": path,
+                                         "eval.replay_dt": replay_dt, "eval.density": as_list(density)}))
     from idc.stages import evaluate as stage
 
     _report(stage.run(cfg))

@@ -289,13 +289,27 @@ class EvalConfig:
     scenes: List[str] = field(default_factory=lambda: ["eth", "corridor"])
     seed: int = 1000
     policies: List[str] = field(
-        default_factory=lambda: ["idc_sran", "idc", "adm_rl", "goal_pd", "social_force"])
+        default_factory=lambda: ["idc_sran", "idc", "adm_rl", "goal_pd", "social_force", "orca", "orca_pm"])
     policy_paths: Dict[str, str] = field(default_factory=dict)  # learned policy name -> policy.pt
-    crowd: CrowdKind = CrowdKind.social_force  # evaluation crowd in every scene (A34)
+    conditions: List[str] = field(default_factory=lambda: ["reactive"])  # reactive | blind | replay
+    replay_scenes: List[str] = field(default_factory=lambda: ["zara01", "zara02"])  # replay: ETH/UCY scenes
+    replay_file: Optional[str] = None  # replay: one ETH/UCY file (4 or 8 columns) instead of replay_scenes
+    replay_dt: Optional[float] = None  # seconds per frame step of replay_file (null: known files by name)
+    replay_min_length: float = 6.0  # replay: shortest robot start-goal distance [m]
+    replay_speed: float = 0.6  # replay: time-out = distance / replay_speed + crowd.replay_time_slack
+    fair_margin: float = 0.2  # fair episodes: nobody within r_R + r_P + fair_margin of start or goal ...
+    fair_horizon: float = 1.0  # ... at t = 0 and for this many seconds of crowd motion
+    fair_attempts: int = 50  # candidate crowds / tasks per episode before giving up
+    density: List[int] = field(default_factory=list)  # density stress test: blind crowd of these sizes
+    density_scene: str = "eth"
+    oracle: bool = True  # space-time oracle in the blind and replay cells (idc/eval/oracle.py)
+    oracle_params: Dict[str, float] = field(default_factory=dict)  # idc/eval/oracle.py OracleParams
+    orca: Dict[str, float] = field(default_factory=dict)  # ORCA baseline parameters (idc/eval/orca.py)
     task: TaskMode = TaskMode.fixed  # fixed: the scene's start and goal (MODEL.md §10.3) | random
     workers: int = 0  # worker processes; 0 = all available cores
     batch_size: int = 25  # episodes stepped together in one simulator (one work unit)
     timing_period: float = 0.2  # time one single-robot decision per this many simulated seconds; 0 = off
+    timing_episodes: int = 10  # ... in the first this many episodes of each (condition, scene, policy)
     dt_log: float = 0.4  # common acceleration sampling period [s] (A38)
     n_boot: int = 2000  # bootstrap resamples for the CIs of means
     figures: bool = True

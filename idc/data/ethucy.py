@@ -1,8 +1,12 @@
-"""Strict reader for the ETH/UCY 4-column trajectory files (Social GAN / Trajectron++ format).
+"""Strict reader for the ETH/UCY trajectory files: the 4-column Social GAN / Trajectron++ format and the
+8-column ETH ``obsmat.txt`` format.
 
 Format (``shared/data/eth_ucy/README.md``): plain ASCII, no header, one observation per line,
 ``frame_id  pedestrian_id  x  y`` separated by tabs or spaces; ids are integral (written as ``780`` or
-``780.0``), x, y in metres. The reader checks everything the README promises and raises
+``780.0``), x, y in metres. The 8-column format (``shared/data/eth_ucy_original/README.md``) is
+``frame  pedestrian_id  pos_x  pos_z  pos_y  v_x  v_z  v_y``; x = pos_x, y = pos_y are read, the velocity
+columns are not (velocities are differences of positions everywhere in idc). The first line fixes the
+width; every line must have it. The reader checks everything the README promises and raises
 :class:`DataFormatError` with a one-line ``file:line: what is wrong`` message on the first violation.
 
 Sampling interval: one frame step (10 video frames) is 0.4 s for zara01/zara02 (25 fps UCY video) but
@@ -83,27 +87,32 @@ def read_trajectories(path: str | Path, dt: float) -> pd.DataFrame:
 
     tokens = [ln.split() for ln in lines]
     counts = np.fromiter((len(t) for t in tokens), dtype=np.int64, count=len(tokens))
-    bad = np.flatnonzero(counts != 4)
+    width = int(counts[0]) if counts[0] in (4, 8) else 4
+    bad = np.flatnonzero(counts != width)
     if bad.size:
         i = int(bad[0])
-        raise DataFormatError(path, i + 1, f"expected 4 fields (frame, pedestrian, x, y), found {counts[i]}"
+        what = "4 fields (frame, pedestrian, x, y)" if width == 4 else \
+            "8 fields (frame, pedestrian, pos_x, pos_z, pos_y, v_x, v_z, v_y) like the first line"
+        raise DataFormatError(path, i + 1, f"expected {what}, found {counts[i]}"
                               + (" (blank line)" if counts[i] == 0 else ""))
 
     flat = [tok for row in tokens for tok in row]
     try:
-        values = np.array(flat, dtype=np.float64).reshape(-1, 4)
+        values = np.array(flat, dtype=np.float64).reshape(-1, width)
     except ValueError:
         for k, tok in enumerate(flat):
             try:
                 float(tok)
             except ValueError:
-                raise DataFormatError(path, k // 4 + 1,
-                                      f"field {k % 4 + 1} {tok!r} is not a number") from None
+                raise DataFormatError(path, k // width + 1,
+                                      f"field {k % width + 1} {tok!r} is not a number") from None
         raise  # pragma: no cover - numpy and float() disagree
     nonfinite = ~np.isfinite(values)
     if nonfinite.any():
         i, j = np.argwhere(nonfinite)[0]
         raise DataFormatError(path, i + 1, f"field {j + 1} {tokens[i][j]!r} is not finite")
+    if width == 8:  # ETH obsmat: frame, ped, pos_x, pos_z, pos_y, v_x, v_z, v_y (z is height, unused)
+        values = values[:, [0, 1, 2, 4]]
 
     ids = values[:, :2]
     nonint = (ids != np.round(ids)) | (np.abs(ids) > _MAX_ID)
@@ -113,6 +122,8 @@ def read_trajectories(path: str | Path, dt: float) -> pd.DataFrame:
         raise DataFormatError(path, i + 1, f"{what} {tokens[i][j]!r} is not an integer")
     frame = ids[:, 0].astype(np.int64)
     ped = ids[:, 1].astype(np.int64)
+    if width == 8:
+        return _regular_grid(path, frame, ped, values[:, 2], values[:, 3], float(dt))
 
     back = np.flatnonzero(np.diff(frame) < 0)
     if back.size:
@@ -164,3 +175,48 @@ def read_scene(root: str | Path, scene: str, dt: float | None = None) -> pd.Data
     if scene not in SCENE_FILES:
         raise ValueError(f"unknown scene {scene!r}; choose one of {', '.join(SCENE_FILES)}")
     return read_trajectories(Path(root) / SCENE_FILES[scene], DEFAULT_DT[scene] if dt is None else dt)
+
+
+def _regular_grid(path: Path, frame, ped, x, y, dt: float) -> pd.DataFrame:
+    """An 8-column file on the 4-column files' terms: rows in any order (ordered here by frame), every
+    track contiguous with one common frame step, but tracks may sit on different phases of that step (ETH
+    ``obsmat.txt``: samples every 6 frames, starting at any frame). Each track is linearly interpolated onto
+    the common grid ``min frame + k·step`` within its own time span (a track shorter than one step keeps
+    its first sample), so the replay and GOED code see one regular recording."""
+    order = np.lexsort((frame, ped))
+    f_s, p_s = frame[order], ped[order]
+    same = p_s[1:] == p_s[:-1]
+    df_s = np.diff(f_s)
+    dup = np.flatnonzero(same & (df_s == 0))
+    if dup.size:
+        first, second = sorted((int(order[dup[0]]), int(order[dup[0] + 1])))
+        raise DataFormatError(path, second + 1, f"duplicate (frame {frame[second]}, pedestrian "
+                              f"{ped[second]}), first seen on line {first + 1}")
+    steps = df_s[same]
+    if steps.size == 0:
+        raise DataFormatError(path, 1, "cannot determine the frame step: no track with two rows")
+    vals, cnt = np.unique(steps, return_counts=True)
+    step = int(vals[np.argmax(cnt)])
+    wrong = np.flatnonzero(same & (df_s != step))
+    if wrong.size:
+        a, b = int(order[wrong[0]]), int(order[wrong[0] + 1])
+        raise DataFormatError(path, max(a, b) + 1, f"gap in track of pedestrian {ped[b]}: frame {frame[a]} "
+                              f"(line {a + 1}) to {frame[b]}, expected a step of {step} frames")
+    f0 = int(frame.min())
+    xs, ys = x[order], y[order]
+    starts = np.r_[0, np.flatnonzero(~same) + 1]
+    ends = np.r_[starts[1:], order.size]
+    parts = []
+    for a, b in zip(starts, ends):
+        fr = f_s[a:b]
+        grid = f0 + step * np.arange(-(-(fr[0] - f0) // step), (fr[-1] - f0) // step + 1)
+        if grid.size == 0:
+            grid = fr[:1]
+        parts.append(pd.DataFrame({"frame": grid.astype(np.int64), "ped": p_s[a],
+                                   "x": np.interp(grid, fr, xs[a:b]), "y": np.interp(grid, fr, ys[a:b])}))
+    out = pd.concat(parts, ignore_index=True)
+    out = out[(out["frame"] - f0) % step == 0].sort_values(["frame", "ped"], kind="stable")
+    out = out.reset_index(drop=True)
+    out["t"] = out["frame"] / step * dt
+    out.attrs.update(source=str(path), dt=dt, frame_step=step)
+    return out

@@ -179,13 +179,15 @@ def eligible_targets(tracks: pd.DataFrame, min_frames: int = 8, min_displacement
 
 def build_replay(tracks: pd.DataFrame, sample_dt: float, targets: Sequence[int] | np.ndarray,
                  scene: str = "", time_slack: float = 4.0, episode_code: int = 0,
-                 park: tuple[float, float] | None = None) -> ReplayData:
+                 park: tuple[float, float] | None = None, hidden: Sequence[int] = ()) -> ReplayData:
     """Precompute the replay episodes of ``targets`` (recorded pedestrian ids, one episode each, in the given
     order) from one recording's ``tracks`` (frame, ped, x, y; contiguous tracks of ≥ 2 rows for targets).
 
     ``sample_dt`` is Δt_E [s] per frame step; ``time_slack`` [s] extends each episode past T_j;
     ``episode_code`` gives ``goed_episode = episode_code · EPISODE_STRIDE + target``; ``park`` is where
-    never-used slots sit (default (min x − PARK, min y − PARK)).
+    never-used slots sit (default (min x − PARK, min y − PARK)); ``hidden`` are recorded ids that are never
+    part of any episode's crowd (placeholder tracks that only define an episode's window and task, as the
+    evaluation's fair replay tasks do, :mod:`idc.eval.fairness`).
     """
     from idc.data.goed import EPISODE_STRIDE
 
@@ -203,6 +205,7 @@ def build_replay(tracks: pd.DataFrame, sample_dt: float, targets: Sequence[int] 
     if unknown.size:
         raise ValueError(f"targets {unknown[:5].tolist()} are not in the tracks")
     g0, g1 = g[starts], g[ends]  # first and last sample index of every track
+    is_hidden = np.isin(ids, np.asarray(hidden, dtype=np.int64))
     short = targets[(g1 - g0)[where] < 1]
     if short.size:
         raise ValueError(f"targets {short[:5].tolist()} have a single row")
@@ -222,7 +225,7 @@ def build_replay(tracks: pd.DataFrame, sample_dt: float, targets: Sequence[int] 
         dur = int(g1[w] - g0[w])
         rows = math.ceil((dur * sample_dt + time_slack) / sample_dt) + 3  # + the sim's update ahead
         lo, hi = int(g0[w]), int(g0[w]) + rows  # sample window [lo, hi)
-        others = np.flatnonzero((g0 <= hi - 1) & (g1 >= lo) & (np.arange(n_tracks) != w))
+        others = np.flatnonzero((g0 <= hi - 1) & (g1 >= lo) & (np.arange(n_tracks) != w) & ~is_hidden)
         a = np.maximum(g0[others], lo) - lo  # first / last row inside the window
         b = np.minimum(g1[others], hi - 1) - lo
         slot = np.empty(others.size, dtype=np.int64)

@@ -345,3 +345,29 @@ def animation(path, tr: dict, scene_label: str, frame_dt: float = 0.2, fps: int 
         anim.save(tmp, writer=PillowWriter(fps=fps), dpi=dpi)
     plt.close(fig)
     return path
+
+
+# ------------------------------------------------------------------------------------------ density stress test
+def density(path, summary, scene: str, policies: Sequence[str]) -> Path:
+    """Completion against the number of pedestrians (blind crowd in ``scene``, cells ``scene@n``), one line
+    per policy with its Wilson 95% band."""
+    plt = _plt()
+    g = summary[(summary["condition"] == "blind") & summary["scene"].str.startswith(f"{scene}@")].copy()
+    g["n_ped"] = g["scene"].str.split("@").str[1].astype(int)
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    for pol in policies:
+        h = g[g["policy"] == pol].sort_values("n_ped")
+        if h.empty:
+            continue
+        x = h["n_ped"].to_numpy()
+        (line,) = ax.plot(x, 100 * h["completion_rate"], "o-", lw=1.6, label=pol)
+        ax.fill_between(x, 100 * h["completion_rate_lo"], 100 * h["completion_rate_hi"], color=line.get_color(),
+                        alpha=0.15)
+    ax.set_xlabel("pedestrians")
+    ax.set_ylabel("completion [%]")
+    ax.set_ylim(-2, 102)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(f"Density stress test: blind crowd in {scene} (Wilson 95% bands)", fontsize=10)
+    fig.tight_layout()
+    return _save(fig, path)

@@ -16,6 +16,8 @@ Implementations:
 * :class:`GoalPD` — the goal-seeking PD torque controller (point mass: P velocity controller) of
   :mod:`idc.envs.controllers`; reads the true state.
 * :class:`SocialForceRobot` — a robot that moves like a pedestrian (:mod:`idc.envs.sf_robot`).
+* :class:`Orca` — optimal reciprocal collision avoidance (:mod:`idc.eval.orca`): ``orca`` on the robot of
+  ``robot`` (the FMWR through a velocity-tracking torque controller), ``orca_pm`` on the point mass.
 * :class:`Learned` — a trained actor from ``outputs/rl/<run>/policy.pt`` through
   ``idc.models.policy.load_policy(path)``, evaluated with its mean action.
 
@@ -37,7 +39,7 @@ import numpy as np
 
 from idc.errors import ConfigError, IdcError
 
-SCRIPTED = ("goal_pd", "social_force")
+SCRIPTED = ("goal_pd", "social_force", "orca", "orca_pm")
 
 
 class PolicyFileError(IdcError):
@@ -111,6 +113,28 @@ class SocialForceRobot:
         return sf_robot.velocity_commands(self.p, sim)
 
 
+class Orca:
+    """ORCA (:mod:`idc.eval.orca`): the point mass commands the ORCA velocity; the FMWR tracks it with the
+    velocity-tracking torque controller."""
+
+    def __init__(self, name: str = "orca", mode: str = "idc", **params: float):
+        from idc.eval import orca
+
+        self.name, self.mode, self.settings = name, mode, {}
+        self.p = orca.params_from_dict(params)
+
+    def reset(self, env_ids) -> None:
+        return None
+
+    def act(self, sim, obs):
+        from idc.eval import orca
+
+        v = orca.desired_velocities(self.p, sim)
+        if self.mode == "idc":
+            return orca.velocity_torque(sim, v, self.p.kv, self.p.k_omega)
+        return np.clip(v / sim.pm.v_max, -1.0, 1.0)
+
+
 # ------------------------------------------------------------------------------------------ learned
 def _load(name: str, path: str):
     """``idc.models.policy.load_policy(path)`` with every failure as a one-line error naming the file."""
@@ -182,6 +206,11 @@ def resolve_specs(cfg) -> list[PolicySpec]:
             params = {"v0": cfg.sim.v_pref, **dict(e.sf_robot)}
             SocialForceRobot(name, robot_mode, **params)  # validates the parameter names
             specs.append(PolicySpec(name, "social_force", robot_mode, params=params))
+        elif name in ("orca", "orca_pm"):
+            params = {"v_pref": cfg.sim.v_pref, **dict(e.orca)}
+            mode = "adm" if name == "orca_pm" else robot_mode
+            Orca(name, mode, **params)  # validates the parameter names
+            specs.append(PolicySpec(name, "orca", mode, params=params))
         elif name in e.policy_paths:
             from idc import shipped
 
@@ -200,6 +229,8 @@ def make_policy(spec: PolicySpec):
         return GoalPD(spec.name, spec.mode, **spec.params)
     if spec.kind == "social_force":
         return SocialForceRobot(spec.name, spec.mode, **spec.params)
+    if spec.kind == "orca":
+        return Orca(spec.name, spec.mode, **spec.params)
     if spec.kind == "learned":
         return Learned(spec.name, spec.path)
     raise ValueError(f"unknown policy kind {spec.kind!r}")

@@ -51,51 +51,64 @@ HEADLINE = ("completion_rate", "collision_rate", "timeout_rate", "comp_time_ms_m
             "frac_clear_below_1.2_mean", "energy_mean", "decision_ms_p95_mean", "decision_cpu_ms_mean")
 
 
-def episodes_frame(rows: Sequence[dict], scenes: Sequence[str], policies: Sequence[str]) -> pd.DataFrame:
-    """One row per episode, ordered by scene (config order), policy (config order), episode."""
+KEYS = ("condition", "scene")  # a cell of the evaluation (idc.eval.conditions)
+
+
+def _cell_order(df: pd.DataFrame, cells: Sequence[str]) -> pd.Series:
+    return (df["condition"] + "/" + df["scene"]).map({c: i for i, c in enumerate(cells)})
+
+
+def episodes_frame(rows: Sequence[dict], cells: Sequence[str], policies: Sequence[str]) -> pd.DataFrame:
+    """One row per episode, ordered by cell ("condition/scene", config order), policy (config order), episode."""
     df = pd.DataFrame(list(rows))
-    df["_s"] = df["scene"].map({s: i for i, s in enumerate(scenes)})
+    df["_s"] = _cell_order(df, cells)
     df["_p"] = df["policy"].map({p: i for i, p in enumerate(policies)})
     return df.sort_values(["_s", "_p", "episode"]).drop(columns=["_s", "_p"]).reset_index(drop=True)
 
 
-def summary_frame(df: pd.DataFrame, scenes: Sequence[str], policies: Sequence[str], seed: int = 0,
+def summary_frame(df: pd.DataFrame, cells: Sequence[str], policies: Sequence[str], seed: int = 0,
                   n_boot: int = 2000) -> pd.DataFrame:
-    s = metrics.summarise(df, by=("scene", "policy"), seed=seed, n_boot=n_boot, exclude=NOT_SUMMARISED)
-    s["_s"] = s["scene"].map({x: i for i, x in enumerate(scenes)})
+    s = metrics.summarise(df, by=(*KEYS, "policy"), seed=seed, n_boot=n_boot, exclude=NOT_SUMMARISED)
+    s["_s"] = _cell_order(s, cells)
     s["_p"] = s["policy"].map({x: i for i, x in enumerate(policies)})
     return s.sort_values(["_s", "_p"]).drop(columns=["_s", "_p"]).reset_index(drop=True)
 
 
 def peak_ratio(summary: pd.DataFrame, num: str = "idc_sran", den: str = "adm_rl") -> dict[str, float] | None:
-    """{scene: ratio of IDC-SRAN's to ADM-RL's run-averaged peak |a| at 0.4 s}, or None without both."""
+    """{"condition/scene": ratio of IDC-SRAN's to ADM-RL's run-averaged peak |a| at 0.4 s}, or None."""
     if not {num, den} <= set(summary["policy"]):
         return None
-    r = metrics.peak_acceleration_ratio(summary, num, den)
-    return {str(k): float(v) for k, v in r.items()}
+    r = metrics.peak_acceleration_ratio(summary, num, den, keys=KEYS)
+    return {f"{k[0]}/{k[1]}": float(v) for k, v in r.items()}
 
 
 mcnemar_exact = metrics.mcnemar_exact  # the exact binomial test of scipy.stats
 
 
-def paired_outcomes(df: pd.DataFrame, scenes: Sequence[str], policies: Sequence[str],
+def reference_policy(policies: Sequence[str]) -> str:
+    """The paired tests' reference: the SF robot when evaluated, else the first policy."""
+    return "social_force" if "social_force" in policies else policies[0]
+
+
+def paired_outcomes(df: pd.DataFrame, cells: Sequence[str], policies: Sequence[str],
                     reference: str | None = None) -> pd.DataFrame:
-    """Completion compared episode by episode (same seeds) between ``reference`` (default idc_sran, else
-    the first policy) and every other policy: counts of both/only-one/neither reaching the goal and the exact
-    McNemar p-value of the difference. This is what the pairing buys: the crowds are identical."""
-    ref = reference or ("idc_sran" if "idc_sran" in policies else policies[0])
+    """Completion compared episode by episode (same seeds) between ``reference`` (default the SF robot) and
+    every other policy in every cell: counts of both/only-one/neither reaching the goal and the exact McNemar
+    p-value of the difference."""
+    ref = reference or reference_policy(policies)
     rows = []
-    for scene in scenes:
-        g = df[df["scene"] == scene]
-        a = g[g["policy"] == ref].set_index("seed")["outcome"].eq("goal")
+    for cell in cells:
+        cond, scene = cell.split("/", 1)
+        g = df[(df["condition"] == cond) & (df["scene"] == scene)]
+        a = g[g["policy"] == ref].set_index("episode")["outcome"].eq("goal")
         for pol in policies:
             if pol == ref:
                 continue
-            b = g[g["policy"] == pol].set_index("seed")["outcome"].eq("goal")
+            b = g[g["policy"] == pol].set_index("episode")["outcome"].eq("goal")
             j = pd.concat([a.rename("ref"), b.rename("other")], axis=1, join="inner")
             only_ref = int((j["ref"] & ~j["other"]).sum())
             only_other = int((~j["ref"] & j["other"]).sum())
-            rows.append({"scene": scene, "reference": ref, "policy": pol, "pairs": len(j),
+            rows.append({"condition": cond, "scene": scene, "reference": ref, "policy": pol, "pairs": len(j),
                          "both": int((j["ref"] & j["other"]).sum()), "only_reference": only_ref,
                          "only_policy": only_other, "neither": int((~j["ref"] & ~j["other"]).sum()),
                          "mcnemar_p": mcnemar_exact(only_ref, only_other)})
@@ -106,13 +119,89 @@ def paired_markdown(paired: pd.DataFrame) -> str:
     if paired.empty:
         return ""
     ref = paired["reference"].iloc[0]
-    lines = [f"## Paired completion, {ref} against each policy (same seeds)", "",
-             "| scene | policy | pairs | both reach the goal | only " + ref + " | only the policy | neither "
-             "| exact McNemar p |", "|---|---|---|---|---|---|---|---|"]
+    lines = [f"## Paired completion against {ref} (same episodes)", "",
+             "| condition | scene | policy | pairs | both reach the goal | only " + ref + " | only the policy | "
+             "neither | exact McNemar p |", "|---|---|---|---|---|---|---|---|---|"]
     for _, r in paired.iterrows():
-        lines.append(f"| {r['scene']} | {r['policy']} | {r['pairs']} | {r['both']} | {r['only_reference']} | "
-                     f"{r['only_policy']} | {r['neither']} | {r['mcnemar_p']:.3g} |")
+        lines.append(f"| {r['condition']} | {r['scene']} | {r['policy']} | {r['pairs']} | {r['both']} | "
+                     f"{r['only_reference']} | {r['only_policy']} | {r['neither']} | {r['mcnemar_p']:.3g} |")
     return "\n".join(lines) + "\n"
+
+
+def oracle_summary(oracle: pd.DataFrame) -> pd.DataFrame:
+    """Per cell: episodes, solved, completion with its Wilson 95% interval, and the unsolved episodes."""
+    rows = []
+    for (cond, scene), g in oracle.groupby(list(KEYS), sort=False):
+        k, n = int(g["oracle_solved"].sum()), len(g)
+        lo, hi = metrics.wilson_interval(k, n)
+        rows.append({"condition": cond, "scene": scene, "n": n, "solved": k, "completion_rate": k / n,
+                     "completion_rate_lo": lo, "completion_rate_hi": hi,
+                     "unsolved": " ".join(str(int(e)) for e in g.loc[~g["oracle_solved"], "episode"])})
+    return pd.DataFrame(rows)
+
+
+def relative_to_oracle(df: pd.DataFrame, oracle: pd.DataFrame) -> pd.DataFrame:
+    """Per (cell, policy): completion / oracle completion, and the share of the oracle-solved episodes the
+    policy completed."""
+    if oracle is None or oracle.empty:
+        return pd.DataFrame()
+    m = df.merge(oracle[[*KEYS, "episode", "oracle_solved"]], on=[*KEYS, "episode"])
+    rows = []
+    for (cond, scene, pol), g in m.groupby([*KEYS, "policy"], sort=False):
+        goal = g["outcome"].eq("goal")
+        solved = g["oracle_solved"]
+        rows.append({"condition": cond, "scene": scene, "policy": pol,
+                     "fraction_of_oracle": goal.mean() / solved.mean() if solved.any() else float("nan"),
+                     "on_solved": goal[solved].mean() if solved.any() else float("nan"),
+                     "beyond_oracle": int((goal & ~solved).sum())})
+    return pd.DataFrame(rows)
+
+
+def results_markdown(summary: pd.DataFrame, cells: Sequence[str], policies: Sequence[str],
+                     oracle_sum: pd.DataFrame | None, rel: pd.DataFrame | None, fair: pd.DataFrame) -> str:
+    """The one table: completion (Wilson 95% CI) per policy × (condition, scene), the oracle row, every
+    policy's completion as a fraction of the oracle's, and the fair-episode filter counts."""
+    head = "| policy | " + " | ".join(c.replace("/", " · ") for c in cells) + " |"
+    lines = [head, "|---|" + "---|" * len(cells)]
+    idx = summary.set_index([*KEYS, "policy"])
+    for pol in policies:
+        cols = []
+        for c in cells:
+            key = (*c.split("/", 1), pol)
+            cols.append(_pct(idx.loc[key], "completion_rate") if key in idx.index else "—")
+        lines.append(f"| {pol} | " + " | ".join(cols) + " |")
+    if oracle_sum is not None and not oracle_sum.empty:
+        o = oracle_sum.set_index(list(KEYS))
+        cols = [_pct(o.loc[tuple(c.split("/", 1))], "completion_rate") if tuple(c.split("/", 1)) in o.index
+                else "n/a (crowd reacts)" for c in cells]
+        lines.append("| **oracle** (knows the crowd's future) | " + " | ".join(cols) + " |")
+    f = fair.set_index(list(KEYS))
+    cols = []
+    for c in cells:
+        r = f.loc[tuple(c.split("/", 1))]
+        cols.append(f"{int(r['candidates']) - int(r['accepted'])} of {int(r['candidates'])} "
+                    f"(start {int(r['filtered_start'])}, goal {int(r['filtered_goal'])})")
+    lines.append("| candidates filtered as unfair | " + " | ".join(cols) + " |")
+    out = "\n".join(lines) + "\n"
+    if rel is not None and not rel.empty:
+        r = rel.set_index([*KEYS, "policy"])
+        ocells = [c for c in cells if tuple(c.split("/", 1)) in set(zip(rel["condition"], rel["scene"]))]
+        lines = ["", ("Completion as a fraction of the oracle's (completion / oracle completion; in brackets: the "
+                 "share of the oracle-solved episodes the policy completed):"), "",
+                 "| policy | " + " | ".join(c.replace("/", " · ") for c in ocells) + " |",
+                 "|---|" + "---|" * len(ocells)]
+        for pol in policies:
+            cols = []
+            for c in ocells:
+                key = (*c.split("/", 1), pol)
+                if key in r.index:
+                    x = r.loc[key]
+                    cols.append(f"{_f(100 * x['fraction_of_oracle'], 0)}% ({_f(100 * x['on_solved'], 0)}%)")
+                else:
+                    cols.append("—")
+            lines.append(f"| {pol} | " + " | ".join(cols) + " |")
+        out += "\n".join(lines) + "\n"
+    return out
 
 
 # ------------------------------------------------------------------------------------------ formatting
@@ -131,25 +220,42 @@ def _ci(row, col: str, nd: int = 2) -> str:
     return f"{_f(m, nd)} [{_f(lo, nd)}, {_f(hi, nd)}]"
 
 
-def _reacts(info: dict) -> str:
-    if info.get("robot_visible"):
-        return ("pedestrians react to the robot, so only the initial crowd is shared between policies and "
-                "the comparison is paired on tasks and initial states")
-    return "pedestrians do not react to the robot, so the same seed gives the same crowd for every policy"
+CONDITION_TEXT = {
+    "reactive": "social-force pedestrians who see the robot and step aside (only the task and the initial crowd "
+                "are shared between policies)",
+    "blind": "the same social-force pedestrians ignoring the robot (the same seed gives the same crowd for every "
+             "policy and for the oracle)",
+    "replay": "recorded ETH/UCY people replaying their tracks in the box fitted to them, with the robot's own "
+              "seeded start-goal pairs along and across their main flow",
+}
 
 
-def table_markdown(summary: pd.DataFrame, info: dict, ratio: dict | None, paired: pd.DataFrame | None = None) -> str:
-    """Table 1 per scene, the peak-acceleration ratio, then every metric with its 95% CI."""
+def _label(cell: str) -> str:
+    cond, scene = cell.split("/", 1)
+    return f"{cond} · {SCENE_LABELS.get(scene, scene)}"
+
+
+def table_markdown(summary: pd.DataFrame, info: dict, ratio: dict | None, paired: pd.DataFrame | None = None,
+                   results: str = "") -> str:
+    """The one results table (policy × condition × scene with the oracle row and the filter counts), the
+    paired tests against the SF robot, then Table 1, the peak-acceleration ratio and every metric per cell."""
+    conds = list(dict.fromkeys(summary["condition"]))
     lines = ["# Evaluation", "",
-             (f"{info['repeats']} seeded episodes per policy and scene, paired: every policy faces the same "
-             f"seeds (same task, same crowd). Crowd: {info['crowd']} ({_reacts(info)}); "
-             f"robot task: {info['task']}. Rates with Wilson 95% intervals (they add up to 1); means with "
-             f"percentile-bootstrap 95% intervals. Computation time: state assembly plus policy forward pass "
-             f"of one robot, one CPU thread, pooled over all timed decisions (mean ± std; p95 is the mean of "
-             f"per-episode 95th percentiles; CPU is the thread CPU time of the same calls, which excludes preemption "
-             f"on a shared machine)."), ""]
-    for scene, g in summary.groupby("scene", sort=False):
-        lines += [f"## Table 1 — {SCENE_LABELS.get(scene, scene)}", "",
+             (f"{info['repeats']} fair seeded episodes per policy and cell (condition × scene), paired: every "
+              f"policy faces the same episodes. Fair: at t = 0 and for the first {info.get('fair_horizon', 1):g} s "
+              f"of the crowd's motion nobody is within {info.get('clearance', float('nan')):.2f} m "
+              f"(r_R + r_P + margin) of the robot's start or goal; the filtered candidates are counted below. "
+              f"Robot task in the simulated scenes: {info['task']}. Rates with Wilson 95% intervals (they add "
+              f"up to 1); means with percentile-bootstrap 95% intervals; paired tests are exact McNemar tests."),
+             ""]
+    lines += [f"* **{c}**: {CONDITION_TEXT.get(c, c)}" for c in conds]
+    lines += ["", "## Completion", ""]
+    if results:
+        lines += [results]
+    if paired is not None and not paired.empty:
+        lines.append(paired_markdown(paired))
+    for (cond, scene), g in summary.groupby(list(KEYS), sort=False):
+        lines += [f"## Table 1 — {_label(f'{cond}/{scene}')}", "",
                   ("| policy | robot | completion | collision | time-out | computation time [ms] | p95 [ms] "
                    "| CPU [ms] |"), "|---|---|---|---|---|---|---|---|"]
         for _, r in g.iterrows():
@@ -163,16 +269,14 @@ def table_markdown(summary: pd.DataFrame, info: dict, ratio: dict | None, paired
     if ratio:
         lines += ["## Peak acceleration, IDC-SRAN / ADM-RL", "",
                   "Run-averaged max |a| at the common 0.4 s rate (paper: 8.3 %).", "",
-                  "| scene | ratio |", "|---|---|"]
-        lines += [f"| {s} | {100 * v:.1f}% |" for s, v in ratio.items()]
+                  "| condition · scene | ratio |", "|---|---|"]
+        lines += [f"| {c.replace('/', ' · ')} | {100 * v:.1f}% |" for c, v in ratio.items()]
         lines.append("")
     else:
         lines += ["Peak-acceleration ratio IDC-SRAN / ADM-RL: not computed (needs both idc_sran and adm_rl).", ""]
-    if paired is not None and not paired.empty:
-        lines.append(paired_markdown(paired))
-    for scene, g in summary.groupby("scene", sort=False):
+    for (cond, scene), g in summary.groupby(list(KEYS), sort=False):
         pols = list(g["policy"])
-        lines += [f"## Every metric — {SCENE_LABELS.get(scene, scene)}", "",
+        lines += [f"## Every metric — {_label(f'{cond}/{scene}')}", "",
                   "| metric | unit | " + " | ".join(pols) + " |", "|---|---|" + "---|" * len(pols)]
         for col, label, unit in METRIC_ROWS:
             if f"{col}_mean" not in g.columns:
@@ -189,26 +293,34 @@ def _clean(x):
     return x
 
 
-def metrics_json(summary: pd.DataFrame, ratio: dict | None) -> dict:
-    """``{scene: {policy: {metric: value}}, "peak_acceleration_ratio": {scene: r}}`` for ``dvc metrics``."""
+def metrics_json(summary: pd.DataFrame, ratio: dict | None, oracle_sum: pd.DataFrame | None = None) -> dict:
+    """``{condition: {scene: {policy: {metric: value}, "oracle": {...}}}, "peak_acceleration_ratio": {...}}``
+    for ``dvc metrics``."""
     out: dict = {}
     for _, r in summary.iterrows():
-        out.setdefault(r["scene"], {})[r["policy"]] = {
+        out.setdefault(r["condition"], {}).setdefault(r["scene"], {})[r["policy"]] = {
             k: _clean(r[k]) for k in ("n", *HEADLINE) if k in r.index}
+    if oracle_sum is not None:
+        for _, r in oracle_sum.iterrows():
+            out.setdefault(r["condition"], {}).setdefault(r["scene"], {})["oracle"] = {
+                k: _clean(r[k]) for k in ("n", "solved", "completion_rate", "completion_rate_lo", "completion_rate_hi")}
     if ratio:
         out["peak_acceleration_ratio"] = {k: _clean(v) for k, v in ratio.items()}
     return out
 
 
-def mlflow_metrics(summary: pd.DataFrame, ratio: dict | None) -> dict[str, float]:
-    """Flat ``eval/<scene>/<policy>/<metric>`` keys (finite values only)."""
+def mlflow_metrics(summary: pd.DataFrame, ratio: dict | None, oracle_sum: pd.DataFrame | None = None) -> dict[str, float]:
+    """Flat ``eval/<condition>/<scene>/<policy>/<metric>`` keys (finite values only)."""
     flat = {}
     for _, r in summary.iterrows():
         for k in HEADLINE:
             v = r.get(k)
             if v is not None and np.isfinite(v):
-                flat[f"eval/{r['scene']}/{r['policy']}/{k}"] = float(v)
-    for s, v in (ratio or {}).items():
+                flat[f"eval/{r['condition']}/{r['scene']}/{r['policy']}/{k}"] = float(v)
+    if oracle_sum is not None:
+        for _, r in oracle_sum.iterrows():
+            flat[f"eval/{r['condition']}/{r['scene']}/oracle/completion_rate"] = float(r["completion_rate"])
+    for s_, v in (ratio or {}).items():
         if np.isfinite(v):
-            flat[f"eval/{s}/peak_acceleration_ratio"] = float(v)
+            flat[f"eval/{s_}/peak_acceleration_ratio"] = float(v)
     return flat

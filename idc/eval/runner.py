@@ -1,8 +1,11 @@
 """Seeded, paired evaluation episodes on :class:`idc.envs.nav_core.NavSim` (MODEL.md §11.1).
 
-* **Pairing.** Episode k of scene S gets the seed :func:`episode_seed` (eval.seed, S, k) through
-  ``sim.reset(ids, seeds=...)``. The crowd ignores the robot (``crowd.robot_visible=false``), so the same seed
-  gives the same task and the same crowd for every policy: the comparison is paired.
+* **Pairing.** Episode k of a cell (condition, scene; :mod:`idc.eval.conditions`) gets the k-th fair seed of
+  the cell (:func:`idc.eval.fairness.fair_seeds`) through ``sim.reset(ids, seeds=...)``, or in a replay cell
+  the k-th fair recorded episode (queued on the replay crowd). Every policy faces the same seeds. In the blind
+  and replay conditions the crowd ignores the robot, so the same seed gives the same task and the same crowd
+  for every policy; in the reactive condition the pedestrians step aside for the robot, so only the task and
+  the initial crowd are shared.
 * **Batching.** A :class:`ChunkJob` holds up to ``eval.batch_size`` consecutive episodes of one (scene,
   policy); they are stepped together in one simulator, and a slot whose episode ends starts the chunk's next
   episode. The chunking depends on the config only, never on the number of workers, so a parallel run gives
@@ -17,13 +20,13 @@
   assembling that one robot's state (:class:`EnvView`, the single-env equivalent of ``sim.observe()``) plus
   the policy's forward pass on it (``policy.act``), single-threaded, in :func:`time.perf_counter` seconds.
   The actions actually applied come from the batched call on the same state (identical for these
-  deterministic policies), so timing never changes the episodes. The thread CPU time of the same calls is
+  deterministic policies), so timing never changes the episodes. Only the first ``eval.timing_episodes``
+  episodes of each (cell, policy) are timed (the timing is the evaluation's largest overhead). The thread CPU time of the same calls is
   reported beside it (``decision_cpu_ms``): on a shared machine the wall clock includes preemption.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import time
 import zlib
 from dataclasses import dataclass, field
@@ -43,23 +46,6 @@ def episode_seed(base: int, scene: str, k: int) -> int:
     """The seed of episode k in ``scene``: a function of (eval.seed, scene name, k) only."""
     ss = np.random.SeedSequence([int(base) & 0xFFFFFFFF, zlib.crc32(scene.encode()), int(k)])
     return int(ss.generate_state(1, np.uint64)[0])
-
-
-# ------------------------------------------------------------------------------------------ configs
-def scene_config(cfg, scene: str):
-    """``cfg`` with scene ``scene``, the evaluation crowd ``eval.crowd`` and task ``eval.task``.
-
-    The scene and crowd sections come from ``conf/scene/<scene>.yaml`` and ``conf/crowd/<eval.crowd>.yaml``
-    (composed by :func:`idc.config.compose`), except that the already composed section is kept, with its
-    command-line overrides, when it is of that name or kind.
-    """
-    from idc.config import CrowdConfig, SceneConfig, TaskMode, compose_section
-
-    sc = cfg.scene if cfg.scene.name == scene else compose_section("scene", scene, SceneConfig)
-    kind = cfg.eval.crowd.value
-    cr = cfg.crowd if cfg.crowd.kind.value == kind else compose_section("crowd", kind, CrowdConfig)
-    env = dataclasses.replace(cfg.env, task=TaskMode(cfg.eval.task))
-    return dataclasses.replace(cfg, scene=sc, crowd=cr, env=env)
 
 
 # ------------------------------------------------------------------------------------------ one-env view
@@ -104,7 +90,7 @@ def time_decision(sim: NavSim, i: int, policy) -> tuple[float, float]:
 class ChunkJob:
     """Consecutive episodes ``episodes`` (indices k) of one (scene, policy), stepped in one batch."""
 
-    cfg: object  # the scene's Config (from scene_config)
+    cfg: object  # the cell's Config (idc.eval.conditions.Cell.cfg)
     scene: str
     spec: PolicySpec
     episodes: tuple[int, ...]
@@ -112,6 +98,10 @@ class ChunkJob:
     batch_size: int
     record: frozenset = field(default_factory=frozenset)  # episode indices whose full trace is kept
     timing_period: float = 0.2  # simulated seconds between timed decisions of an env; 0 = off
+    condition: str = "reactive"
+    replay: object = None  # replay cells: the ReplayData of exactly these episodes, in order
+    box: tuple | None = None  # replay cells: the walkable box
+    timed: frozenset = field(default_factory=frozenset)  # episode indices whose decisions are timed
 
     @property
     def cost(self) -> float:
@@ -126,36 +116,65 @@ class EpisodeResult:
     trace: dict | None = None  # arrays of the whole episode (recorded episodes only)
 
 
-def plan_jobs(cfg, scene_cfgs: dict, specs: list[PolicySpec]) -> list[ChunkJob]:
-    """Every (scene, policy) split into chunks of ``eval.batch_size`` episodes, heaviest chunks first."""
+def scene_config(cfg, scene: str, condition: str = "reactive"):
+    """The Config of the simulated cell (condition, scene) (:func:`idc.eval.conditions.cell_config`)."""
+    from idc.eval.conditions import cell_config
+
+    return cell_config(cfg, condition, scene)
+
+
+def _as_cells(cfg, cells):
+    """Cells, or a {scene: Config} mapping as cells with the plain seeds :func:`episode_seed` (no fairness
+    filter; for benchmarks and tests that build their own configs)."""
+    if not isinstance(cells, dict):
+        return list(cells)
+    from idc.eval.conditions import Cell
+
     e = cfg.eval
+    return [Cell("reactive" if c.crowd.robot_visible else "blind", s, c,
+                 tuple(episode_seed(e.seed, s, k) for k in range(e.repeats))) for s, c in cells.items()]
+
+
+def plan_jobs(cfg, cells, specs: list[PolicySpec]) -> list[ChunkJob]:
+    """Every (cell, policy) split into chunks of ``eval.batch_size`` episodes, heaviest chunks first
+    (``cells``: :class:`idc.eval.conditions.Cell` list, or {scene: Config})."""
+    e = cfg.eval
+    cells = _as_cells(cfg, cells)
     record = frozenset(range(max(e.figure_episode + 1, e.closeups)))
+    timed = frozenset(range(e.timing_episodes))
     jobs = []
-    for scene, scfg in scene_cfgs.items():
-        seeds = [episode_seed(e.seed, scene, k) for k in range(e.repeats)]
-        for spec in specs:
-            for a in range(0, e.repeats, e.batch_size):
-                ks = tuple(range(a, min(a + e.batch_size, e.repeats)))
-                jobs.append(ChunkJob(scfg, scene, spec, ks, tuple(seeds[k] for k in ks), e.batch_size,
-                                     record & frozenset(ks), e.timing_period))
+    for cell in cells:
+        n = len(cell.seeds)
+        for a in range(0, n, e.batch_size):
+            ks = tuple(range(a, min(a + e.batch_size, n)))
+            data = cell.replay_data(ks)
+            for spec in specs:
+                jobs.append(ChunkJob(cell.cfg, cell.scene, spec, ks, tuple(cell.seeds[k] for k in ks), e.batch_size,
+                                     record & frozenset(ks), e.timing_period, cell.condition, data, cell.box,
+                                     timed & frozenset(ks)))
     order = sorted(range(len(jobs)), key=lambda j: -jobs[j].cost)
     return [jobs[j] for j in order]
 
 
 def build_sim(job: ChunkJob, batch_size: int):
-    from idc.envs.factory import make_sim
+    from idc.eval.conditions import make_sim
 
     cfg = apply_settings(job.cfg, job.spec.settings)
-    return make_sim(cfg, batch_size=batch_size, mode=job.spec.mode, seed=cfg.seed), cfg
+    return make_sim(cfg, batch_size, job.spec.mode, job.replay, job.box), cfg
 
 
-def check_learned(scene_cfgs: dict, specs: list[PolicySpec]) -> None:
-    """Build a one-env simulator per (scene, learned policy) and check that the policy fits it, so a
+def check_learned(cells, specs: list[PolicySpec]) -> None:
+    """Build a one-env simulator per (cell, learned policy) and check that the policy fits it, so a
     mismatched file fails before any episode runs (:class:`idc.eval.policies.PolicyFileError`)."""
-    for scene, scfg in scene_cfgs.items():
+    for cell in (cells.values() if isinstance(cells, dict) else cells):
+        if isinstance(cells, dict):
+            from idc.eval.conditions import Cell
+
+            cell = Cell("reactive", cell.scene.name, cell, (0,))
         for spec in specs:
             if spec.kind == "learned":
-                job = ChunkJob(scfg, scene, spec, (0,), (0,), 1)
+                job = ChunkJob(cell.cfg, cell.scene, spec, (0,), (0,), 1, condition=cell.condition,
+                               replay=cell.replay_data((0,)), box=cell.box)
                 make_policy(spec).check(build_sim(job, 1)[0])
 
 
@@ -187,13 +206,15 @@ def run_chunk(job: ChunkJob) -> list[EpisodeResult]:
         if not ids:
             return []
         js = [queue.pop(0) for _ in ids]
+        if job.replay is not None:  # the chunk's replay data holds exactly its episodes, in order
+            sim.crowd.queue(np.array(ids), js)
         sim.reset(np.array(ids), seeds=[job.seeds[j] for j in js])
         policy.reset(np.array(ids))
         for i, j in zip(ids, js):
             slot[i] = j
             rec = job.episodes[j] in job.record
             buf[i] = {**{k: [] for k in TRACE_KEYS}, "times": [], "peds": [] if rec else None,
-                      "mask": [] if rec else None}
+                      "mask": [] if rec else None, "timed": job.episodes[j] in job.timed}
         snapshot(ids, sim.log())
         return ids
 
@@ -205,7 +226,8 @@ def run_chunk(job: ChunkJob) -> list[EpisodeResult]:
         running = np.flatnonzero(~sim.done)
         if every:
             for i in running[sim.steps[running] % every == 0]:
-                buf[i]["times"].append(time_decision(sim, i, policy))
+                if buf[i]["timed"]:
+                    buf[i]["times"].append(time_decision(sim, i, policy))
         out = sim.step(policy.act(sim, obs))
         obs = out["obs"]
         snapshot(running, out["log"])
@@ -227,12 +249,12 @@ def _finish(job: ChunkJob, cfg, sim: NavSim, i: int, j: int, b: dict) -> Episode
     dist = np.where(arr["ped_dist"] >= 99.0, np.inf, arr["ped_dist"])
     idc_mode = job.spec.mode == "idc"
     r_r, r_p = cfg.robot.radius, cfg.env.r_ped
-    row = {"policy": job.spec.name, "scene": job.scene, "crowd": cfg.crowd.kind.value,
+    row = {"policy": job.spec.name, "condition": job.condition, "scene": job.scene, "crowd": cfg.crowd.kind.value,
            "robot": "fmwr" if idc_mode else "point_mass", "episode": job.episodes[j], "seed": job.seeds[j]}
     row.update(metrics.episode_metrics(
         t=t, pos=arr["pose"][:, :2], vel=arr["velocity"][:, :2], outcome=outcome, goal=sim.goal[i],
         torques=arr["torque"] if idc_mode else None, wheel_speeds=arr["wheel_speed"] if idc_mode else None,
-        ped_dist=dist, decision_times=[w for w, _ in b["times"]] if job.timing_period > 0 else None, dt_log=cfg.eval.dt_log,
+        ped_dist=dist, decision_times=[w for w, _ in b["times"]] if b["times"] else None, dt_log=cfg.eval.dt_log,
         r_robot=r_r, r_ped=r_p, goal_eps=cfg.env.goal_eps))
     hit_ped = outcome == "collision" and np.isfinite(dist[-1]).any() and dist[-1].min() <= r_r + r_p + 1e-9
     cpu = np.asarray([c for _, c in b["times"]]) * 1e3
@@ -247,5 +269,6 @@ def _finish(job: ChunkJob, cfg, sim: NavSim, i: int, j: int, b: dict) -> Episode
                  "start": sim.start[i].copy(), "goal": sim.goal[i].copy(), "outcome": outcome,
                  "walls": np.asarray(sim.scene.walls), "robot_radius": r_r, "ped_radius": r_p,
                  "mode": job.spec.mode, "tau_max": cfg.robot.tau_max, "policy": job.spec.name,
-                 "scene": job.scene, "episode": job.episodes[j], "seed": job.seeds[j]}
+                 "scene": job.scene, "condition": job.condition, "episode": job.episodes[j],
+                 "seed": job.seeds[j]}
     return EpisodeResult(row, trace)

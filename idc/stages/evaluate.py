@@ -1,23 +1,29 @@
-"""``idc eval``: paired seeded evaluation of every policy in every scene — Table 1 and Figs. 10–16.
+"""``idc eval``: paired, fair, seeded evaluation of every policy in every condition and scene.
 
-Reads the learned policies named in ``eval.policy_paths`` (and needs nothing for the scripted baselines
-``goal_pd`` and ``social_force``); runs ``eval.repeats`` episodes per (scene, policy) in parallel
-(:mod:`idc.eval.parallel`), all policies on the same seeds; writes under ``outputs/eval/``:
+Conditions (:mod:`idc.eval.conditions`): ``reactive`` (social-force pedestrians who see the robot), ``blind``
+(the same pedestrians ignoring it) and ``replay`` (recorded ETH/UCY people), e.g. ``--conditions
+reactive,blind,replay``; ``--replay FILE`` replays any ETH/UCY file. Every episode is fair
+(:mod:`idc.eval.fairness`). In the blind and replay cells an oracle that knows the crowd's future
+(:mod:`idc.eval.oracle`) bounds which episodes can be solved. Reads the learned policies named in
+``eval.policy_paths`` (the scripted baselines ``goal_pd``, ``social_force``, ``orca``, ``orca_pm`` need
+nothing); runs ``eval.repeats`` episodes per (cell, policy) in parallel (:mod:`idc.eval.parallel`), all
+policies on the same episodes; writes under ``outputs/eval/``:
 
-* ``<scene>/episodes.csv`` (one row per episode: outcome, time to goal, path length, accelerations and jerk
-  at 0.4 s and at the native step, distances and clearances, proxemic time fractions, energy, computation
-  time per decision), ``<scene>/summary.csv``, ``<scene>/table.md``;
-* ``<scene>/fig_trajectories.png``, ``fig_velocities.png``, ``fig_accelerations.png``, ``fig_distances.png``,
-  ``fig_torques_<policy>.png`` (torque-driven policies), ``fig_closeups_<policy>.png``,
-  ``anim_<policy>.gif``;
-* top level: ``episodes.csv``, ``summary.csv``, ``table.md`` (Table 1 per scene with 95% CIs, the
-  IDC-SRAN/ADM-RL peak-acceleration ratio, the paired completion comparison, every metric), ``paired.csv``
-  (episode-by-episode completion against IDC-SRAN with exact McNemar p-values), ``metrics.json`` (for
-  ``dvc metrics show``),
-  ``fig_acc_bars.png`` (Fig. 13) and ``config.yaml``.
+* ``<condition>/<scene>/episodes.csv`` (one row per episode: outcome, time to goal, path length,
+  accelerations and jerk, distances and clearances, proxemic time fractions, energy, computation time per
+  decision), ``summary.csv``, ``table.md``, and the figures ``fig_trajectories.png``, ``fig_velocities.png``,
+  ``fig_accelerations.png``, ``fig_distances.png``, ``fig_torques_<policy>.png``,
+  ``fig_closeups_<policy>.png``, ``anim_<policy>.gif``;
+* top level: ``table.md`` (the one table: completion per policy × condition × scene with 95% CIs, the oracle
+  row, completion as a fraction of the oracle's, the filtered-episode counts; the paired tests against the
+  SF robot; Table 1 and every metric per cell), ``episodes.csv``, ``summary.csv``, ``paired.csv`` (exact
+  McNemar against the SF robot), ``oracle.csv`` (per episode), ``fairness.csv`` (candidates filtered, by
+  reason), ``metrics.json`` (for ``dvc metrics show``), ``fig_acc_bars.png`` (Fig. 13),
+  ``fig_density.png`` (with ``eval.density``: completion against the number of pedestrians, 95% bands) and
+  ``config.yaml``.
 
-One MLflow run holds the summary as metrics (``eval/<scene>/<policy>/<metric>``) and the files as artifacts.
-Everything is computed before anything is written, and every file is written atomically.
+One MLflow run holds the summary as metrics (``eval/<condition>/<scene>/<policy>/<metric>``) and the files as
+artifacts. Everything is computed before anything is written, and every file is written atomically.
 """
 
 from __future__ import annotations
@@ -49,94 +55,149 @@ def _validate(cfg: Config) -> None:
         raise ConfigError(f"eval.figure_episode={e.figure_episode} is not an episode index (repeats={e.repeats})")
     if e.dt_log <= 0 or e.gif_dt <= 0 or e.gif_fps < 1 or e.timing_period < 0:
         raise ConfigError("eval.dt_log and eval.gif_dt must be > 0, eval.gif_fps >= 1, eval.timing_period >= 0")
+    if e.fair_margin < 0 or e.fair_horizon < 0 or e.fair_attempts < 1 or e.timing_episodes < 0:
+        raise ConfigError("eval.fair_margin and eval.fair_horizon must be >= 0, eval.fair_attempts >= 1, "
+                          "eval.timing_episodes >= 0")
+    if not (e.replay_min_length > 0 and e.replay_speed > 0):
+        raise ConfigError("eval.replay_min_length and eval.replay_speed must be > 0")
 
 
 def run(cfg: Config) -> StageResult:
+    import pandas as pd
+
     from idc import tracking
-    from idc.eval import parallel, policies, report, runner
+    from idc.eval import conditions, parallel, policies, report, runner
 
     _validate(cfg)
+    conditions.check_overrides(cfg)
     e = cfg.eval
     specs = policies.resolve_specs(cfg)  # every learned file checked before any work
-    scene_cfgs = {s: runner.scene_config(cfg, s) for s in e.scenes}
-    runner.check_learned(scene_cfgs, specs)  # a policy that does not fit its env fails here, not mid-run
+    t_plan = time.perf_counter()
+    cells = conditions.plan_cells(cfg)  # fair episodes of every (condition, scene)
+    plan_wall = time.perf_counter() - t_plan
+    runner.check_learned(cells, specs)  # a policy that does not fit its env fails here, not mid-run
     names = [s.name for s in specs]
-    jobs = runner.plan_jobs(cfg, scene_cfgs, specs)
+    keys = [c.key for c in cells]
+    jobs = runner.plan_jobs(cfg, cells, specs)
     t0 = time.perf_counter()
     results = parallel.run_jobs(jobs, e.workers, label="eval", launcher=cfg.launcher)
     sim_wall = time.perf_counter() - t0
+    t_or = time.perf_counter()
+    oracle_df = _run_oracle(cfg, cells) if e.oracle else None
+    oracle_wall = time.perf_counter() - t_or
     rows = [r.row for res in results for r in res]
     traces: dict[tuple[str, str], dict[int, dict]] = {}
     for res in results:
         for r in res:
             if r.trace is not None:
-                traces.setdefault((r.row["scene"], r.row["policy"]), {})[r.row["episode"]] = r.trace
-    df = report.episodes_frame(rows, e.scenes, names)
-    summary = report.summary_frame(df, e.scenes, names, seed=e.seed, n_boot=e.n_boot)
+                traces.setdefault((f"{r.row['condition']}/{r.row['scene']}", r.row["policy"]), {})[
+                    r.row["episode"]] = r.trace
+    df = report.episodes_frame(rows, keys, names)
+    summary = report.summary_frame(df, keys, names, seed=e.seed, n_boot=e.n_boot)
     ratio = report.peak_ratio(summary)
-    paired = report.paired_outcomes(df, e.scenes, names)
+    paired = report.paired_outcomes(df, keys, names)
+    fair = pd.DataFrame([{"condition": c.condition, "scene": c.scene, **c.counts.as_dict()} for c in cells])
+    oracle_sum = report.oracle_summary(oracle_df) if oracle_df is not None and len(oracle_df) else None
+    rel = report.relative_to_oracle(df, oracle_df) if oracle_sum is not None else None
+    results_md = report.results_markdown(summary, keys, names, oracle_sum, rel, fair)
+    if oracle_sum is not None:
+        un = [f"* {r['condition']} · {r['scene']}: {r['n'] - r['solved']} of {r['n']}"
+              + (f" (episodes {r['unsolved']})" if r["unsolved"] else "") for _, r in oracle_sum.iterrows()]
+        results_md += ("\nEpisodes the oracle cannot solve (no plan within 1.5 m/s and the acceleration limit "
+                       "found; the beam search is not complete, so this bounds the unsolvable ones from above):"
+                       "\n\n" + "\n".join(un) + "\n")
     robots = {s.name: ("FMWR" if s.mode == "idc" else "point mass") for s in specs}
-    visible = any(c.crowd.robot_visible for c in scene_cfgs.values())
-    info = {"repeats": e.repeats, "crowd": e.crowd.value, "task": e.task.value, "robots": robots,
-            "robot_visible": visible}
+    info = {"repeats": e.repeats, "task": e.task.value, "robots": robots, "fair_horizon": e.fair_horizon,
+            "clearance": conditions.clearance(cfg)}
 
     dest = out_dir(cfg)
     outputs: dict[str, Path] = {}
-    for scene in e.scenes:
-        d = dest / scene
-        io.write_csv(d / "episodes.csv", df[df["scene"] == scene])
-        sub = summary[summary["scene"] == scene]
+    for c in cells:
+        d = dest / c.condition / c.scene
+        sel = (df["condition"] == c.condition) & (df["scene"] == c.scene)
+        io.write_csv(d / "episodes.csv", df[sel])
+        sub = summary[(summary["condition"] == c.condition) & (summary["scene"] == c.scene)]
         io.write_csv(d / "summary.csv", sub)
-        scene_ratio = {scene: ratio[scene]} if ratio and scene in ratio else None
-        io.write_text(d / "table.md", report.table_markdown(sub, info, scene_ratio,
-                                                          paired[paired["scene"] == scene] if len(paired) else None))
+        psub = paired[(paired["condition"] == c.condition) & (paired["scene"] == c.scene)] if len(paired) else None
+        io.write_text(d / "table.md", report.table_markdown(
+            sub, info, {c.key: ratio[c.key]} if ratio and c.key in ratio else None, psub))
     io.write_csv(dest / "episodes.csv", df)
     io.write_csv(dest / "summary.csv", summary)
-    table = report.table_markdown(summary, info, ratio, paired)
     io.write_csv(dest / "paired.csv", paired)
+    io.write_csv(dest / "fairness.csv", fair)
+    if oracle_df is not None:
+        io.write_csv(dest / "oracle.csv", oracle_df)
+    table = report.table_markdown(summary, info, ratio, paired, results_md)
     io.write_text(dest / "table.md", table)
-    mj = report.metrics_json(summary, ratio)
-    io.write_json(dest / "metrics.json", mj)
+    io.write_json(dest / "metrics.json", report.metrics_json(summary, ratio, oracle_sum))
     io.write_text(dest / "config.yaml", to_yaml(cfg))
     outputs.update({"table": dest / "table.md", "summary": dest / "summary.csv",
                     "episodes": dest / "episodes.csv", "metrics": dest / "metrics.json"})
 
     t1 = time.perf_counter()
-    if e.figures or e.gif:
-        calls = _figure_calls(cfg, dest, summary, traces, names, specs)
-        paths = parallel.run_calls(calls, e.workers, label="figures")
+    calls = _figure_calls(cfg, dest, summary, traces, names, specs, cells) if (e.figures or e.gif) else []
+    if e.figures and e.density:
+        from idc.eval import figures
+
+        calls.append((figures.density, dest / "fig_density.png", summary, e.density_scene, names))
+    n_fig = len(parallel.run_calls(calls, e.workers, label="figures")) if calls else 0
+    if calls:
         outputs["figures"] = dest
-        n_fig = len(paths)
-    else:
-        n_fig = 0
     fig_wall = time.perf_counter() - t1
 
-    flat = report.mlflow_metrics(summary, ratio)
+    flat = report.mlflow_metrics(summary, ratio, oracle_sum)
     flat["eval/wall_time_s"] = sim_wall
     with tracking.start_run(cfg, "eval") as run_:
         run_.log_metrics(flat)
         run_.log_artifacts(dest)
     n_ep = len(df)
     msg = "\n".join([
-        (f"idc eval: {n_ep} episodes ({e.repeats} per policy and scene; {', '.join(names)} in "
-        f"{', '.join(e.scenes)}) in {sim_wall:.1f} s on {parallel.describe(cfg.launcher, e.workers, len(jobs))}, "
-        f"{n_fig} figures in {fig_wall:.1f} s"),
-        *_short_table(summary), f"results in {dest}"])
+        (f"idc eval: {n_ep} episodes ({e.repeats} per policy and cell; {', '.join(names)} in "
+         f"{', '.join(keys)}) in {sim_wall:.1f} s on {parallel.describe(cfg.launcher, e.workers, len(jobs))}; "
+         f"fair episodes planned in {plan_wall:.1f} s, oracle in {oracle_wall:.1f} s, {n_fig} figures in "
+         f"{fig_wall:.1f} s"),
+        *_short_table(summary, oracle_sum), f"results in {dest}"])
     headline = {k: v for k, v in flat.items() if k.endswith(("completion_rate", "collision_rate"))}
     return StageResult("eval", outputs, headline, msg)
 
 
-def _short_table(summary) -> list[str]:
-    lines = [(f"  {'scene':<9} {'policy':<13} {'completion':>10} {'collision':>10} {'time-out':>9} "
-             f"{'ms/decision':>12} {'max|a| 0.4s':>12}")]
+def _run_oracle(cfg: Config, cells):
+    """Oracle rows for every blind and replay cell, chunked like the episodes and run in parallel."""
+    import pandas as pd
+
+    from idc.eval import conditions, oracle, parallel
+
+    e = cfg.eval
+    calls, meta = [], []
+    for c in cells:
+        if c.condition not in conditions.OPEN_LOOP:
+            continue
+        n = len(c.seeds)
+        for a in range(0, n, e.batch_size):
+            ks = tuple(range(a, min(a + e.batch_size, n)))
+            calls.append((oracle.solve_chunk, c.cfg, ks, tuple(c.seeds[k] for k in ks), c.replay_data(ks), c.box,
+                          dict(e.oracle_params)))
+            meta.append(c)
+    if not calls:
+        return None
+    out = parallel.run_calls(calls, e.workers, label="oracle")
+    rows = [{"condition": c.condition, "scene": c.scene, **r} for c, res in zip(meta, out) for r in res]
+    return pd.DataFrame(rows)
+
+
+def _short_table(summary, oracle_sum=None) -> list[str]:
+    lines = [(f"  {'condition':<9} {'scene':<9} {'policy':<13} {'completion':>10} {'collision':>10} "
+              f"{'time-out':>9} {'ms/decision':>12} {'max|a| 0.4s':>12}")]
     for _, r in summary.iterrows():
-        lines.append(f"  {r['scene']:<9} {r['policy']:<13} {r['completion_rate']:>10.2f} "
+        lines.append(f"  {r['condition']:<9} {r['scene']:<9} {r['policy']:<13} {r['completion_rate']:>10.2f} "
                      f"{r['collision_rate']:>10.2f} {r['timeout_rate']:>9.2f} {r['comp_time_ms_mean']:>12.3f} "
                      f"{r['acc_max_log_mean']:>12.2f}")
+    for _, r in (oracle_sum.iterrows() if oracle_sum is not None else []):
+        lines.append(f"  {r['condition']:<9} {r['scene']:<9} {'oracle':<13} {r['completion_rate']:>10.2f}")
     return lines
 
 
-def _figure_calls(cfg: Config, dest: Path, summary, traces, names, specs) -> list[tuple]:
+def _figure_calls(cfg: Config, dest: Path, summary, traces, names, specs, cells) -> list[tuple]:
     """(function, *args) for every figure and GIF, to render in parallel."""
     from idc.eval import figures
     from idc.eval.report import SCENE_LABELS
@@ -144,13 +205,16 @@ def _figure_calls(cfg: Config, dest: Path, summary, traces, names, specs) -> lis
     e = cfg.eval
     calls: list[tuple] = []
     if e.figures:
-        calls.append((figures.acceleration_bars, dest / "fig_acc_bars.png", summary, list(e.scenes),
-                      SCENE_LABELS))
+        for cond in dict.fromkeys(c.condition for c in cells):
+            sub = summary[summary["condition"] == cond]
+            scenes = list(dict.fromkeys(sub["scene"]))
+            path = dest / ("fig_acc_bars.png" if cond == cells[0].condition else f"fig_acc_bars_{cond}.png")
+            calls.append((figures.acceleration_bars, path, sub, scenes, SCENE_LABELS))
     modes = {s.name: s.mode for s in specs}
-    for scene in e.scenes:
-        d = dest / scene
-        label = SCENE_LABELS.get(scene, scene)
-        main = [traces[(scene, p)][e.figure_episode] for p in names]
+    for c in cells:
+        d = dest / c.condition / c.scene
+        label = f"{c.condition}, {SCENE_LABELS.get(c.scene, c.scene)}"
+        main = [traces[(c.key, p)][e.figure_episode] for p in names]
         if e.figures:
             calls += [(figures.trajectories, d / "fig_trajectories.png", main, label),
                       (figures.velocities, d / "fig_velocities.png", main, label),
@@ -159,9 +223,9 @@ def _figure_calls(cfg: Config, dest: Path, summary, traces, names, specs) -> lis
             for p, tr in zip(names, main):
                 if modes[p] == "idc":
                     calls.append((figures.torques, d / f"fig_torques_{p}.png", tr, label))
-                eps = sorted(traces[(scene, p)])[: max(1, e.closeups)]
+                eps = sorted(traces[(c.key, p)])[: max(1, e.closeups)]
                 calls.append((figures.closeups, d / f"fig_closeups_{p}.png",
-                              [traces[(scene, p)][k] for k in eps], label))
+                              [traces[(c.key, p)][k] for k in eps], label))
         if e.gif:
             for p, tr in zip(names, main):
                 calls.append((figures.animation, d / f"anim_{p}.gif", tr, label, e.gif_dt, e.gif_fps))

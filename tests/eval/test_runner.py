@@ -14,10 +14,10 @@ from idc.eval import policies, runner
 BASE = ["tracking.enabled=false", "profile=quick"]
 
 
-def _setup(*overrides, scene="corridor"):
+def _setup(*overrides, scene="corridor", condition="reactive"):
     cfg = load_config([*BASE, f"eval.scenes=[{scene}]", *overrides])
     specs = policies.resolve_specs(cfg)
-    scfgs = {scene: runner.scene_config(cfg, scene)}
+    scfgs = {scene: runner.scene_config(cfg, scene, condition)}
     return cfg, specs, runner.plan_jobs(cfg, scfgs, specs)
 
 
@@ -38,7 +38,7 @@ def test_same_seed_same_crowd_for_two_policies(visible):
     """Paired evaluation: goal_pd and social_force see identical tasks and crowds for the same seed: the whole
     crowd trajectory when the pedestrians ignore the robot, the initial crowd when they see it."""
     _, _, jobs = _setup("eval.policies=[goal_pd,social_force]", "eval.repeats=2", "eval.batch_size=2",
-                        "eval.closeups=2", "crowd=social_force", f"crowd.robot_visible={str(visible).lower()}")
+                        "eval.closeups=2", condition="reactive" if visible else "blind")
     res = {(r.row["policy"], r.row["episode"]): r for r in _run(jobs)}
     for k in (0, 1):
         a, b = res[("goal_pd", k)], res[("social_force", k)]
@@ -83,7 +83,7 @@ def test_straight_run_without_pedestrians_reaches_the_goal():
 
     Every episode is the same, so both slots of a batch finish at the same step with one episode left to
     start: the refill must start it in one slot and leave the other idle."""
-    _, _, jobs = _setup("scene.n_pedestrians=0", "eval.crowd=random_walk", "scene=corridor",
+    _, _, jobs = _setup("scene.n_pedestrians=0", "scene=corridor",
                         "eval.policies=[goal_pd,social_force]", "eval.repeats=3", "eval.batch_size=3")
     jobs = [dataclasses.replace(j, batch_size=2) for j in jobs]
     rows = [r.row for r in _run(jobs)]
