@@ -255,8 +255,11 @@ def replay_cell(cfg, scene: str | None = None) -> Cell:
         ids = np.arange(len(cands))
         pos, act = fairness.crowd_future(sim, ids, [0] * len(cands), e.fair_horizon, queue=ids)
         codes = fairness.blocked(pos, act, data.start, data.goal, clearance(cfg))
-        take = [c for c, code in zip(cands, codes) if code == 0][:need]
-        counts.add(codes, len(take))
+        # candidates are examined in order until enough are fair: only those count
+        fair_idx = np.flatnonzero(codes == 0)
+        used = len(codes) if fair_idx.size < need else int(fair_idx[need - 1]) + 1
+        take = [cands[i] for i in fair_idx[:need]]
+        counts.add(codes[:used], len(take))
         accepted += take
     if len(accepted) < e.repeats:
         where = e.replay_file if scene is None else f"replay scene '{scene}'"

@@ -39,9 +39,9 @@ class OracleParams:
     a_max: float | None = None  # acceleration limit [m/s²]; None: fmwr_accel_limit of the robot
     dt: float = 0.2  # decision period [s]
     headings: int = 12
-    beam: int = 300
-    cell: float = 0.15  # position grid of the deduplication [m]
-    vcell: float = 0.25  # velocity grid of the deduplication [m/s]
+    beam: int = 1500
+    cell: float = 0.2  # position grid of the deduplication [m]
+    vcell: float = 0.75  # velocity grid of the deduplication [m/s]
     margin: float = 0.0  # extra clearance to pedestrians [m]
 
 
