@@ -222,6 +222,9 @@ def eval_(
                                          "eval.scenes": as_list(scenes), "eval.workers": workers,
                                          "eval.conditions": conds, "eval.replay_file": path,
                                          "eval.replay_dt": replay_dt, "eval.density": as_list(density)}))
+    from idc.eval.conditions import check_command_line
+
+    check_command_line(overrides, cfg)
     from idc.stages import evaluate as stage
 
     _report(stage.run(cfg))

@@ -19,8 +19,9 @@ Multi-rate timing (MODEL.md §11.2):
   by pymunk's swept-disc query from the old to the new position, so nothing tunnels through a wall.
 
 Randomness: env i draws from its own ``np.random.Generator``; :meth:`NavSim.reset` can re-seed chosen envs,
-so an evaluation episode with seed s sees the same task and crowd whatever the policy (the crowd ignores the
-robot by default).
+so an evaluation episode with seed s sees the same task and initial crowd whatever the policy. The whole crowd
+is the same only when it ignores the robot (``robot_visible=false``: the evaluation's blind and replay
+conditions); the evaluation's reactive crowd (``conf/crowd/social_force.yaml``) steps aside for it.
 """
 
 from __future__ import annotations

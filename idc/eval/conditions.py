@@ -90,6 +90,23 @@ def _changed(a, b) -> list[str]:
     return [f.name for f in dataclasses.fields(a) if getattr(a, f.name) != getattr(b, f.name)]
 
 
+def check_command_line(overrides, cfg) -> None:
+    """Raise ConfigError for ``crowd.*`` overrides on the command line that idc eval would ignore: those of
+    the composed random-walk crowd (even when they restate its defaults, as ``crowd.robot_visible=false``),
+    and ``crowd.robot_visible``, which the condition decides."""
+    keys = [o.split("=", 1)[0].lstrip("+~") for o in overrides or () if "=" in o]
+    mine = [k for k in keys if k.startswith("crowd.")]
+    if not mine:
+        return
+    if cfg.crowd.kind.value == "random_walk":
+        raise ConfigError(f"{', '.join(mine)} cannot take effect: idc eval does not use the random-walk crowd (the "
+                          f"composed one); its crowds are the conditions ({', '.join(CONDITIONS)}): e.g. "
+                          f"--conditions blind, or crowd=social_force crowd.<key>=... for the simulated ones")
+    if "crowd.robot_visible" in mine:
+        raise ConfigError("crowd.robot_visible cannot take effect: in idc eval the condition decides it "
+                          "(reactive: the pedestrians see the robot, blind: they do not); use --conditions")
+
+
 def check_overrides(cfg) -> None:
     """Raise ConfigError for a config the evaluation would silently ignore."""
     from idc.config import CrowdConfig, compose_section

@@ -19,7 +19,7 @@ def _wall(ys, x=10.0, T=400, until=None):
     pos[..., 0], pos[..., 1] = x, np.asarray(ys)[None]
     act = np.ones((T, len(ys)), dtype=bool)
     if until is not None:
-        act[int(round(until / DT)):] = False
+        act[round(until / DT):] = False
     return pos, act
 
 
