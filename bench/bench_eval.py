@@ -9,6 +9,11 @@ simulated s per wall s, and the per-decision computation time (wall and thread C
 time of ``idc eval --repeats 100`` for all five policies in both scenes on the available cores, assuming every
 episode lasts as long as a run along the route (via scene 1's corner waypoint) at 1.2 m/s (the longest a successful episode usually is).
 
+Then the evaluation's own overhead, measured in the same process on the same chunk (goal_pd, scene 1): the
+chunk with every episode's decisions timed (the previous behaviour) against the default, where only the first
+``eval.timing_episodes`` episodes are, and the implied wall time of 1,000 episodes without figures on the
+available cores at the measured rate.
+
     .venv/bin/python bench/bench_eval.py [--episodes 25] [--t-max 20]
 """
 
@@ -81,6 +86,24 @@ def main() -> None:
             total += sum(100 * length / rate[(scene, k)] for k in per.values())
         print(f"\nestimated `idc eval --repeats 100` (5 policies x 2 scenes, every episode a full straight run): "
               f"{total:.0f} s of one core, {total / cores:.0f} s on {cores} cores (+ figures)")
+        # the evaluation's own overhead: the same chunk with all episodes timed vs the default subset
+        scfg = runner.scene_config(cfg, "eth")
+        job = next(j for j in runner.plan_jobs(cfg, {"eth": scfg}, specs) if j.spec.name == "goal_pd")
+        job = dataclasses.replace(job, record=frozenset())
+        walls = {}
+        for label, timed in (("all episodes timed", frozenset(job.episodes)),
+                             (f"first {cfg.eval.timing_episodes} timed (default)",
+                              frozenset(job.episodes[: cfg.eval.timing_episodes]))):
+            t0 = time.perf_counter()
+            rows = [r.row for r in runner.run_chunk(dataclasses.replace(job, timed=timed))]
+            walls[label] = time.perf_counter() - t0
+            print(f"goal_pd eth, {len(rows)} episodes, {label}: {walls[label]:.2f} s "
+                  f"({len(rows) / walls[label]:.2f} episodes/s on one core)")
+        a, b = walls.values()
+        per_ep = b / len(job.episodes)
+        print(f"overhead ratio (all timed / default): {a / b:.2f}x; 1,000 such episodes without figures: "
+              f"{1000 * per_ep:.0f} s of one core, {1000 * per_ep / cores:.0f} s on {cores} cores "
+              f"(target <= 60 s; timings taken on a shared machine)")
 
 
 if __name__ == "__main__":

@@ -26,14 +26,14 @@ def evaluated(tmp_path_factory):
 def test_stage_writes_every_output(evaluated):
     cfg, result, dest = evaluated
     top = ["episodes.csv", "summary.csv", "paired.csv", "table.md", "metrics.json", "config.yaml",
-           "fig_acc_bars.png"]
+           "fig_acc_bars.png", "fairness.csv"]
     per_scene = ["episodes.csv", "summary.csv", "table.md", "fig_trajectories.png", "fig_velocities.png",
                  "fig_accelerations.png", "fig_distances.png"]
     per_policy = ["fig_torques_{}.png", "fig_closeups_{}.png", "anim_{}.gif"]
     expected = [dest / f for f in top]
     for scene in cfg.eval.scenes:
-        expected += [dest / scene / f for f in per_scene]
-        expected += [dest / scene / f.format(p) for f in per_policy for p in cfg.eval.policies]
+        expected += [dest / "reactive" / scene / f for f in per_scene]
+        expected += [dest / "reactive" / scene / f.format(p) for f in per_policy for p in cfg.eval.policies]
     missing = [str(p) for p in expected if not p.is_file() or p.stat().st_size == 0]
     assert not missing
     assert not list(dest.rglob("*.tmp*"))  # atomic writes leave no temporaries
@@ -46,6 +46,7 @@ def test_stage_tables_are_consistent(evaluated):
     df = pd.read_csv(dest / "episodes.csv")
     assert len(df) == cfg.eval.repeats * len(cfg.eval.scenes) * 2
     # paired: the same seeds for both policies in each scene
+    assert set(df["condition"]) == {"reactive"}
     for _, g in df.groupby("scene"):
         s = g.groupby("policy")["seed"].apply(list)
         assert s["goal_pd"] == s["social_force"]
@@ -54,12 +55,13 @@ def test_stage_tables_are_consistent(evaluated):
     np.testing.assert_allclose(total, 1.0)
     assert (summary["n"] == cfg.eval.repeats).all()
     table = (dest / "table.md").read_text()
-    assert "## Table 1 — scene 1" in table and "## Table 1 — scene 2" in table
+    assert "## Table 1 — reactive · scene 1" in table and "## Table 1 — reactive · scene 2" in table
+    assert "| candidates filtered as unfair |" in table and "## Paired completion against social_force" in table
     assert "not computed (needs both idc_sran and adm_rl)" in table
     m = json.loads((dest / "metrics.json").read_text())
-    assert set(m) == set(cfg.eval.scenes)
-    assert 0.0 <= m["eth"]["goal_pd"]["completion_rate"] <= 1.0
-    assert m["corridor"]["social_force"]["comp_time_ms_mean"] > 0
+    assert set(m) == {"reactive"} and set(m["reactive"]) == set(cfg.eval.scenes)
+    assert 0.0 <= m["reactive"]["eth"]["goal_pd"]["completion_rate"] <= 1.0
+    assert m["reactive"]["corridor"]["social_force"]["comp_time_ms_mean"] > 0
 
 
 @pytest.mark.slow
@@ -69,16 +71,18 @@ def test_peak_ratio_and_table_with_paper_policies(evaluated):
     df = pd.read_csv(dest / "episodes.csv")
     df["policy"] = df["policy"].map({"goal_pd": "idc_sran", "social_force": "adm_rl"})
     names = ["idc_sran", "adm_rl"]
-    summary = report.summary_frame(df, cfg.eval.scenes, names, n_boot=50)
+    cells = [f"reactive/{s}" for s in cfg.eval.scenes]
+    summary = report.summary_frame(df, cells, names, n_boot=50)
     ratio = report.peak_ratio(summary)
     for scene in cfg.eval.scenes:
         g = summary[summary.scene == scene].set_index("policy")["acc_max_log_mean"]
-        assert ratio[scene] == pytest.approx(g["idc_sran"] / g["adm_rl"])
+        assert ratio[f"reactive/{scene}"] == pytest.approx(g["idc_sran"] / g["adm_rl"])
     info = {"repeats": cfg.eval.repeats, "crowd": "social_force", "task": "fixed", "robots": {}}
     table = report.table_markdown(summary, info, ratio)
     assert "## Peak acceleration, IDC-SRAN / ADM-RL" in table
-    assert f"{100 * ratio['eth']:.1f}%" in table
-    assert report.metrics_json(summary, ratio)["peak_acceleration_ratio"]["eth"] == pytest.approx(ratio["eth"])
+    assert f"{100 * ratio['reactive/eth']:.1f}%" in table
+    got = report.metrics_json(summary, ratio)["peak_acceleration_ratio"]["reactive/eth"]
+    assert got == pytest.approx(ratio["reactive/eth"])
 
 
 def test_bad_eval_settings_are_config_errors(tmp_path):
@@ -98,8 +102,12 @@ def test_mcnemar_and_paired_counts():
     assert report.mcnemar_exact(0, 5) == pytest.approx(2 / 32)  # 2 · 0.5^5
     assert report.mcnemar_exact(3, 3) == 1.0
     assert report.mcnemar_exact(1, 9) == pytest.approx(2 * 11 / 1024)
-    df = pd.DataFrame({"scene": ["s"] * 6, "policy": ["a"] * 3 + ["b"] * 3, "seed": [1, 2, 3] * 2,
-                       "outcome": ["goal", "goal", "collision", "goal", "collision", "goal"]})
-    p = report.paired_outcomes(df, ["s"], ["a", "b"]).iloc[0]
+    df = pd.DataFrame({"condition": ["blind"] * 6, "scene": ["s"] * 6, "policy": ["a"] * 3 + ["b"] * 3,
+                       "episode": [0, 1, 2] * 2, "outcome": ["goal", "goal", "collision", "goal", "collision", "goal"]})
+    p = report.paired_outcomes(df, ["blind/s"], ["a", "b"]).iloc[0]
     assert (p["reference"], p["pairs"], p["both"], p["only_reference"], p["only_policy"], p["neither"]) == \
         ("a", 3, 1, 1, 1, 0)
+    # the SF robot is the reference whenever it is evaluated
+    df["policy"] = df["policy"].map({"a": "idc_sran", "b": "social_force"})
+    p = report.paired_outcomes(df, ["blind/s"], ["idc_sran", "social_force"]).iloc[0]
+    assert (p["reference"], p["policy"], p["only_reference"], p["only_policy"]) == ("social_force", "idc_sran", 1, 1)
