@@ -114,7 +114,7 @@ def check_overrides(cfg) -> None:
     e = cfg.eval
     conds = list(e.conditions)
     bad = [c for c in conds if c not in CONDITIONS]
-    if bad or not conds:
+    if bad or not (conds or e.density):
         raise ConfigError(f"eval.conditions: unknown condition(s) {bad or '(none given)'}; choose from "
                           f"{', '.join(CONDITIONS)}")
     if len(set(conds)) != len(conds):
@@ -144,8 +144,6 @@ def check_overrides(cfg) -> None:
             if k in changed:
                 raise ConfigError(f"crowd.{k}={getattr(cfg.crowd, k)} cannot take effect: the evaluation's "
                                   f"replay episodes are its own fair start-goal pairs, not GOED targets")
-    if e.density and "blind" not in conds:
-        pass  # the density cells are blind by definition and run whatever the conditions
     if (e.replay_file is not None or e.replay_dt is not None) and "replay" not in conds:
         raise ConfigError("eval.replay_file / eval.replay_dt (--replay, --replay-dt) cannot take effect without "
                           "the replay condition (--conditions ...,replay)")

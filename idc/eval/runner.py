@@ -140,7 +140,8 @@ def plan_jobs(cfg, cells, specs: list[PolicySpec]) -> list[ChunkJob]:
     (``cells``: :class:`idc.eval.conditions.Cell` list, or {scene: Config})."""
     e = cfg.eval
     cells = _as_cells(cfg, cells)
-    record = frozenset(range(max(e.figure_episode + 1, e.closeups)))
+    # the figure-free path keeps no traces
+    record = frozenset(range(max(e.figure_episode + 1, e.closeups))) if (e.figures or e.gif) else frozenset()
     timed = frozenset(range(e.timing_episodes))
     jobs = []
     for cell in cells:

@@ -206,12 +206,16 @@ def _figure_calls(cfg: Config, dest: Path, summary, traces, names, specs, cells)
     calls: list[tuple] = []
     if e.figures:
         for cond in dict.fromkeys(c.condition for c in cells):
-            sub = summary[summary["condition"] == cond]
+            sub = summary[(summary["condition"] == cond) & ~summary["scene"].str.contains("@")]
+            if sub.empty:
+                continue
             scenes = list(dict.fromkeys(sub["scene"]))
             path = dest / ("fig_acc_bars.png" if cond == cells[0].condition else f"fig_acc_bars_{cond}.png")
             calls.append((figures.acceleration_bars, path, sub, scenes, SCENE_LABELS))
     modes = {s.name: s.mode for s in specs}
     for c in cells:
+        if c.n_pedestrians is not None and "@" in c.scene:
+            continue  # density cells: their figure is fig_density.png
         d = dest / c.condition / c.scene
         label = f"{c.condition}, {SCENE_LABELS.get(c.scene, c.scene)}"
         main = [traces[(c.key, p)][e.figure_episode] for p in names]
