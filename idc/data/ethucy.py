@@ -1,12 +1,13 @@
-"""Strict reader for the ETH/UCY trajectory files: 4 columns (Social GAN / Trajectron++) or obsmat's 8.
+"""Strict reader for the ETH/UCY trajectory files: the 4-column Social GAN / Trajectron++ format and the
+8-column ETH ``obsmat.txt`` format.
 
 Format (``shared/data/eth_ucy/README.md``): plain ASCII, no header, one observation per line,
 ``frame_id  pedestrian_id  x  y`` separated by tabs or spaces; ids are integral (written as ``780`` or
-``780.0``), x, y in metres. The reader checks everything the README promises and raises
+``780.0``), x, y in metres. The 8-column format (``shared/data/eth_ucy_original/README.md``) is
+``frame  pedestrian_id  pos_x  pos_z  pos_y  v_x  v_z  v_y``; x = pos_x, y = pos_y are read, the velocity
+columns are not (velocities are differences of positions everywhere in idc). The first line fixes the
+width; every line must have it. The reader checks everything the README promises and raises
 :class:`DataFormatError` with a one-line ``file:line: what is wrong`` message on the first violation.
-A file whose first line has 8 fields is read as the original ETH/UCY ``obsmat.txt``
-(``frame ped pos_x pos_z pos_y v_x v_z v_y``, rows grouped by pedestrian): x = pos_x, y = pos_y, the rows
-ordered by frame; the same checks apply (line numbers are the file's).
 
 Sampling interval: one frame step (10 video frames) is 0.4 s for zara01/zara02 (25 fps UCY video) but
 10/6 × 0.4 s ≈ 0.667 s for eth (the file interpolates the 2.5 Hz ETH annotation, sampled every 6 frames,
@@ -86,34 +87,32 @@ def read_trajectories(path: str | Path, dt: float) -> pd.DataFrame:
 
     tokens = [ln.split() for ln in lines]
     counts = np.fromiter((len(t) for t in tokens), dtype=np.int64, count=len(tokens))
-    width = 8 if counts[0] == 8 else 4  # the 8-column obsmat.txt: frame ped x z y vx vz vy
+    width = int(counts[0]) if counts[0] in (4, 8) else 4
     bad = np.flatnonzero(counts != width)
     if bad.size:
         i = int(bad[0])
-        what = "8 fields (frame, pedestrian, x, z, y, vx, vz, vy) like line 1" if width == 8 else \
-            "4 fields (frame, pedestrian, x, y)"
+        what = "4 fields (frame, pedestrian, x, y)" if width == 4 else \
+            "8 fields (frame, pedestrian, pos_x, pos_z, pos_y, v_x, v_z, v_y) like the first line"
         raise DataFormatError(path, i + 1, f"expected {what}, found {counts[i]}"
                               + (" (blank line)" if counts[i] == 0 else ""))
-    field = (1, 2, 3, 4)  # the file's field number of each kept column
-    if width == 8:  # keep frame, ped, x, y (obsmat's pos_z, the height, and the velocities are not read)
-        tokens = [[t[0], t[1], t[2], t[4]] for t in tokens]
-        field = (1, 2, 3, 5)
 
     flat = [tok for row in tokens for tok in row]
     try:
-        values = np.array(flat, dtype=np.float64).reshape(-1, 4)
+        values = np.array(flat, dtype=np.float64).reshape(-1, width)
     except ValueError:
         for k, tok in enumerate(flat):
             try:
                 float(tok)
             except ValueError:
-                raise DataFormatError(path, k // 4 + 1,
-                                      f"field {field[k % 4]} {tok!r} is not a number") from None
+                raise DataFormatError(path, k // width + 1,
+                                      f"field {k % width + 1} {tok!r} is not a number") from None
         raise  # pragma: no cover - numpy and float() disagree
     nonfinite = ~np.isfinite(values)
     if nonfinite.any():
         i, j = np.argwhere(nonfinite)[0]
-        raise DataFormatError(path, i + 1, f"field {field[j]} {tokens[i][j]!r} is not finite")
+        raise DataFormatError(path, i + 1, f"field {j + 1} {tokens[i][j]!r} is not finite")
+    if width == 8:  # ETH obsmat: frame, ped, pos_x, pos_z, pos_y, v_x, v_z, v_y (z is height, unused)
+        values = values[:, [0, 1, 2, 4]]
 
     ids = values[:, :2]
     nonint = (ids != np.round(ids)) | (np.abs(ids) > _MAX_ID)
@@ -123,11 +122,9 @@ def read_trajectories(path: str | Path, dt: float) -> pd.DataFrame:
         raise DataFormatError(path, i + 1, f"{what} {tokens[i][j]!r} is not an integer")
     frame = ids[:, 0].astype(np.int64)
     ped = ids[:, 1].astype(np.int64)
+    if width == 8:
+        return _regular_grid(path, frame, ped, values[:, 2], values[:, 3], float(dt))
 
-    line = np.arange(1, len(frame) + 1)  # file line of each row
-    if width == 8:  # obsmat.txt lists each pedestrian's rows together: order the rows by frame
-        perm = np.argsort(frame, kind="stable")
-        frame, ped, values, line = frame[perm], ped[perm], values[perm], line[perm]
     back = np.flatnonzero(np.diff(frame) < 0)
     if back.size:
         i = int(back[0]) + 1
@@ -140,9 +137,9 @@ def read_trajectories(path: str | Path, dt: float) -> pd.DataFrame:
     df_s = np.diff(f_s)
     dup = np.flatnonzero(same & (df_s == 0))
     if dup.size:
-        first, second = sorted((int(order[dup[0]]), int(order[dup[0] + 1])), key=lambda r: line[r])
-        raise DataFormatError(path, int(line[second]), f"duplicate (frame {frame[second]}, pedestrian "
-                              f"{ped[second]}), first seen on line {line[first]}")
+        first, second = sorted((int(order[dup[0]]), int(order[dup[0] + 1])))
+        raise DataFormatError(path, second + 1, f"duplicate (frame {frame[second]}, pedestrian "
+                              f"{ped[second]}), first seen on line {first + 1}")
     steps = df_s[same]
     if steps.size:
         vals, cnt = np.unique(steps, return_counts=True)
@@ -158,13 +155,14 @@ def read_trajectories(path: str | Path, dt: float) -> pd.DataFrame:
     off = np.flatnonzero((frame - frame[0]) % step != 0)
     if off.size:
         i = int(off[0])
-        raise DataFormatError(path, int(line[i]), f"irregular frame step: frame {frame[i]} is off the {step}-frame "
+        raise DataFormatError(path, i + 1, f"irregular frame step: frame {frame[i]} is off the {step}-frame "
                               f"grid starting at frame {frame[0]}")
     wrong = np.flatnonzero(same & (df_s != step))
     if wrong.size:
         a, b = int(order[wrong[0]]), int(order[wrong[0] + 1])
-        raise DataFormatError(path, int(max(line[a], line[b])), f"gap in track of pedestrian {ped[b]}: frame "
-                              f"{frame[a]} (line {line[a]}) to {frame[b]}, expected a step of {step} frames")
+        b_line = max(a, b)
+        raise DataFormatError(path, b_line + 1, f"gap in track of pedestrian {ped[b]}: frame {frame[a]} "
+                              f"(line {a + 1}) to {frame[b]}, expected a step of {step} frames")
 
     out = pd.DataFrame({"frame": frame, "ped": ped, "x": values[:, 2], "y": values[:, 3],
                         "t": frame / step * float(dt)})
@@ -177,3 +175,48 @@ def read_scene(root: str | Path, scene: str, dt: float | None = None) -> pd.Data
     if scene not in SCENE_FILES:
         raise ValueError(f"unknown scene {scene!r}; choose one of {', '.join(SCENE_FILES)}")
     return read_trajectories(Path(root) / SCENE_FILES[scene], DEFAULT_DT[scene] if dt is None else dt)
+
+
+def _regular_grid(path: Path, frame, ped, x, y, dt: float) -> pd.DataFrame:
+    """An 8-column file on the 4-column files' terms: rows in any order (ordered here by frame), every
+    track contiguous with one common frame step, but tracks may sit on different phases of that step (ETH
+    ``obsmat.txt``: samples every 6 frames, starting at any frame). Each track is linearly interpolated onto
+    the common grid ``min frame + k·step`` within its own time span (a track shorter than one step keeps
+    its first sample), so the replay and GOED code see one regular recording."""
+    order = np.lexsort((frame, ped))
+    f_s, p_s = frame[order], ped[order]
+    same = p_s[1:] == p_s[:-1]
+    df_s = np.diff(f_s)
+    dup = np.flatnonzero(same & (df_s == 0))
+    if dup.size:
+        first, second = sorted((int(order[dup[0]]), int(order[dup[0] + 1])))
+        raise DataFormatError(path, second + 1, f"duplicate (frame {frame[second]}, pedestrian "
+                              f"{ped[second]}), first seen on line {first + 1}")
+    steps = df_s[same]
+    if steps.size == 0:
+        raise DataFormatError(path, 1, "cannot determine the frame step: no track with two rows")
+    vals, cnt = np.unique(steps, return_counts=True)
+    step = int(vals[np.argmax(cnt)])
+    wrong = np.flatnonzero(same & (df_s != step))
+    if wrong.size:
+        a, b = int(order[wrong[0]]), int(order[wrong[0] + 1])
+        raise DataFormatError(path, max(a, b) + 1, f"gap in track of pedestrian {ped[b]}: frame {frame[a]} "
+                              f"(line {a + 1}) to {frame[b]}, expected a step of {step} frames")
+    f0 = int(frame.min())
+    xs, ys = x[order], y[order]
+    starts = np.r_[0, np.flatnonzero(~same) + 1]
+    ends = np.r_[starts[1:], order.size]
+    parts = []
+    for a, b in zip(starts, ends):
+        fr = f_s[a:b]
+        grid = f0 + step * np.arange(-(-(fr[0] - f0) // step), (fr[-1] - f0) // step + 1)
+        if grid.size == 0:
+            grid = fr[:1]
+        parts.append(pd.DataFrame({"frame": grid.astype(np.int64), "ped": p_s[a],
+                                   "x": np.interp(grid, fr, xs[a:b]), "y": np.interp(grid, fr, ys[a:b])}))
+    out = pd.concat(parts, ignore_index=True)
+    out = out[(out["frame"] - f0) % step == 0].sort_values(["frame", "ped"], kind="stable")
+    out = out.reset_index(drop=True)
+    out["t"] = out["frame"] / step * dt
+    out.attrs.update(source=str(path), dt=dt, frame_step=step)
+    return out
