@@ -30,7 +30,7 @@ import numpy as np
 
 from idc.config import load_config
 from idc.eval import parallel, policies, runner
-from idc.stages.sections import eval_scene_config
+from idc.stages.sections import eval_scene_config, eval_sections
 
 
 def _checkpoints(tmp: Path) -> dict[str, str]:
@@ -88,7 +88,7 @@ def main() -> None:
         print(f"\nestimated `idc eval --repeats 100` (5 policies x 2 scenes, every episode a full straight run): "
               f"{total:.0f} s of one core, {total / cores:.0f} s on {cores} cores (+ figures)")
         # the evaluation's own overhead: the same chunk with all episodes timed vs the default subset
-        scfg = runner.scene_config(cfg, "eth")
+        scfg = runner.scene_config(cfg, "eth", eval_sections(cfg))
         job = next(j for j in runner.plan_jobs(cfg, {"eth": scfg}, specs) if j.spec.name == "goal_pd")
         job = dataclasses.replace(job, record=frozenset())
         walls = {}

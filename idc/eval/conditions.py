@@ -105,10 +105,24 @@ def check_command_line(overrides, cfg) -> None:
                           "(reactive: the pedestrians see the robot, blind: they do not); use --conditions")
 
 
-def check_overrides(cfg) -> None:
-    """Raise ConfigError for a config the evaluation would silently ignore."""
-    from idc.config import CrowdConfig, compose_section
+@dataclasses.dataclass(frozen=True)
+class Sections:
+    """The config sections the cells are built from, composed at the stage boundary
+    (:func:`idc.stages.sections.eval_sections`): ``crowds`` maps a crowd kind to its conf/crowd defaults
+    (social_force, zara_replay and the composed crowd's kind), ``scenes`` a scene name to its section."""
 
+    crowds: dict
+    scenes: dict
+
+    def scene(self, name: str):
+        if name not in self.scenes:
+            raise ConfigError(f"eval: scene '{name}' was not composed for this evaluation (known: "
+                              f"{', '.join(sorted(self.scenes))})")
+        return self.scenes[name]
+
+
+def check_overrides(cfg, sections: Sections) -> None:
+    """Raise ConfigError for a config the evaluation would silently ignore."""
     e = cfg.eval
     conds = list(e.conditions)
     bad = [c for c in conds if c not in CONDITIONS]
@@ -118,7 +132,7 @@ def check_overrides(cfg) -> None:
     if len(set(conds)) != len(conds):
         raise ConfigError(f"eval.conditions lists a condition twice: {conds}")
     kind = cfg.crowd.kind.value
-    default = compose_section("crowd", kind, CrowdConfig)
+    default = sections.crowds[kind]
     changed = _changed(cfg.crowd, default)
     simulated = [c for c in conds if c != "replay"]
     if kind == "random_walk" and changed:
@@ -153,25 +167,17 @@ def check_overrides(cfg) -> None:
 
 
 # ------------------------------------------------------------------------------------------ cells
-def _sf_crowd(cfg, visible: bool):
-    from idc.config import CrowdConfig, compose_section
-
-    cr = cfg.crowd if cfg.crowd.kind.value == "social_force" else compose_section("crowd", "social_force",
-                                                                                  CrowdConfig)
+def _sf_crowd(cfg, visible: bool, sections: Sections):
+    cr = cfg.crowd if cfg.crowd.kind.value == "social_force" else sections.crowds["social_force"]
     return dataclasses.replace(cr, robot_visible=visible)
 
 
-def _replay_crowd(cfg):
-    from idc.config import CrowdConfig, compose_section
-
-    return cfg.crowd if cfg.crowd.kind.value == "zara_replay" else compose_section("crowd", "zara_replay",
-                                                                                   CrowdConfig)
+def _replay_crowd(cfg, sections: Sections):
+    return cfg.crowd if cfg.crowd.kind.value == "zara_replay" else sections.crowds["zara_replay"]
 
 
-def _scene(cfg, name: str):
-    from idc.config import SceneConfig, compose_section
-
-    return cfg.scene if cfg.scene.name == name else compose_section("scene", name, SceneConfig)
+def _scene(cfg, name: str, sections: Sections):
+    return cfg.scene if cfg.scene.name == name else sections.scene(name)
 
 
 def clearance(cfg) -> float:
@@ -179,22 +185,22 @@ def clearance(cfg) -> float:
     return float(cfg.robot.radius + cfg.env.r_ped + cfg.eval.fair_margin)
 
 
-def cell_config(cfg, condition: str, scene: str, n_pedestrians: int | None = None):
+def cell_config(cfg, condition: str, scene: str, sections: Sections, n_pedestrians: int | None = None):
     """The Config of a reactive or blind cell: scene ``scene`` (its own conf/scene file unless it is the
     composed one, whose overrides are kept), the social-force crowd seeing the robot or not, task eval.task."""
     from idc.config import TaskMode
 
-    sc = _scene(cfg, scene)
+    sc = _scene(cfg, scene, sections)
     if n_pedestrians is not None:
         sc = dataclasses.replace(sc, n_pedestrians=int(n_pedestrians))
-    return dataclasses.replace(cfg, scene=sc, crowd=_sf_crowd(cfg, condition == "reactive"),
+    return dataclasses.replace(cfg, scene=sc, crowd=_sf_crowd(cfg, condition == "reactive", sections),
                                env=dataclasses.replace(cfg.env, task=TaskMode(cfg.eval.task)))
 
 
-def simulated_cell(cfg, condition: str, scene: str, n_pedestrians: int | None = None) -> Cell:
+def simulated_cell(cfg, condition: str, scene: str, sections: Sections, n_pedestrians: int | None = None) -> Cell:
     """A reactive or blind cell with its fair seeds."""
     e = cfg.eval
-    ccfg = cell_config(cfg, condition, scene, n_pedestrians)
+    ccfg = cell_config(cfg, condition, scene, sections, n_pedestrians)
     label = scene if n_pedestrians is None else f"{scene}@{int(n_pedestrians)}"
     cell = Cell(condition, label, ccfg, n_pedestrians=ccfg.scene.n_pedestrians)
     seeds, counts = fairness.fair_seeds(lambda B: make_sim(ccfg, B, "adm"), e.seed, cell.key, e.repeats,
@@ -227,7 +233,7 @@ def _read_file(path: str, dt: float | None):
     return read_trajectories(p, dt), float(dt), p.stem
 
 
-def replay_cell(cfg, scene: str | None = None) -> Cell:
+def replay_cell(cfg, sections: Sections, scene: str | None = None) -> Cell:
     """A replay cell of the scene ``scene`` (fetched data) or of ``eval.replay_file``, with its fair tasks."""
     from idc.config import SceneConfig
     from idc.data.goed import fit_walkable_box
@@ -236,17 +242,17 @@ def replay_cell(cfg, scene: str | None = None) -> Cell:
     if scene is None:
         tracks, dt, label = _read_file(e.replay_file, e.replay_dt)
     else:
-        from idc.stages.goed import load_tracks
+        from idc.data.tracks import load_tracks, raw_dir
 
         if scene not in cfg.data.dt:
             raise ConfigError(f"eval.replay_scenes: '{scene}' has no sampling interval in data.dt (known: "
                               f"{', '.join(sorted(cfg.data.dt))})")
-        tracks, dt, label = load_tracks(cfg, scene), float(cfg.data.dt[scene]), scene
+        tracks, dt, label = load_tracks(raw_dir(cfg.paths.data), scene, cfg.data.dt), float(cfg.data.dt[scene]), scene
     box = fit_walkable_box(tracks, cfg.goed.box_pad)
     poly = [[box[0], box[1]], [box[2], box[1]], [box[2], box[3]], [box[0], box[3]]]
     sc = SceneConfig(name=label, polygon=poly, waypoints=[], start=[box[0], box[1]], goal=[box[2], box[3]],
                      n_pedestrians=0, t_max=0.0, data_scene=scene)
-    ccfg = dataclasses.replace(cfg, scene=sc, crowd=_replay_crowd(cfg))
+    ccfg = dataclasses.replace(cfg, scene=sc, crowd=_replay_crowd(cfg, sections))
     cell = Cell("replay", label, ccfg, tracks=tracks, sample_dt=dt, box=box)
     step = int(tracks.attrs["frame_step"])
     g = (tracks["frame"].to_numpy() - int(tracks["frame"].min())) // step
@@ -264,7 +270,9 @@ def replay_cell(cfg, scene: str | None = None) -> Cell:
         if not cands:
             break
         data = fairness.replay_episodes(tracks, dt, cands, scene=label)
-        sim = make_sim(ccfg, len(cands), "adm", data, box)
+        # the scene's time-out is a positive bound here; each episode's own comes with its replay data
+        probe = dataclasses.replace(ccfg, scene=dataclasses.replace(sc, t_max=max(c[3] for c in cands)))
+        sim = make_sim(probe, len(cands), "adm", data, box)
         ids = np.arange(len(cands))
         pos, act = fairness.crowd_future(sim, ids, [0] * len(cands), e.fair_horizon, queue=ids)
         codes = fairness.blocked(pos, act, data.start, data.goal, clearance(cfg))
@@ -287,8 +295,9 @@ def replay_cell(cfg, scene: str | None = None) -> Cell:
     return cell
 
 
-def plan_cells(cfg) -> list[Cell]:
-    """Every cell of the evaluation, in table order: conditions (config order) × scenes, then density."""
+def plan_cells(cfg, sections: Sections) -> list[Cell]:
+    """Every cell of the evaluation, in table order: conditions (config order) × scenes, then density
+    (``sections``: :func:`idc.stages.sections.eval_sections`)."""
     e = cfg.eval
     cells = []
     for cond in e.conditions:
@@ -296,13 +305,13 @@ def plan_cells(cfg) -> list[Cell]:
             scenes = [None] if e.replay_file is not None else list(e.replay_scenes)
             if not scenes:
                 raise ConfigError("the replay condition needs eval.replay_scenes or --replay FILE")
-            cells += [replay_cell(cfg, s) for s in scenes]
+            cells += [replay_cell(cfg, sections, s) for s in scenes]
         else:
-            cells += [simulated_cell(cfg, cond, s) for s in e.scenes]
+            cells += [simulated_cell(cfg, cond, s, sections) for s in e.scenes]
     for n in e.density:
         if int(n) < 1:
             raise ConfigError(f"eval.density: pedestrian counts must be >= 1, got {n}")
-        cells.append(simulated_cell(cfg, "blind", e.density_scene, int(n)))
+        cells.append(simulated_cell(cfg, "blind", e.density_scene, sections, int(n)))
     keys = [c.key for c in cells]
     dup = sorted({k for k in keys if keys.count(k) > 1})
     if dup:

@@ -115,11 +115,12 @@ class EpisodeResult:
     trace: dict | None = None  # arrays of the whole episode (recorded episodes only)
 
 
-def scene_config(cfg, scene: str, condition: str = "reactive"):
-    """The Config of the simulated cell (condition, scene) (:func:`idc.eval.conditions.cell_config`)."""
+def scene_config(cfg, scene: str, sections, condition: str = "reactive"):
+    """The Config of the simulated cell (condition, scene) (:func:`idc.eval.conditions.cell_config`;
+    ``sections``: :func:`idc.stages.sections.eval_sections`)."""
     from idc.eval.conditions import cell_config
 
-    return cell_config(cfg, condition, scene)
+    return cell_config(cfg, condition, scene, sections)
 
 
 def _as_cells(cfg, cells):

@@ -84,19 +84,23 @@ def _write_frame(path: Path, df, keys: list[str]) -> None:
     io.write_csv(path.with_name(f"timing_{path.name}"), df[[*keys, *timing]])
 
 
+def _finite_or_none(x):
+    import math
+
+    return float(x) if isinstance(x, (int, float)) and math.isfinite(float(x)) else None
+
+
 def headline_metrics(summary, learned: list[str], ratio: dict | None) -> dict:
     """What ``dvc metrics show`` prints for the evaluation: the completion rate of each learned policy per
     condition and scene (``completion.<condition>.<scene>.<policy>``) and the IDC-SRAN / ADM-RL
     peak-acceleration ratio per cell (``peak_acc_ratio.<condition/scene>``). Everything else is in metrics.json
     and summary.csv."""
-    from idc.eval.report import _clean
-
     out: dict = {"completion": {}}
     for _, r in summary[summary["policy"].isin(learned)].iterrows():
         out["completion"].setdefault(r["condition"], {}).setdefault(r["scene"], {})[r["policy"]] = \
-            _clean(r["completion_rate"])
+            _finite_or_none(r["completion_rate"])
     if ratio:
-        out["peak_acc_ratio"] = {k: _clean(v) for k, v in ratio.items()}
+        out["peak_acc_ratio"] = {k: _finite_or_none(v) for k, v in ratio.items()}
     return out
 
 
@@ -105,9 +109,11 @@ def _run(cfg: Config, run_) -> StageResult:
 
     from idc import tracking
     from idc.eval import conditions, parallel, policies, report, runner
+    from idc.stages.sections import eval_sections
 
     _validate(cfg)
-    conditions.check_overrides(cfg)
+    sections = eval_sections(cfg)  # the crowd and scene sections of every cell, composed here
+    conditions.check_overrides(cfg, sections)
     e = cfg.eval
     specs = policies.resolve_specs(cfg)  # every learned file checked before any work
     for spec in specs:  # a policy.pt beside another run's files (a killed or mixed run folder) is refused
@@ -117,7 +123,7 @@ def _run(cfg: Config, run_) -> StageResult:
     final = out_dir(cfg)
     preflight(final, "eval")
     t_plan = time.perf_counter()
-    cells = conditions.plan_cells(cfg)  # fair episodes of every (condition, scene)
+    cells = conditions.plan_cells(cfg, sections)  # fair episodes of every (condition, scene)
     plan_wall = time.perf_counter() - t_plan
     runner.check_learned(cells, specs)  # a policy that does not fit its env fails here, not mid-run
     names = [s.name for s in specs]

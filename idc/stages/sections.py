@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 
-from idc.config import Config, CrowdConfig, SceneConfig, TaskMode, compose_section, load_config
+from idc.config import Config, CrowdConfig, SceneConfig, compose_section, load_config
 
 __all__ = ["eval_scene_config", "goed_replay_config", "goed_replay_configs", "train_scenes"]
 
@@ -23,18 +23,13 @@ def train_scenes(cfg: Config) -> dict[str, SceneConfig] | None:
     return {n: compose_section("scene", n, SceneConfig) for n in dict.fromkeys(names) if n != cfg.scene.name}
 
 
-def eval_scene_config(cfg: Config, scene: str) -> Config:
-    """``cfg`` with scene ``scene``, the evaluation crowd ``eval.crowd`` and task ``eval.task``.
+def eval_scene_config(cfg: Config, scene: str, condition: str = "reactive") -> Config:
+    """``cfg`` of the simulated evaluation cell (``condition``, ``scene``): the scene's conf/scene section (the
+    composed one keeps its command-line overrides), the social-force crowd seeing the robot (reactive) or not
+    (blind), task ``eval.task`` (:func:`idc.eval.conditions.cell_config` over :func:`eval_sections`)."""
+    from idc.eval.conditions import cell_config
 
-    The scene and crowd sections come from ``conf/scene/<scene>.yaml`` and ``conf/crowd/<eval.crowd>.yaml``
-    (composed by :func:`idc.config.compose_section`), except that the already composed section is kept, with
-    its command-line overrides, when it is of that name or kind.
-    """
-    sc = cfg.scene if cfg.scene.name == scene else compose_section("scene", scene, SceneConfig)
-    kind = cfg.eval.crowd.value
-    cr = cfg.crowd if cfg.crowd.kind.value == kind else compose_section("crowd", kind, CrowdConfig)
-    env = dataclasses.replace(cfg.env, task=TaskMode(cfg.eval.task))
-    return dataclasses.replace(cfg, scene=sc, crowd=cr, env=env)
+    return cell_config(cfg, condition, scene, eval_sections(cfg))
 
 
 def goed_replay_config(cfg: Config, scene: str) -> Config:
@@ -49,3 +44,16 @@ def goed_replay_config(cfg: Config, scene: str) -> Config:
 def goed_replay_configs(cfg: Config) -> tuple[Config, ...]:
     """:func:`goed_replay_config` of every scene of ``goed.scenes``, in order (the IRL loop's E_G envs)."""
     return tuple(goed_replay_config(cfg, s) for s in cfg.goed.scenes)
+
+
+def eval_sections(cfg: Config):
+    """The config sections ``idc eval``'s cells are built from (:class:`idc.eval.conditions.Sections`): the
+    conf/crowd defaults of the social-force and replay crowds and of the composed crowd's kind, and every scene
+    of ``eval.scenes`` and ``eval.density_scene`` (the composed scene keeps its command-line overrides)."""
+    from idc.eval.conditions import Sections
+
+    kinds = dict.fromkeys(["social_force", "zara_replay", cfg.crowd.kind.value])
+    names = dict.fromkeys([*cfg.eval.scenes, *([cfg.eval.density_scene] if cfg.eval.density else [])])
+    return Sections(crowds={k: compose_section("crowd", k, CrowdConfig) for k in kinds},
+                    scenes={n: cfg.scene if n == cfg.scene.name else compose_section("scene", n, SceneConfig)
+                            for n in names})

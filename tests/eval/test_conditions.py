@@ -11,6 +11,7 @@ from typer.testing import CliRunner
 from idc.config import load_config
 from idc.errors import ConfigError, IdcError
 from idc.eval import conditions, fairness
+from idc.stages.sections import eval_sections
 
 BASE = ["tracking.enabled=false", "profile=quick"]
 DATA = Path("/work/shared/data/eth_ucy")
@@ -59,13 +60,17 @@ def test_cli_unknown_override_is_one_line_and_exit_2(tmp_path):
     assert isinstance(res.exception, ConfigError) and "lacks replay" in str(res.exception)
 
 
+def _replay_cell(cfg):
+    return conditions.replay_cell(cfg, eval_sections(cfg))
+
+
 def test_conditions_set_the_crowd_and_keep_social_force_overrides():
     cfg = _cfg("crowd=social_force", "crowd.sfm_v0=1.0")
-    blind = conditions.cell_config(cfg, "blind", "eth")
-    reactive = conditions.cell_config(cfg, "reactive", "eth")
+    blind = conditions.cell_config(cfg, "blind", "eth", eval_sections(cfg))
+    reactive = conditions.cell_config(cfg, "reactive", "eth", eval_sections(cfg))
     assert (blind.crowd.robot_visible, reactive.crowd.robot_visible) == (False, True)
     assert blind.crowd.sfm_v0 == reactive.crowd.sfm_v0 == 1.0
-    assert conditions.cell_config(_cfg(), "blind", "corridor").crowd.kind.value == "social_force"
+    assert conditions.cell_config(_cfg(), "blind", "corridor", eval_sections(_cfg())).crowd.kind.value == "social_force"
 
 
 # ------------------------------------------------------------------------------------------ replay files
@@ -94,7 +99,7 @@ def test_any_eth_ucy_file_makes_fair_replay_episodes(rel):
     if not (DATA / rel).is_file():
         pytest.skip("shared ETH/UCY data not here")
     cfg = _cfg("eval.conditions=[replay]", f"eval.replay_file={DATA / rel}", "eval.repeats=6")
-    cell = conditions.replay_cell(cfg)
+    cell = conditions.replay_cell(cfg, eval_sections(cfg))
     if rel.startswith("eth"):
         assert cell.sample_dt == pytest.approx(0.4 * 10 / 6)  # eth at 0.667 s, known from the file name
     assert {t[4] for t in cell.tasks} == {"along", "across"}  # candidates alternate; the unfair ones drop
@@ -120,9 +125,9 @@ def test_a_file_that_cannot_make_a_fair_episode_is_named(tmp_path):
     cfg = _cfg("eval.conditions=[replay]", f"eval.replay_file={path}", "eval.replay_dt=0.4", "eval.repeats=2",
                "eval.fair_attempts=2")
     with pytest.raises(fairness.UnfairError, match="packed.txt: cannot make 2 fair episodes") as e:
-        conditions.replay_cell(cfg)
+        conditions.replay_cell(cfg, eval_sections(cfg))
     assert "\n" not in str(e.value)
     unknown = tmp_path / "other.txt"
     unknown.write_text(path.read_text())
     with pytest.raises(ConfigError, match="unknown sampling interval"):
-        conditions.replay_cell(_cfg("eval.conditions=[replay]", f"eval.replay_file={unknown}"))
+        _replay_cell(_cfg("eval.conditions=[replay]", f"eval.replay_file={unknown}"))

@@ -9,6 +9,7 @@ from hypothesis import strategies as st
 
 from idc.config import load_config
 from idc.eval import conditions, fairness
+from idc.stages.sections import eval_sections
 
 BASE = ["tracking.enabled=false", "profile=quick"]
 
@@ -63,11 +64,11 @@ def test_fair_seeds_keep_start_and_goal_clear(base, condition):
 
     cfg = _base_cfg()
     cfg = dataclasses.replace(cfg, eval=dataclasses.replace(cfg.eval, seed=base))
-    cell = conditions.simulated_cell(cfg, condition, "corridor")
+    cell = conditions.simulated_cell(cfg, condition, "corridor", eval_sections(cfg))
     _check_fair(cell, cfg)
     k = cell.counts
     assert k.accepted == 6 and k.candidates == k.accepted + sum(k.rejected.values())
-    again = conditions.simulated_cell(cfg, condition, "corridor")
+    again = conditions.simulated_cell(cfg, condition, "corridor", eval_sections(cfg))
     assert again.seeds == cell.seeds
 
 
@@ -75,7 +76,7 @@ def test_a_crowd_with_no_fair_start_is_a_one_line_error():
     cfg = load_config([*BASE, "eval.repeats=2", "eval.scenes=[corridor]", "scene=corridor",
                        "scene.n_pedestrians=60", "eval.fair_attempts=2", "eval.fair_margin=2.0"])
     with pytest.raises(fairness.UnfairError, match="blind/corridor: episode .* no fair start") as e:
-        conditions.simulated_cell(cfg, "blind", "corridor")
+        conditions.simulated_cell(cfg, "blind", "corridor", eval_sections(cfg))
     assert "\n" not in str(e.value)
 
 

@@ -10,7 +10,7 @@ import pytest
 
 from idc.config import load_config
 from idc.eval import policies, runner
-from idc.stages.sections import eval_scene_config
+from idc.stages.sections import eval_scene_config, eval_sections
 
 BASE = ["tracking.enabled=false", "profile=quick"]
 
@@ -18,7 +18,7 @@ BASE = ["tracking.enabled=false", "profile=quick"]
 def _setup(*overrides, scene="corridor", condition="reactive"):
     cfg = load_config([*BASE, f"eval.scenes=[{scene}]", *overrides])
     specs = policies.resolve_specs(cfg)
-    scfgs = {scene: runner.scene_config(cfg, scene, condition)}
+    scfgs = {scene: runner.scene_config(cfg, scene, eval_sections(cfg), condition)}
     return cfg, specs, runner.plan_jobs(cfg, scfgs, specs)
 
 
