@@ -35,8 +35,9 @@ MANIFEST = "manifest.json"
 MANIFEST_FORMAT = 1
 
 
-class WriteError(IdcError):
-    """An output could not be written (no space, no permission, a read-only file system)."""
+class WriteError(IdcError, OSError):
+    """An output could not be written (no space, no permission, a read-only file system); still an
+    ``OSError`` for callers that catch one."""
 
 
 class UnitError(IdcError):
@@ -60,6 +61,8 @@ def _display(path: Path) -> Path:
 
 
 def _write_error(path: Path, exc: OSError) -> WriteError:
+    if isinstance(exc, WriteError):  # already one line naming its file
+        return exc
     reason = exc.strerror or " ".join(str(exc).split()) or type(exc).__name__
     return WriteError(f"{_display(path)}: cannot write ({reason})")
 
