@@ -6,7 +6,9 @@ compose API (no ``@hydra.main``, no change of working directory), validates the 
 :class:`Config` instance. Stages receive that object and nothing reads a ``DictConfig`` later.
 
 Every way an override can be wrong becomes a :class:`~idc.errors.ConfigError` with a one-line message that
-names the key and, for config groups, the valid choices; the CLI prints it and exits with code 2.
+names the key and, for config groups, the valid choices; the CLI prints it and exits with code 2. That includes
+values: every numeric leaf has a declared rule in :data:`RULES` (finite, sign, range, a whole number >= 1 for a
+count), checked by :func:`validate_values` at conversion, before any stage starts.
 """
 
 from __future__ import annotations

@@ -17,7 +17,9 @@ Reads the learned policies named in ``eval.policy_paths`` (and needs nothing for
   ``fig_acc_bars.png`` (Fig. 13) and ``config.yaml``.
 
 One MLflow run holds the summary as metrics (``eval/<scene>/<policy>/<metric>``) and the files as artifacts.
-Everything is computed before anything is written, and every file is written atomically.
+Everything is computed before anything is written, and the files are written as one unit (a temp folder with a
+``manifest.json``, swapped in at the end: :func:`idc.io.stage_output`). A learned policy whose run folder holds
+another run's files is refused before any episode (:func:`idc.io.verify_unit`).
 """
 
 from __future__ import annotations

@@ -16,7 +16,11 @@ Outputs:
   ``eval_completion``, ``eval_collision``, ``eval_timeout``, ``eval_peak_acc`` (NaN on iterations without an
   evaluation, see ``algo.eval_every``), ``fps`` (whole iteration incl. evaluation), ``train_fps``,
   ``collect_fps``, ``r_<term>`` (each weighted reward term's mean per step), training-episode rates;
-* ``metrics.json``, ``config.yaml``, ``fig_losses.png`` (Fig. 8 style), ``fig_tar.png`` (Fig. 9 style).
+* ``metrics.json``, ``config.yaml``, ``fig_losses.png`` (Fig. 8 style), ``fig_tar.png`` (Fig. 9 style);
+* ``manifest.json`` — the files of this run (:func:`idc.io.stage_output`): they are written together at the
+  end and swapped in at once; ``checkpoint.pt`` is updated in place during the run and carries over.
+
+``--resume`` refuses a config that differs from the checkpoint's outside :data:`RESUME_MAY_CHANGE`.
 """
 
 from __future__ import annotations
