@@ -220,6 +220,33 @@ def test_sigkill_between_writes_keeps_the_old_unit_and_the_next_run_cleans_up(fe
     assert goed.goed_dir(cfg0) == dest
 
 
+@pytest.mark.slow
+def test_sigkill_of_rl_train_between_writes_leaves_the_old_run_for_eval(tmp_path):
+    """The issue's case: a run killed between policy.pt and metrics.json; the folder still holds the old run
+    (its checkpoint.pt, updated in place, is the killed run's resume state), which a reader accepts."""
+    from idc.models.policy import load_policy
+    from idc.stages import rl as stage
+
+    args = [f"paths.root={tmp_path}", "tracking.enabled=false", "profile=quick", "reward.social=false",
+            "algo.max_iterations=1", "rl.bc_frames=0", "algo.eval_episodes=1", "env.t_max=4"]
+    dest = stage.out_dir(load_config(args))
+    assert invoke_main("rl", "train", *args)[0] == 0
+    before = _digest(dest)
+    env = {**os.environ, "PYTHONPATH": str(REPO), "MPLBACKEND": "Agg"}
+    proc = subprocess.run([sys.executable, "-c", KILL_SCRIPT, "rl", "train", *args, "seed=1"], cwd=tmp_path,
+                          env=env, capture_output=True, text=True, timeout=300, check=False)
+    assert proc.returncode == -signal.SIGKILL, proc.stderr
+    half = next(p for p in dest.parent.iterdir() if p.name.startswith(f".{dest.name}.tmp-"))
+    assert {"policy.pt", "curves.csv", "metrics.json"} <= {p.name for p in half.iterdir()}  # killed after these
+    after = _digest(dest)
+    assert after.pop("checkpoint.pt") != before.pop("checkpoint.pt") and after == before  # the old run, intact
+    io.verify_unit(dest, need=["policy.pt"])
+    load_policy(dest / "policy.pt")
+    assert invoke_main("rl", "train", *args, "seed=1")[0] == 0  # the next run replaces it and cleans up
+    assert not [p for p in dest.parent.iterdir() if p.name.startswith(".")]
+    assert _digest(dest)["policy.pt"] != before["policy.pt"]
+
+
 def test_leftovers_of_dead_processes_are_removed_and_a_cut_swap_is_undone(tmp_path):
     dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
                           text=True, check=True).stdout.strip()
