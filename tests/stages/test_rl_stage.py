@@ -53,7 +53,7 @@ def test_quick_profile_smoke(tmp_path, variant, name, mode, act_dim):
     sim = make_sim(cfg, batch_size=3)
     sim.reset()
     pol_layout = pol.layout
-    assert pol.mode == mode and pol_layout == sim.layout
+    assert pol.mode == mode and pol_layout == sim.layout.to_dict()  # the checkpoint keeps the layout as data
     assert pol.settings["decision_steps"] == cfg.env.decision_steps
     a = pol.act(sim.observe())
     assert a.shape == (3, act_dim) and a.dtype == np.float64
