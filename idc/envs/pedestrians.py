@@ -377,8 +377,7 @@ def sf_update(ids, pos, vel, goal, via, via_point, v0, W, R, route_clearance, wa
     S = W.shape[0]
     w0p, w1p = 0.5 * (1.0 + lam) * A_m, 0.5 * (1.0 - lam) * A_m
     cutoff = 50.0 / inv_B  # partners farther than r_ij + 50 B exert less than A/m e^-50 (~5e-21 m/s²)
-    ax_ = np.empty(n)
-    ay_ = np.empty(n)
+    ax_, ay_, ex_, ey_, fx_, fy_ = np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n)
     tgt = np.empty((n, 2))
     deepest = -np.inf
     for kb in range(K):
@@ -393,25 +392,56 @@ def sf_update(ids, pos, vel, goal, via, via_point, v0, W, R, route_clearance, wa
         for k in range(substeps):
             rx, ry = rpos[b, 0] + rvel[b, 0] * (k * h), rpos[b, 1] + rvel[b, 1] * (k * h)
             for i in range(n):
-                zx, zy, ux, uy = pos[b, i, 0], pos[b, i, 1], vel[b, i, 0], vel[b, i, 1]
-                tx, ty = tgt[i, 0] - zx, tgt[i, 1] - zy
+                tx, ty = tgt[i, 0] - pos[b, i, 0], tgt[i, 1] - pos[b, i, 1]
                 inv = 1.0 / max(math.hypot(tx, ty), 1e-9)
-                ex, ey = tx * inv, ty * inv
+                ex_[i], ey_[i] = tx * inv, ty * inv
                 vt = v0[b, i] * inv_tau * inv
-                fx, fy = 0.0, 0.0
-                for j in range(n + 1 + S):
-                    if j < n:  # another walker
-                        if j == i:
-                            continue
-                        dx, dy = zx - pos[b, j, 0], zy - pos[b, j, 1]
-                        rsum, w0, w1, ox, oy = 2.0 * r, w0p, w1p, vel[b, j, 0], vel[b, j, 1]
-                    elif j == n:  # the robot
+                ax_[i] = tx * vt - vel[b, i, 0] * inv_tau
+                ay_[i] = ty * vt - vel[b, i, 1] * inv_tau
+                fx_[i], fy_[i] = 0.0, 0.0
+            # walker pairs, each once: distance, overlap and exp(·) are shared; each side adds its own term, so
+            # every walker still sums its partners in ascending order (then the robot, then the walls)
+            rw = 2.0 * r
+            cw = (rw + cutoff) ** 2
+            for i in range(n):
+                zx, zy, ux, uy = pos[b, i, 0], pos[b, i, 1], vel[b, i, 0], vel[b, i, 1]
+                for j in range(i + 1, n):
+                    dx, dy = zx - pos[b, j, 0], zy - pos[b, j, 1]
+                    d2 = dx * dx + dy * dy
+                    if d2 > cw:  # exp((r_ij - d_ij)/B) < e^-50: a force below 1e-20 m/s², left out
+                        continue
+                    d = max(math.sqrt(d2), 1e-9)
+                    inv_d = 1.0 / d
+                    sg = rw - d
+                    deepest = max(deepest, sg)
+                    E = math.exp(sg * inv_B)
+                    mi = (w0p - w1p * ((dx * ex_[i] + dy * ey_[i]) * inv_d)) * E
+                    mj = (w0p - w1p * (((-dx) * ex_[j] + (-dy) * ey_[j]) * inv_d)) * E
+                    if sg > 0.0:  # body force k g and sliding friction κ g Δv^t_ji t_ij, t_ij = i n_ij
+                        im = kappa_m * sg * ((vel[b, j, 0] - ux) * (-dy) + (vel[b, j, 1] - uy) * dx) * inv_d
+                        re = mi + k_m * sg
+                        fx_[i] += (dx * re - dy * im) * inv_d
+                        fy_[i] += (dx * im + dy * re) * inv_d
+                        re = mj + k_m * sg
+                        fx_[j] += ((-dx) * re - (-dy) * im) * inv_d
+                        fy_[j] += ((-dx) * im + (-dy) * re) * inv_d
+                    else:
+                        fx_[i] += dx * (mi * inv_d)
+                        fy_[i] += dy * (mi * inv_d)
+                        fx_[j] += (-dx) * (mj * inv_d)
+                        fy_[j] += (-dy) * (mj * inv_d)
+            for i in range(n):
+                zx, zy, ux, uy = pos[b, i, 0], pos[b, i, 1], vel[b, i, 0], vel[b, i, 1]
+                ex, ey = ex_[i], ey_[i]
+                fx, fy = fx_[i], fy_[i]
+                for j in range(1 + S):
+                    if j == 0:  # the robot
                         if not has_robot:
                             continue
                         dx, dy = zx - rx, zy - ry
                         rsum, w0, w1, ox, oy = r + r_robot, w0p, w1p, rvel[b, 0], rvel[b, 1]
                     else:  # a wall, at its closest point
-                        m = j - n - 1
+                        m = j - 1
                         wx, wy = W[m, 0], W[m, 1]
                         abx, aby = W[m, 2] - wx, W[m, 3] - wy
                         qx, qy = zx - wx, zy - wy
@@ -423,14 +453,14 @@ def sf_update(ids, pos, vel, goal, via, via_point, v0, W, R, route_clearance, wa
                         rsum, w0, w1, ox, oy = r, A_m, 0.0, 0.0, 0.0
                     d2 = dx * dx + dy * dy
                     cut = rsum + cutoff
-                    if d2 > cut * cut:  # exp((r_ij - d_ij)/B) < e^-50: a force below 1e-20 m/s², left out
+                    if d2 > cut * cut:
                         continue
                     d = max(math.sqrt(d2), 1e-9)
                     inv_d = 1.0 / d
                     sg = rsum - d
                     deepest = max(deepest, sg)
                     mag = (w0 - w1 * ((dx * ex + dy * ey) * inv_d)) * math.exp(sg * inv_B)
-                    if sg > 0.0:  # body force k g and sliding friction κ g Δv^t_ji t_ij, t_ij = i n_ij
+                    if sg > 0.0:
                         dvt = (ox - ux) * (-dy) + (oy - uy) * dx
                         re, im = mag + k_m * sg, kappa_m * sg * dvt * inv_d
                         fx += (dx * re - dy * im) * inv_d
@@ -438,8 +468,8 @@ def sf_update(ids, pos, vel, goal, via, via_point, v0, W, R, route_clearance, wa
                     else:
                         fx += dx * (mag * inv_d)
                         fy += dy * (mag * inv_d)
-                ax_[i] = tx * vt - ux * inv_tau + fx
-                ay_[i] = ty * vt - uy * inv_tau + fy
+                ax_[i] += fx
+                ay_[i] += fy
             for i in range(n):
                 ux, uy = vel[b, i, 0] + ax_[i] * h, vel[b, i, 1] + ay_[i] * h
                 sp = math.hypot(ux, uy)
