@@ -12,7 +12,8 @@ BIN    := $(VENV)/bin
 # The ETH/UCY files are fetched from here (a local directory or an http(s) URL base).
 export IDC_DATA_SOURCE ?= $(abspath ../shared/data/eth_ucy)
 
-PROFILE ?= $(shell sed -n 's/^profile: *//p' params.yaml)
+LOCK_PROFILE := $(shell sed -n 's/^profile: *//p' params.yaml)
+PROFILE ?= $(LOCK_PROFILE)
 IDC    := $(BIN)/idc
 
 .PHONY: demo pipeline test venv lint bench clean
@@ -30,9 +31,15 @@ demo: pipeline
 
 # The stages of dvc.yaml, always all of them, under one MLflow parent run (docs/PIPELINE.md); `dvc repro`
 # runs the same commands and skips what is up to date.
+# On the profile of params.yaml the outputs are byte-identical to those dvc.lock records: `dvc commit` then only
+# copies goed.parquet, reward.pt and the policies into DVC's cache (without it, `dvc status` says "not in
+# cache"). It changes nothing and fails if any output or dependency differs from the lock (code or config
+# changed since the lock was committed); the note below says so and `dvc status` lists what.
 pipeline: venv
 	$(IDC) pipeline profile=$(PROFILE)
 	@echo; cat outputs/eval/table.md
+	@if [ "$(PROFILE)" = "$(LOCK_PROFILE)" ] && [ -x $(BIN)/dvc ]; then \
+	  $(BIN)/dvc commit < /dev/null || echo "note: the outputs differ from dvc.lock; \`dvc status\` lists them"; fi
 
 # pytest-xdist: one worker per core (at most 4), a test file's tests on one worker (module fixtures run once)
 test: venv

@@ -145,7 +145,7 @@ def _cli_process() -> bool:
 def run_start_ms() -> int:
     """The start of a stage's run: the process start for the first run of an ``idc`` command (the stage's
     run covers its imports, as the stage's measured time does), else now."""
-    if _cli_process() and not _ended:
+    if _cli_process() and not _started:
         return process_start_ms()
     return int(time.time() * 1000)
 
@@ -388,13 +388,14 @@ def _dvc_parent(mlflow, cfg: Config, exp_id: str, repro: str) -> str:
 
 _ended: list[tuple[str, str, str]] = []  # (store, run id, status) of the runs this process ended
 _at_exit: list[bool] = []  # whether _stamp_end_at_exit is registered
+_started: list[str] = []  # the runs this process opened
 
 
 def _stamp_end_at_exit() -> None:
     """Move the end of this process's runs to its exit: the stage's process is not over when its body is
     (MLflow's and torch's exit handlers take a few seconds), and the run should last as long as the stage.
     Registered before mlflow is imported, so that it runs after mlflow's own exit handlers."""
-    if not _ended:
+    if not _ended or len(_started) != 1:  # a process of several runs (a sweep): each ends when it ended
         return
     with contextlib.suppress(Exception):
         from mlflow.tracking import MlflowClient
@@ -455,6 +456,7 @@ def start_run(cfg: Config, stage: str, run_name: str | None = None, tags: dict |
                 all_tags["mlflow.parentRunId"] = parent
             created = MlflowClient().create_run(exp_id, start_time=run_start_ms(), tags=all_tags,
                                                 run_name=run_label(cfg, run_name or stage))
+        _started.append(created.info.run_id)
         active = mlflow.start_run(run_id=created.info.run_id)
         started = True
         run = Run(mlflow, active.info.run_id, exp_id, uri)

@@ -81,7 +81,7 @@ def test_a_stage_run_has_the_resolved_config_tags_and_step_metrics(cfg_for, monk
     # in process (not an idc command) the run starts when start_run is called, not when the process did
     assert r.info.start_time > tracking.process_start_ms()
     monkeypatch.setattr("sys.argv", ["/venv/bin/idc", "rl", "train"])  # an idc command: from its start
-    monkeypatch.setattr(tracking, "_ended", [])  # (its first run)
+    monkeypatch.setattr(tracking, "_started", [])  # (its first run)
     assert tracking.run_start_ms() == tracking.process_start_ms()
     history = _client(cfg).get_metric_history(r.info.run_id, "rl/tar")
     assert [(m.step, m.value) for m in history] == [(0, -10.0), (1, -9.0), (2, -8.0)]
