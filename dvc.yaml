@@ -61,6 +61,7 @@ stages:
     deps:
       - data/goed/goed.parquet
       - data/raw/eth_ucy
+      - idc/algos/conditional.py
       - idc/algos/ciirl.py
       - idc/algos/dagger.py
       - idc/algos/irl_bc.py
