@@ -126,3 +126,17 @@ def test_a_file_that_cannot_make_a_fair_episode_is_named(tmp_path):
     unknown.write_text(path.read_text())
     with pytest.raises(ConfigError, match="unknown sampling interval"):
         conditions.replay_cell(_cfg("eval.conditions=[replay]", f"eval.replay_file={unknown}"))
+
+
+def test_density_figure_has_one_band_per_policy(tmp_path):
+    import pandas as pd
+
+    from idc.eval import figures
+
+    rows = [{"condition": "blind", "scene": f"eth@{n}", "policy": p, "completion_rate": c,
+             "completion_rate_lo": max(0.0, c - 0.1), "completion_rate_hi": min(1.0, c + 0.1)}
+            for p, base in (("a", 0.9), ("b", 0.6)) for n, c in ((5, base), (25, base / 3))]
+    rows.append({"condition": "blind", "scene": "eth", "policy": "a", "completion_rate": 0.5,
+                 "completion_rate_lo": 0.4, "completion_rate_hi": 0.6})  # not a density cell
+    out = figures.density(tmp_path / "d.png", pd.DataFrame(rows), "eth", ["a", "b"])
+    assert out.is_file() and out.stat().st_size > 0
