@@ -230,7 +230,11 @@ stages:
       - idc/envs/rewards.py
       - idc/envs/scene.py
       - idc/envs/sf_robot.py
+      - idc/eval/conditions.py
+      - idc/eval/fairness.py
       - idc/eval/figures.py
+      - idc/eval/oracle.py
+      - idc/eval/orca.py
       - idc/eval/parallel.py
       - idc/eval/policies.py
       - idc/eval/report.py
@@ -256,13 +260,14 @@ stages:
           - eval
       - conf/scene/eth.yaml:
       - conf/scene/corridor.yaml:
+      - conf/crowd/random_walk.yaml:
       - conf/crowd/social_force.yaml:
       - conf/env/default.yaml:
       - conf/robot/fmwr.yaml:
     outs:
-      - outputs/eval/eth:
+      - outputs/eval/reactive:
           cache: false
-      - outputs/eval/corridor:
+      - outputs/eval/fairness.csv:
           cache: false
       - outputs/eval/episodes.csv:
           cache: false
