@@ -10,9 +10,9 @@ time of ``idc eval --repeats 100`` for all five policies in both scenes on the a
 episode lasts as long as a run along the route (via scene 1's corner waypoint) at 1.2 m/s (the longest a successful episode usually is).
 
 Then the evaluation's own overhead, measured in the same process on the same chunk (goal_pd, scene 1): the
-chunk with every episode's decisions timed (the previous behaviour) against the default, where only the first
-``eval.timing_episodes`` episodes are, and the implied wall time of 1,000 episodes without figures on the
-available cores at the measured rate.
+chunk with every episode's decisions timed (the previous behaviour) against none timed (the default for every
+episode after the first ``eval.timing_episodes``), and the implied wall time of 1,000 episodes without figures
+on the available cores at the measured rate.
 
     .venv/bin/python bench/bench_eval.py [--episodes 25] [--t-max 20]
 """
@@ -91,9 +91,8 @@ def main() -> None:
         job = next(j for j in runner.plan_jobs(cfg, {"eth": scfg}, specs) if j.spec.name == "goal_pd")
         job = dataclasses.replace(job, record=frozenset())
         walls = {}
-        for label, timed in (("all episodes timed", frozenset(job.episodes)),
-                             (f"first {cfg.eval.timing_episodes} timed (default)",
-                              frozenset(job.episodes[: cfg.eval.timing_episodes]))):
+        for label, timed in (("every episode timed (before)", frozenset(job.episodes)),
+                             ("no episode timed (the default beyond eval.timing_episodes)", frozenset())):
             t0 = time.perf_counter()
             rows = [r.row for r in runner.run_chunk(dataclasses.replace(job, timed=timed))]
             walls[label] = time.perf_counter() - t0
@@ -101,7 +100,7 @@ def main() -> None:
                   f"({len(rows) / walls[label]:.2f} episodes/s on one core)")
         a, b = walls.values()
         per_ep = b / len(job.episodes)
-        print(f"overhead ratio (all timed / default): {a / b:.2f}x; 1,000 such episodes without figures: "
+        print(f"overhead ratio (timed / untimed): {a / b:.2f}x; 1,000 such untimed episodes without figures: "
               f"{1000 * per_ep:.0f} s of one core, {1000 * per_ep / cores:.0f} s on {cores} cores "
               f"(target <= 60 s; timings taken on a shared machine)")
 
