@@ -16,7 +16,8 @@ Multi-rate timing (MODEL.md §11.2):
   positions at any control instant are the exact linear interpolation between two updates. The crowd is
   kept one update *ahead* of the robot clock for that purpose.
 * Contacts are checked at every control step: pedestrians by centre distance ≤ r_R + r_P (Eq. 22), walls
-  by pymunk's swept-disc query from the old to the new position, so nothing tunnels through a wall.
+  by a swept-disc test from the old to the new position, so nothing tunnels through a wall. The motion of a
+  decision is one compiled loop for both robots (:mod:`idc.envs.motion`), called once per crowd update.
 
 Randomness: env i draws from its own ``np.random.Generator``; :meth:`NavSim.reset` can re-seed chosen envs,
 so an evaluation episode with seed s sees the same task and crowd whatever the policy (the crowd ignores the

@@ -1,8 +1,9 @@
 """Static scene geometry: walkable polygon, walls, ray casts, distances and swept collision.
 
-This is the only module in idc that imports pymunk (ARCHITECTURE.md). Everything except
-:meth:`Scene.sweep_hits` is plain vectorised numpy over M query points; pymunk is used for the exact
-continuous collision of a moving disc against the walls, and only for the few movers near a wall.
+This is the only module in idc that imports pymunk (ARCHITECTURE.md). The per-point queries (ray casts, wall
+distance, point-in-polygon, path blocking, the swept disc, rejection sampling) are compiled numba kernels over
+the walls as (S, 4) rows (``wall_rows``), which the simulator's own kernels call directly; pymunk's
+:attr:`Scene.space` is kept as the reference the tests check the swept-disc contact against.
 
 Geometry (MODEL.md §10.3), all lengths in metres, world frame X right, Y up:
 
