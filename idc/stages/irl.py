@@ -375,7 +375,7 @@ def read_tracks(path: Path, dt: float):
         return read_trajectories(path, dt)
     except (ValueError, OSError) as exc:
         msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise IdcError(msg if msg.startswith(str(path)) else f"{path}: {msg}") from None
+        raise IdcError(msg if msg.startswith((str(path), path.name)) else f"{path}: {msg}") from None
 
 
 def score(cfg: Config, path: str | Path) -> StageResult:
@@ -402,14 +402,14 @@ def score(cfg: Config, path: str | Path) -> StageResult:
     path = Path(path)
     if not path.is_file():
         raise IdcError(f"{path}: no such trajectory file")
+    dt = _score_dt(cfg, path)
+    tracks = read_tracks(path, dt)  # a bad file is reported before anything else
     if cfg.irl.reward_path:
         reward_path = Path(cfg.irl.reward_path)
     else:
         reward_path = shipped.fallback(cfg, irl_dir(cfg) / "reward.pt", "reward")
     net = load_reward(reward_path, expected_feature_names=SOCIAL_LAYOUT.names,
                       expected_layout_version=SOCIAL_LAYOUT.version)
-    dt = _score_dt(cfg, path)
-    tracks = read_tracks(path, dt)
     box = fit_walkable_box(tracks, cfg.goed.box_pad)
     scene = make_box_scene(*box, name=path.stem)
     try:
