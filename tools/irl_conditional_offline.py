@@ -36,6 +36,9 @@ def main(argv=None) -> int:
     ap.add_argument("--broad", type=float, default=0.0)
     ap.add_argument("--reports", type=int, default=8)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--smoothness", action="store_true",
+                    help="only print the val AUC of the no-learning score −‖v_{t+1} − v_t‖ (a memory of one step, "
+                         "which σ does not have) and exit")
     args = ap.parse_args(argv)
     if not Path(args.goed).is_file():
         print(f"error: {args.goed}: no GOED; run idc data fetch and idc goed build first", file=sys.stderr)
@@ -53,6 +56,23 @@ def main(argv=None) -> int:
     dt = load_config([]).data.dt
     df = pd.read_parquet(args.goed)
     train, val = df[df["split"] == "train"], df[df["split"] == "val"]
+    if args.smoothness:
+        import numpy as np
+
+        for scene in sorted(val["scene"].unique()):
+            v = val[val["scene"] == scene].sort_values(["episode", "step"], kind="stable")
+            ep, st = v["episode"].to_numpy(), v["step"].to_numpy()
+            a = v[["action_vx", "action_vy"]].to_numpy()
+            rows = np.flatnonzero(np.r_[(ep[1:] == ep[:-1]) & (st[1:] == st[:-1] + 1), False]
+                                  & (np.hypot(a[:, 0], a[:, 1]) >= 0.2))  # the pairs of next_step_pairs
+            prev = v[[f"f{i:02d}" for i in range(24)]].to_numpy()[rows, 22:24]  # σ_t's own velocity
+            real, pert = irl_eval.next_step_pairs(v, dt)
+            r = -np.linalg.norm(real[:, 22:24] - prev, axis=-1)
+            p = -np.linalg.norm(pert[..., 22:24] - prev[:, None, :], axis=-1)
+            kinds = irl_eval.kind_aucs(r, p)
+            print(f"{scene}: smoothness score AUC {irl_eval.paired_auc(r, p):.3f} (rotations "
+                  f"{kinds['auc/rotation']:.3f}, speed {kinds['auc/speed']:.3f})")
+        return 0
     tr = conditional.expert_transitions(train, dt)
     net = RewardNet(SOCIAL_LAYOUT.names, SOCIAL_LAYOUT.version, seed=args.seed)
     with torch.no_grad():
