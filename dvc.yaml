@@ -25,7 +25,9 @@ stages:
     deps:
       - idc/data/eth_ucy.sha256
       - idc/config.py
+      - idc/data/ethucy.py
       - idc/data/fetch.py
+      - idc/data/tracks.py
       - idc/io.py
       - idc/stages/fetch.py
     params:
@@ -44,6 +46,7 @@ stages:
       - idc/data/ethucy.py
       - idc/data/fetch.py
       - idc/data/goed.py
+      - idc/data/tracks.py
       - idc/envs/observation.py
       - idc/envs/scene.py
       - idc/io.py
@@ -70,8 +73,8 @@ stages:
     deps:
       - data/goed/goed.parquet
       - data/raw/eth_ucy
-      - idc/algos/conditional.py
       - idc/algos/ciirl.py
+      - idc/algos/conditional.py
       - idc/algos/dagger.py
       - idc/algos/irl_bc.py
       - idc/algos/irl_eval.py
@@ -83,9 +86,10 @@ stages:
       - idc/data/ethucy.py
       - idc/data/fetch.py
       - idc/data/goed.py
+      - idc/data/tracks.py
       - idc/envs/controllers.py
-      - idc/envs/factory.py
       - idc/envs/fmwr.py
+      - idc/envs/motion.py
       - idc/envs/multi.py
       - idc/envs/nav_core.py
       - idc/envs/nav_env.py
@@ -96,14 +100,19 @@ stages:
       - idc/envs/rewards.py
       - idc/envs/scene.py
       - idc/envs/sf_robot.py
+      - idc/envs/task.py
+      - idc/eval/conditions.py
+      - idc/eval/fairness.py
       - idc/io.py
       - idc/models/policy.py
       - idc/models/reward_net.py
+      - idc/params.py
       - idc/plots.py
       - idc/shipped.py
       - idc/stages/fetch.py
       - idc/stages/goed.py
       - idc/stages/irl.py
+      - idc/stages/sections.py
     # The learner's reward, robot and A2C settings come from irl.* (idc/algos/ciirl.py: learner_config,
     # learner_algo_config), so conf/reward and conf/algo are not params: a reward weight never reruns IRL.
     params:
@@ -164,9 +173,10 @@ stages:
         - idc/data/ethucy.py
         - idc/data/fetch.py
         - idc/data/goed.py
+        - idc/data/tracks.py
         - idc/envs/controllers.py
-        - idc/envs/factory.py
         - idc/envs/fmwr.py
+        - idc/envs/motion.py
         - idc/envs/multi.py
         - idc/envs/nav_core.py
         - idc/envs/nav_env.py
@@ -177,14 +187,17 @@ stages:
         - idc/envs/rewards.py
         - idc/envs/scene.py
         - idc/envs/sf_robot.py
+        - idc/envs/task.py
+        - idc/eval/conditions.py
+        - idc/eval/fairness.py
         - idc/io.py
         - idc/models/policy.py
         - idc/models/reward_net.py
+        - idc/params.py
         - idc/plots.py
         - idc/shipped.py
-        - idc/stages/fetch.py
-        - idc/stages/goed.py
         - idc/stages/rl.py
+        - idc/stages/sections.py
       params:
         - conf/config.yaml:
             - seed
@@ -228,10 +241,12 @@ stages:
       - idc/data/ethucy.py
       - idc/data/fetch.py
       - idc/data/goed.py
+      - idc/data/tracks.py
       - idc/envs/controllers.py
-      - idc/envs/factory.py
       - idc/envs/fmwr.py
+      - idc/envs/motion.py
       - idc/envs/nav_core.py
+      - idc/envs/nav_env.py
       - idc/envs/observation.py
       - idc/envs/pedestrians.py
       - idc/envs/point_mass.py
@@ -239,6 +254,7 @@ stages:
       - idc/envs/rewards.py
       - idc/envs/scene.py
       - idc/envs/sf_robot.py
+      - idc/envs/task.py
       - idc/eval/conditions.py
       - idc/eval/fairness.py
       - idc/eval/figures.py
@@ -252,11 +268,11 @@ stages:
       - idc/metrics.py
       - idc/models/policy.py
       - idc/models/reward_net.py
+      - idc/params.py
       - idc/plots.py
       - idc/shipped.py
       - idc/stages/evaluate.py
-      - idc/stages/fetch.py
-      - idc/stages/goed.py
+      - idc/stages/sections.py
     # Learned policies carry their own env settings; the scripted baselines read sim.kp/kv/v_pref.
     # The outs are the results without the computation times (those differ between two runs of the same
     # config; they are in timing_*.csv and table.md). table.md, the per-scene folders (figures, GIFs,

@@ -490,6 +490,14 @@ RULES: dict[str, Rule] = {
     "algo.max_iterations": COUNT0,  # 0: the warm start only
     "algo.convergence_window": COUNT, "algo.convergence_threshold": NONNEG, "algo.eval_episodes": COUNT,
     "algo.eval_every": COUNT, "algo.hidden": COUNT, "algo.init_log_std": REAL, "algo.checkpoint_every": COUNT,
+    # eval: conditions, fair episodes, oracle and ORCA
+    "eval.density": COUNT, "eval.fair_attempts": COUNT, "eval.fair_horizon": NONNEG, "eval.fair_margin": NONNEG,
+    "eval.oracle_params": REAL, "eval.orca": REAL, "eval.replay_dt": POS, "eval.replay_min_length": POS,
+    "eval.replay_speed": POS, "eval.timing_episodes": COUNT0,
+    # irl: the conditional estimator and its sampler
+    "irl.cond_samples": COUNT, "irl.env_every": COUNT, "irl.replay": COUNT0, "irl.replay_states": COUNT0,
+    "irl.sampler_broad": FRACTION, "irl.sampler_init_std": POS, "irl.sampler_lr": POS, "irl.sampler_max_std": POS,
+    "irl.sampler_min_std": POS,
     # irl
     "irl.rounds": COUNT, "irl.lr": POS, "irl.weight_decay": NONNEG, "irl.hidden": COUNT,
     "irl.reward_steps": COUNT, "irl.batch": COUNT, "irl.rl_iterations": COUNT, "irl.rl_steps": COUNT,

@@ -300,14 +300,26 @@ class OutputUnit:
                 continue
             files[rel] = {"bytes": p.stat().st_size, "sha256": _sha256(p)}
         unit = hashlib.sha256(json.dumps(files, sort_keys=True).encode()).hexdigest()
+        stamped = [n for n in STAMPED_SIDECARS if (self.path / n).is_file()]
         return {"format": MANIFEST_FORMAT, "stage": self.stage, "unit": unit, "files": files,
-                "mutable": sorted(self.keep)}
+                "mutable": sorted(self.keep), "sidecars": stamped}
+
+    def _stamp(self, manifest: dict) -> None:
+        """Put the unit's id on the first line of each stamped sidecar (``# idc unit <id>``), so that a sidecar
+        of another run is refused like a content file although the manifest does not hash it."""
+        for name in manifest["sidecars"]:
+            p = self.path / name
+            text = p.read_text(encoding="utf-8")
+            if text.startswith(_STAMP):
+                text = text.split("\n", 1)[1] if "\n" in text else ""
+            write_text(p, f"{_STAMP}{manifest['unit']}\n{text}")
 
     def commit(self) -> Path:
         """Write ``manifest.json`` and put the folder in place of :attr:`dest` (the old one is removed)."""
         try:
             self._carry()
             manifest = self._manifest()
+            self._stamp(manifest)
             write_json(self.path / MANIFEST, manifest)
             if self.dest.exists():
                 if not _exchange(self.path, self.dest):
@@ -384,6 +396,16 @@ def verify_unit(folder: str | Path, need: Iterable[str] = ()) -> dict | None:
             bad.append(f"{rel} missing")
         elif p.stat().st_size != rec.get("bytes") or _sha256(p) != rec.get("sha256"):
             bad.append(f"{rel} changed")
+    for name in m.get("sidecars", ()):
+        p = folder / name
+        try:
+            first = p.read_text(encoding="utf-8").split("\n", 1)[0] if p.is_file() else None
+        except (OSError, UnicodeDecodeError):
+            first = ""
+        if first is None:
+            bad.append(f"{name} missing")
+        elif first != f"{_STAMP}{m.get('unit')}":
+            bad.append(f"{name} changed")
     mutable = set(m.get("mutable", ()))
     bad += [f"{n} not in the manifest" for n in need if n not in m["files"] and n.split("/")[0] not in mutable]
     if bad:
@@ -398,6 +420,9 @@ def verify_unit(folder: str | Path, need: Iterable[str] = ()) -> dict | None:
 #: timings sidecars and the whole resolved config (with its absolute paths). The manifest leaves them out, so it
 #: is content-stable like the files it lists (dvc.yaml declares it; a committed dvc.lock must match a fresh run)
 SIDECAR_NAMES = ("run.json", "config.yaml", "timings.csv")
+#: sidecars that carry the unit's id on their first line (checked by :func:`verify_unit`)
+STAMPED_SIDECARS = ("config.yaml",)
+_STAMP = "# idc unit "
 
 
 def is_sidecar(rel: str) -> bool:

@@ -14,7 +14,7 @@ from pathlib import Path
 
 from rich.console import Console
 
-_err = Console(stderr=True, emoji=False)  # file names print as written
+_err = Console(stderr=True, emoji=False, soft_wrap=True)  # file names print as written, on one line
 
 
 def fallback(cfg, path: str | Path, what: str) -> Path:

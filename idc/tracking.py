@@ -45,7 +45,7 @@ from rich.console import Console
 
 from idc.config import Config, flatten, to_dict
 
-_err = Console(stderr=True, highlight=False, emoji=False, markup=True)
+_err = Console(stderr=True, highlight=False, emoji=False, markup=True, soft_wrap=True)
 
 #: the sidecar of a stage folder: MLflow run id, git commit, timings (not a DVC dependency of anything)
 RUN_RECORD = "run.json"
@@ -403,6 +403,22 @@ def _stamp_end_at_exit() -> None:
         now = int(time.time() * 1000)
         for uri, run_id, status in _ended:
             MlflowClient(tracking_uri=uri).set_terminated(run_id, status=status, end_time=now)
+
+
+def end_child_runs_at(parent: Run, stage: str, end_ms: int) -> None:
+    """Set the end of ``parent``'s child runs of pipeline stage ``stage`` to ``end_ms`` (when the stage's process
+    exited, as the pipeline saw it), keeping their status: the child cannot stamp the last seconds of its own
+    interpreter shutdown, so its run would otherwise look shorter than the stage on a loaded machine."""
+    if not parent.active or not parent.run_id:
+        return
+    with contextlib.suppress(Exception):
+        from mlflow.tracking import MlflowClient
+
+        client = MlflowClient(tracking_uri=parent.uri)
+        flt = f"tags.mlflow.parentRunId = '{parent.run_id}' and tags.`idc.dvc_stage` = '{stage}'"
+        for r in client.search_runs([parent.experiment_id], filter_string=flt):
+            if r.info.end_time is None or r.info.end_time < end_ms:
+                client.set_terminated(r.info.run_id, status=r.info.status, end_time=end_ms)
 
 
 @contextlib.contextmanager

@@ -192,8 +192,10 @@ def test_sigkill_between_writes_keeps_the_old_unit_and_the_next_run_cleans_up(fe
     assert invoke_main("goed", "build", *args, "goed.seed=0")[0] == 0
     dest = root / "data" / "goed"
     before = _digest(dest)
-    assert set(json.loads(before["manifest.json"])["files"]) == {"goed.parquet", "summary.json", "config.yaml",
-                                                                 "fig_goed_frame.png"}
+    # the content files; config.yaml is a sidecar (its paths differ between clones), stamped with the unit's id
+    manifest = json.loads(before["manifest.json"])
+    assert set(manifest["files"]) == {"goed.parquet", "summary.json", "headline.json", "fig_goed_frame.png"}
+    assert manifest["sidecars"] == ["config.yaml"]
 
     env = {**os.environ, "PYTHONPATH": str(REPO), "MPLBACKEND": "Agg"}
     proc = subprocess.run([sys.executable, "-c", KILL_SCRIPT, "goed", "build", *args, "goed.seed=1"],

@@ -31,4 +31,4 @@ def preflight(dest: Path, stage: str) -> None:
 
     line = io.preflight(dest, stage)
     io.clean_leftovers(dest)
-    Console(stderr=True, emoji=False, highlight=False).print(line, markup=False)
+    Console(stderr=True, emoji=False, highlight=False, soft_wrap=True).print(line, markup=False)

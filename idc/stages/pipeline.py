@@ -132,6 +132,7 @@ def run(cfg: Config, overrides: list[str]) -> StageResult:
             code = subprocess.call([sys.executable, "-m", "idc", *args],
                                    env=_child_env(parent.run_id if parent.active else None, stage, profile))
             seconds[stage.name] = time.perf_counter() - t0
+            tracking.end_child_runs_at(parent, stage.name, int(time.time() * 1000))
             parent.log_metrics({_metric(stage.name): seconds[stage.name]}, step=i)
             if code != 0:
                 console.print(f"[red]x {stage.name} failed (exit {code}) after {seconds[stage.name]:.1f} s")

@@ -39,10 +39,10 @@ def run(cfg: Config) -> StageResult:
     from idc.params import make_sim
 
     dest = out_dir(cfg)
+    B = min(cfg.sim.batch_size, cfg.sim.episodes)
+    sim = make_sim(cfg, batch_size=B)  # bad simulator parameters fail here, before anything is written
     preflight(dest, "sim")
     unit = io.stage_output(dest, "sim")  # figures are drawn into it as episodes end; committed at the end
-    B = min(cfg.sim.batch_size, cfg.sim.episodes)
-    sim = make_sim(cfg, batch_size=B)
     rng = np.random.default_rng([cfg.seed, 7])
     rows, ped_rows, episodes = [], [], []
     ep_seeds = [cfg.seed * 100_003 + k for k in range(cfg.sim.episodes)]

@@ -41,7 +41,7 @@ def test_defaults_are_valid():
 
 
 @pytest.mark.parametrize("override, names", [
-    ("robot.m_b=-1", "FMWRParams.m_b"),
+    ("robot.m_b=-1", "robot.m_b must be > 0"),  # caught by the config's value rules, before the simulator
     ("env.control_dt=0.5", "longer than the pedestrian update"),
 ])
 def test_cli_prints_one_line_and_exits_2(override, names, tmp_path, monkeypatch, capsys):
