@@ -405,6 +405,18 @@ def _stamp_end_at_exit() -> None:
             MlflowClient(tracking_uri=uri).set_terminated(run_id, status=status, end_time=now)
 
 
+def _set_uri(mlflow, uri: str) -> None:
+    """``mlflow.set_tracking_uri`` without its side effect on ``os.environ``: MLflow 3 also exports the URI
+    as MLFLOW_TRACKING_URI, which :func:`tracking_uri` would then read for every later stage of this process
+    (another ``paths.root`` in a notebook or a test would log to the first one's store)."""
+    before = os.environ.get("MLFLOW_TRACKING_URI")
+    mlflow.set_tracking_uri(uri)
+    if before is None:
+        os.environ.pop("MLFLOW_TRACKING_URI", None)
+    else:
+        os.environ["MLFLOW_TRACKING_URI"] = before
+
+
 def end_child_runs_at(parent: Run, stage: str, end_ms: int) -> None:
     """Set the end of ``parent``'s child runs of pipeline stage ``stage`` to ``end_ms`` (when the stage's process
     exited, as the pipeline saw it), keeping their status: the child cannot stamp the last seconds of its own
@@ -450,7 +462,7 @@ def start_run(cfg: Config, stage: str, run_name: str | None = None, tags: dict |
         uri = tracking_uri(cfg)
         if uri.startswith("sqlite:///"):
             _check_sqlite(uri)
-        mlflow.set_tracking_uri(uri)
+        _set_uri(mlflow, uri)
         parent = os.environ.get("IDC_PARENT_RUN_ID")
         all_tags = {
             "idc.stage": stage,

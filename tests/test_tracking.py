@@ -104,6 +104,18 @@ def test_a_stage_run_nests_under_the_pipeline_parent(cfg_for, monkeypatch):
     assert p.info.experiment_id == child.info.experiment_id == parent.experiment_id
 
 
+def test_a_run_leaves_no_tracking_uri_in_the_environment(cfg_for, tmp_path):
+    """MLflow 3's set_tracking_uri exports MLFLOW_TRACKING_URI; a later stage of the same process with another
+    paths.root (a notebook, a test, a subprocess it starts) must still log to its own store."""
+    import os
+
+    with tracking.start_run(cfg_for(), "goed"):
+        pass
+    assert "MLFLOW_TRACKING_URI" not in os.environ
+    other = load_config([f"paths.root={tmp_path}", "tracking.enabled=true", "profile=quick"])
+    assert tracking.tracking_uri(other) == f"sqlite:///{(tmp_path / 'mlflow.db').resolve()}"
+
+
 def test_a_failing_stage_ends_its_run_failed_and_raises(cfg_for):
     cfg = cfg_for()
     with pytest.raises(ZeroDivisionError), tracking.start_run(cfg, "goed") as run:
