@@ -291,8 +291,6 @@ stages:
       - conf/env/default.yaml:
       - conf/robot/fmwr.yaml:
     outs:
-      - outputs/eval/reactive:
-          cache: false
       - outputs/eval/fairness.csv:
           cache: false
       - outputs/eval/episodes.csv:

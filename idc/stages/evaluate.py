@@ -93,16 +93,22 @@ def _finite_or_none(x):
 
 
 def headline_metrics(summary, learned: list[str], ratio: dict | None) -> dict:
-    """What ``dvc metrics show`` prints for the evaluation: the completion rate of each learned policy per
-    condition and scene (``completion.<condition>.<scene>.<policy>``) and the IDC-SRAN / ADM-RL
-    peak-acceleration ratio per cell (``peak_acc_ratio.<condition/scene>``). Everything else is in metrics.json
-    and summary.csv."""
+    """What ``dvc metrics show`` prints for the evaluation, kept narrow: the completion rate of each learned
+    policy per condition, pooled over the condition's scenes (``completion.<condition>.<policy>``), and the
+    IDC-SRAN / ADM-RL peak-acceleration ratio per condition, averaged over its scenes
+    (``peak_acc_ratio.<condition>``). Per scene, and everything else, is in metrics.json and summary.csv."""
     out: dict = {"completion": {}}
-    for _, r in summary[summary["policy"].isin(learned)].iterrows():
-        out["completion"].setdefault(r["condition"], {}).setdefault(r["scene"], {})[r["policy"]] = \
-            _finite_or_none(r["completion_rate"])
+    sub = summary[summary["policy"].isin(learned) & ~summary["scene"].astype(str).str.contains("@")]  # no density
+    for (cond, pol), g in sub.groupby(["condition", "policy"], sort=False):
+        out["completion"].setdefault(cond, {})[pol] = _finite_or_none(
+            float((g["completion_rate"] * g["n"]).sum() / g["n"].sum()))
     if ratio:
-        out["peak_acc_ratio"] = {k: _finite_or_none(v) for k, v in ratio.items()}
+        per: dict[str, list[float]] = {}
+        for key, v in ratio.items():
+            if "@" in key:  # a density cell
+                continue
+            per.setdefault(key.split("/", 1)[0], []).append(v)
+        out["peak_acc_ratio"] = {c: _finite_or_none(sum(v) / len(v)) for c, v in per.items()}
     return out
 
 
