@@ -300,7 +300,9 @@ class OutputUnit:
                 continue
             files[rel] = {"bytes": p.stat().st_size, "sha256": _sha256(p)}
         unit = hashlib.sha256(json.dumps(files, sort_keys=True).encode()).hexdigest()
-        stamped = [n for n in STAMPED_SIDECARS if (self.path / n).is_file()]
+        stamped = sorted(p.relative_to(self.path).as_posix() for p in self.path.rglob("*")
+                         if p.is_file() and p.name in STAMPED_SIDECARS
+                         and p.relative_to(self.path).parts[0] not in self.keep)
         return {"format": MANIFEST_FORMAT, "stage": self.stage, "unit": unit, "files": files,
                 "mutable": sorted(self.keep), "sidecars": stamped}
 
@@ -309,10 +311,7 @@ class OutputUnit:
         of another run is refused like a content file although the manifest does not hash it."""
         for name in manifest["sidecars"]:
             p = self.path / name
-            text = p.read_text(encoding="utf-8")
-            if text.startswith(_STAMP):
-                text = text.split("\n", 1)[1] if "\n" in text else ""
-            write_text(p, f"{_STAMP}{manifest['unit']}\n{text}")
+            write_text(p, _with_stamp(name, p.read_text(encoding="utf-8"), manifest["unit"]))
 
     def commit(self) -> Path:
         """Write ``manifest.json`` and put the folder in place of :attr:`dest` (the old one is removed)."""
@@ -399,12 +398,12 @@ def verify_unit(folder: str | Path, need: Iterable[str] = ()) -> dict | None:
     for name in m.get("sidecars", ()):
         p = folder / name
         try:
-            first = p.read_text(encoding="utf-8").split("\n", 1)[0] if p.is_file() else None
+            stamp = _read_stamp(name, p.read_text(encoding="utf-8")) if p.is_file() else None
         except (OSError, UnicodeDecodeError):
-            first = ""
-        if first is None:
+            stamp = ""
+        if stamp is None:
             bad.append(f"{name} missing")
-        elif first != f"{_STAMP}{m.get('unit')}":
+        elif stamp != str(m.get("unit")):
             bad.append(f"{name} changed")
     mutable = set(m.get("mutable", ()))
     bad += [f"{n} not in the manifest" for n in need if n not in m["files"] and n.split("/")[0] not in mutable]
@@ -419,10 +418,30 @@ def verify_unit(folder: str | Path, need: Iterable[str] = ()) -> dict | None:
 #: files of a stage folder that are not content: the run record (MLflow run id, git commit, timings), the
 #: timings sidecars and the whole resolved config (with its absolute paths). The manifest leaves them out, so it
 #: is content-stable like the files it lists (dvc.yaml declares it; a committed dvc.lock must match a fresh run)
-SIDECAR_NAMES = ("run.json", "config.yaml", "timings.csv")
-#: sidecars that carry the unit's id on their first line (checked by :func:`verify_unit`)
-STAMPED_SIDECARS = ("config.yaml",)
-_STAMP = "# idc unit "
+SIDECAR_NAMES = ("run.json", "config.yaml", "timings.csv", "table.md")  # table.md: it shows timings too
+#: sidecars that carry the unit's id on their first line (checked by :func:`verify_unit`), in a comment
+STAMPED_SIDECARS = ("config.yaml", "table.md")
+
+
+_STAMP_RE = re.compile(r"^(?:# idc unit (?P<y>[0-9a-f]+)|<!-- idc unit (?P<m>[0-9a-f]+) -->)$")
+
+
+def _with_stamp(name: str, text: str, unit: str) -> str:
+    """``text`` carrying the unit id in a comment of its format: the first line of a YAML file, the last line of
+    a Markdown one (where a reader of the table does not see it first); an older stamp is replaced."""
+    lines = [ln for ln in text.split("\n") if not _STAMP_RE.match(ln)]
+    if name.endswith(".md"):
+        while lines and lines[-1] == "":
+            lines.pop()
+        return "\n".join([*lines, f"<!-- idc unit {unit} -->", ""])
+    return "\n".join([f"# idc unit {unit}", *lines])
+
+
+def _read_stamp(name: str, text: str) -> str:
+    """The unit id stamped in ``text`` by :func:`_with_stamp`, or '' if there is none where it belongs."""
+    lines = text.rstrip("\n").split("\n")
+    m = _STAMP_RE.match(lines[-1] if name.endswith(".md") else lines[0])
+    return (m.group("y") or m.group("m")) if m else ""
 
 
 def is_sidecar(rel: str) -> bool:
