@@ -127,12 +127,18 @@ def test_logged_models_load_and_act_like_the_files(pipeline_run, store):
 
     _, _, children = store
     root = pipeline_run.root
-    previous = mlflow.get_tracking_uri()
+    import os
+
+    previous, env = mlflow.get_tracking_uri(), os.environ.get("MLFLOW_TRACKING_URI")
     mlflow.set_tracking_uri(f"sqlite:///{root / 'mlflow.db'}")  # the model URIs (models:/<id>) live there
     try:
         _compare_models(root, children)
     finally:
         mlflow.set_tracking_uri(previous)
+        if env is None:  # set_tracking_uri exports it; the tests after this one run the CLI with os.environ
+            os.environ.pop("MLFLOW_TRACKING_URI", None)
+        else:
+            os.environ["MLFLOW_TRACKING_URI"] = env
 
 
 def _compare_models(root, children):
