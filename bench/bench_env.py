@@ -35,7 +35,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import baseline
 
 from idc.config import load_config
-from idc.params import make_env, make_sim
+
+try:  # the stage-side builder; the baseline commit 27a2fd9 had it in the env module
+    from idc.params import make_env, make_sim
+except ImportError:
+    from idc.envs.nav_env import make_env, make_sim
 
 OVERRIDES = ["crowd=social_force", "scene=eth", "tracking.enabled=false"]
 

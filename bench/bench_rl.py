@@ -97,19 +97,25 @@ def main() -> None:
           f"frames_per_batch={fpb}, epochs x minibatches={cfg.algo.epochs}x{cfg.algo.minibatches}, "
           f"decision = {k} control steps; torch threads {torch.get_num_threads()}")
 
-    env_bare = rl.make_train_env(cfg, seed=1)
+    try:  # the stage composes env.train_scenes' sections (idc.stages.sections); 27a2fd9 composed them in rl
+        from idc.stages.sections import train_scenes
+
+        kw = {"scenes": train_scenes(cfg)}
+    except ImportError:
+        kw = {}
+    env_bare = rl.make_train_env(cfg, seed=1, **kw)
     bare = Collector(env_bare, RandomPolicy(env_bare.action_spec), frames_per_batch=fpb, total_frames=-1,
                      auto_register_policy_transforms=False)
-    trainer = rl.make_trainer(cfg)
-    env_pol = rl.make_train_env(cfg, seed=2)
+    trainer = rl.make_trainer(cfg, **kw)
+    env_pol = rl.make_train_env(cfg, seed=2, **kw)
     polc = Collector(env_pol, trainer.nets.actor, frames_per_batch=fpb, total_frames=-1,
                      exploration_type=ExplorationType.RANDOM, auto_register_policy_transforms=False)
     multi = None
     if args.multisync:
-        worker_spec = rl._worker_env(cfg, 0).action_spec  # (num_envs // 2, act_dim)
-        multi = rl.make_collector(cfg, env_bare, RandomPolicy(worker_spec), kind="multisync")
+        worker_spec = rl._worker_env(cfg, 0, **kw).action_spec  # (num_envs // 2, act_dim)
+        multi = rl.make_collector(cfg, env_bare, RandomPolicy(worker_spec), kind="multisync", **kw)
 
-    env_sim = rl.make_train_env(cfg, seed=3)
+    env_sim = rl.make_train_env(cfg, seed=3, **kw)
     its = {"sim": _sim_batches(env_sim.sim, fpb), "bare": iter(bare), "policy": iter(polc)}
     if multi is not None:
         its["multisync"] = iter(multi)
