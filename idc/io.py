@@ -230,7 +230,8 @@ def clean_leftovers(dest: str | Path) -> list[Path]:
 
 
 # --------------------------------------------------------------------------------------------- one unit
-def _sha256(path: Path) -> str:
+def sha256(path: str | Path) -> str:
+    """The hex SHA-256 of a file, read in 1 MiB blocks (manifests, lineage tags, the shipped models)."""
     h = hashlib.sha256()
     with open(path, "rb") as fh:
         for block in iter(lambda: fh.read(1 << 20), b""):
@@ -298,7 +299,7 @@ class OutputUnit:
             rel = p.relative_to(self.path).as_posix()
             if not p.is_file() or rel == MANIFEST or rel.split("/")[0] in self.keep or is_sidecar(rel):
                 continue
-            files[rel] = {"bytes": p.stat().st_size, "sha256": _sha256(p)}
+            files[rel] = {"bytes": p.stat().st_size, "sha256": sha256(p)}
         unit = hashlib.sha256(json.dumps(files, sort_keys=True).encode()).hexdigest()
         stamped = sorted(p.relative_to(self.path).as_posix() for p in self.path.rglob("*")
                          if p.is_file() and p.name in STAMPED_SIDECARS
@@ -393,7 +394,7 @@ def verify_unit(folder: str | Path, need: Iterable[str] = ()) -> dict | None:
         p = folder / rel
         if not p.is_file():
             bad.append(f"{rel} missing")
-        elif p.stat().st_size != rec.get("bytes") or _sha256(p) != rec.get("sha256"):
+        elif p.stat().st_size != rec.get("bytes") or sha256(p) != rec.get("sha256"):
             bad.append(f"{rel} changed")
     for name in m.get("sidecars", ()):
         p = folder / name

@@ -9,10 +9,11 @@ shipped copy is used only when the ``outputs/`` file does not exist, and a one-l
 
 from __future__ import annotations
 
-import hashlib
 from pathlib import Path
 
 from rich.console import Console
+
+from idc.io import sha256  # noqa: F401 - models/MANIFEST.json's hashes (tools/ship_models.py, tests)
 
 _err = Console(stderr=True, emoji=False, soft_wrap=True)  # file names print as written, on one line
 
@@ -38,9 +39,3 @@ def fallback(cfg, path: str | Path, what: str) -> Path:
     return p
 
 
-def sha256(path: str | Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()

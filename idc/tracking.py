@@ -151,11 +151,10 @@ def run_start_ms() -> int:
 
 
 def file_sha256(path: str | Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
+    """:func:`idc.io.sha256` of ``path``."""
+    from idc.io import sha256
+
+    return sha256(path)
 
 
 def write_run_record(folder: str | Path, run: Run, stage: str, **fields: Any) -> Path:
