@@ -22,6 +22,7 @@ import numpy as np
 from numba import njit
 
 from idc.envs.fmwr import _rk4_1
+from idc.envs.pedestrians import sf_env
 from idc.envs.scene import sweep_1
 
 FMWR, POINT_MASS = 0, 1  # robot kinds of the kernel
@@ -51,7 +52,10 @@ def pedestrians_at(crowd_pos, ped_prev, crowd_vel, ped_t, t, ped_dt, jump2, pos,
 @njit(cache=True)
 def control_steps(kind, J, alive, pending, j_next, due, collided, q, qd, tau, tau_from, tau_to, v_cmd, t, ped_t,
                   p_old, dt, G, DR, CO, CEN, EX, omega_nl, tau_max, eps, ecc, rk4_substeps, crowd_pos, ped_prev,
-                  crowd_vel, active, ped_dt, jump2, W, radius, reach, goal, goal_eps):
+                  crowd_vel, active, ped_dt, jump2, W, radius, reach, goal, goal_eps, inline, c_goal, c_via,
+                  c_via_point, c_v0, c_W, c_R, has_robot, route_clearance, waypoint_reach, c_r, c_r_robot, A_m, lam,
+                  inv_B, inv_tau, k_m, kappa_m, speed_factor, c_h, c_substeps, goal_tol, reached, deepest,
+                  finish_depth, scratch):
     """Advance every ``alive`` env through the control steps ``j_next .. J-1`` of this decision (in place).
 
     Stops an env at a contact (``collided``) or the goal (``alive`` cleared), or after integrating a control
@@ -59,7 +63,14 @@ def control_steps(kind, J, alive, pending, j_next, due, collided, q, qd, tau, ta
     ``kind`` is :data:`FMWR` (torque ramp tau_from → tau_to over the J steps, RK4 with the constants of
     :attr:`idc.envs.fmwr.FMWRParams._kernel_args`) or :data:`POINT_MASS` (velocity ``v_cmd``). The pedestrian
     velocity between two updates is (pos − prev)/Δt_p, or the crowd's own velocity after a jump (a respawn,
-    displacement² > ``jump2``). Returns the number of envs left ``due``."""
+    displacement² > ``jump2``).
+
+    With ``inline`` (a social-force crowd, :meth:`idc.envs.pedestrians.SocialForceCrowd.kernel_state`) the
+    kernel advances the crowd itself at an update instant (``ped_prev`` ← positions, :func:`sf_env` with the
+    robot where the control step left it, ``ped_t`` += Δt_p) and carries on; it leaves the env ``due`` only
+    when that update has events that draw random numbers (a walker's ``reached`` row set, or the env's
+    ``deepest`` overlap above ``finish_depth``), for the caller's
+    :meth:`~idc.envs.pedestrians.SocialForceCrowd.finish_update`. Returns the number of envs left ``due``."""
     B = q.shape[0]
     D = np.zeros(3)
     z, zs = np.empty(4), np.empty(4)
@@ -87,11 +98,27 @@ def control_steps(kind, J, alive, pending, j_next, due, collided, q, qd, tau, ta
                     q[b, 0] += v_cmd[b, 0] * dt
                     q[b, 1] += v_cmd[b, 1] * dt
                 t[b] += dt
-                if t[b] > ped_t[b] + 1e-9:  # a crowd update instant: the caller advances the crowd first
+                if t[b] > ped_t[b] + 1e-9:  # a crowd update instant: the crowd moves first
                     pending[b] = True
-                    due[b] = True
-                    n_due += 1
-                    break
+                    if not inline:  # the caller advances the crowd
+                        due[b] = True
+                        n_due += 1
+                        break
+                    for i in range(crowd_pos.shape[1]):
+                        ped_prev[b, i, 0], ped_prev[b, i, 1] = crowd_pos[b, i, 0], crowd_pos[b, i, 1]
+                    rb = reached[b]
+                    deepest[b] = sf_env(b, crowd_pos, crowd_vel, c_goal, c_via, c_via_point, c_v0, c_W, c_R,
+                                        has_robot, q, qd, route_clearance, waypoint_reach, c_r, c_r_robot, A_m,
+                                        lam, inv_B, inv_tau, k_m, kappa_m, speed_factor, c_h, c_substeps,
+                                        goal_tol, rb, scratch)
+                    ped_t[b] += ped_dt
+                    event = deepest[b] > finish_depth
+                    for i in range(rb.shape[0]):
+                        event = event or rb[i]
+                    if event:  # new goals or an escape: the caller draws them, then calls again
+                        due[b] = True
+                        n_due += 1
+                        break
             pending[b] = False
             # contacts at this control instant
             x0, y0 = p_old[b, 0], p_old[b, 1]

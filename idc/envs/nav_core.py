@@ -166,6 +166,13 @@ class NavSim:
         self.ped_prev = np.zeros_like(crowd.pos)  # crowd positions one update earlier (for interpolation)
         self.done = np.ones(B, dtype=bool)
         self.outcome = np.full(B, Outcome.RUNNING, dtype=np.int8)  # an idc.envs.task.Outcome per env
+        # a crowd with compiled updates (kernel_state / kernel_params / finish_update) is advanced inside the
+        # motion kernel; any other crowd between its calls
+        self._inline = callable(getattr(crowd, "kernel_state", None))
+        self._crowd_sees_robot = bool(getattr(crowd.params, "robot_visible", False) or settings.respawn_avoid_robot)
+        self._reached = np.zeros(crowd.pos.shape[:2], dtype=bool)  # kernel work space of the crowd updates
+        self._deepest = np.zeros(B)
+        self._scratch = np.zeros((8, crowd.pos.shape[1]))
         self.seed(seed)
 
     # ------------------------------------------------------------------------------------------ seeding
@@ -214,7 +221,7 @@ class NavSim:
 
     def _advance_crowd(self, ids: np.ndarray) -> None:
         self.ped_prev[ids] = self.crowd.pos[ids]
-        if getattr(self.crowd.params, "robot_visible", False) or self.s.respawn_avoid_robot:
+        if self._crowd_sees_robot:
             self.crowd.step(ids, self.rngs, robot_pos=self.q[:, :2], robot_vel=self.qd[:, :2])
         else:  # the crowd ignores the robot, so a seed fixes the crowd whatever the policy
             self.crowd.step(ids, self.rngs)
@@ -317,15 +324,34 @@ class NavSim:
         consts = self.robot._kernel_args
         walls = self.scene.wall_rows
         jump2 = (JUMP_SPEED * s.ped_dt) ** 2
+        inline = self._inline
+        crowd_args = self._crowd_args()
         while True:
             n_due = motion.control_steps(
                 motion.FMWR if fm else motion.POINT_MASS, s.substeps, alive, pending, j_next, due, collided,
                 self.q, self.qd, self.tau, tau_from, tau_to, v_cmd, self.t, self.ped_t, p_old, s.control_dt,
                 *consts, s.rk4_substeps, self.crowd.pos, self.ped_prev, self.crowd.vel, self.crowd.active,
-                s.ped_dt, jump2, walls, self.robot.radius, reach, self.goal, s.goal_eps)
+                s.ped_dt, jump2, walls, self.robot.radius, reach, self.goal, s.goal_eps, inline, *crowd_args)
             if n_due == 0:
                 return
-            self._advance_crowd(np.flatnonzero(due))
+            ids = np.flatnonzero(due)
+            if inline:  # the kernel moved the crowd; its random events (new goals, escapes) are drawn here
+                self.crowd.finish_update(ids, self._reached[ids], self._deepest[ids], self.rngs,
+                                         self.q[:, :2] if self._crowd_sees_robot else None)
+            else:
+                self._advance_crowd(ids)
+
+    def _crowd_args(self) -> tuple:
+        """The crowd's arguments of :func:`idc.envs.motion.control_steps` after ``inline``: the social-force
+        crowd's arrays and parameters (it is advanced inside the kernel), or placeholders of the same types."""
+        if self._inline:
+            st = self.crowd.kernel_state()  # pos, vel (passed already), goal, via, via_point, v0, W, R
+            return (*st[2:], bool(self.crowd.params.robot_visible), *self.crowd.kernel_params(), self._reached,
+                    self._deepest, 0.5 * self.crowd.radius, self._scratch)
+        z3, z2 = np.zeros((1, 1, 2)), np.zeros((1, 1))
+        return (z3, np.zeros((1, 1), dtype=bool), z3, z2, self.scene.wall_rows, np.zeros((1, 2)), False,
+                0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1, 0.0, self._reached, self._deepest,
+                0.0, self._scratch)
 
     # ------------------------------------------------------------------------------------------ views
     def observe(self) -> np.ndarray:

@@ -299,7 +299,7 @@ class SocialForceCrowd(Crowd):
         ids = self._ids(env_ids)
         if ids.size == 0:
             return
-        p, sc = self.params, self.scene
+        p = self.params
         has_robot = bool(p.robot_visible and robot_pos is not None)
         rp = rv = np.zeros((self.batch_size, 2))
         if has_robot:
@@ -309,14 +309,38 @@ class SocialForceCrowd(Crowd):
         reached = np.zeros((len(ids), self.n), dtype=bool)
         # routing state (the waypoint is dropped once the goal is visible or the waypoint reached), the force
         # substeps and the goal check, for the envs ids, in place
-        deepest = sf_update(ids, self.pos, self.vel, self.goal, self.via, self.via_point, self.v0, sc.wall_rows,
-                            sc.reflex_rows, p.route_clearance, p.waypoint_reach, has_robot, rp, rv, self.radius,
-                            p.robot_radius, p.A / p.mass, p.anisotropy, 1.0 / p.B, 1.0 / p.tau, p.k / p.mass,
-                            p.kappa / p.mass, p.speed_factor, self.dt / p.substeps, p.substeps, p.goal_tol,
-                            reached)
-        # goals reached → new goal; escaped walkers (never expected) → new start and goal
+        deepest = sf_update(ids, *self.kernel_state(), has_robot, rp, rv, *self.kernel_params(), reached)
+        self.finish_update(ids, reached, np.full(len(ids), deepest), rngs, robot_pos)
+
+    def kernel_state(self) -> tuple:
+        """The crowd arrays :func:`sf_env` updates in place (pos, vel, goal, via, via_point, v0) and the
+        scene's wall and reflex-corner rows."""
+        return (self.pos, self.vel, self.goal, self.via, self.via_point, self.v0, self.scene.wall_rows,
+                self.scene.reflex_rows)
+
+    def kernel_params(self) -> tuple:
+        """The scalar parameters of :func:`sf_env` after ``has_robot, rpos, rvel`` (per unit mass)."""
+        p = self.params
+        return (float(p.route_clearance), float(p.waypoint_reach), self.radius, float(p.robot_radius),
+                p.A / p.mass, float(p.anisotropy), 1.0 / p.B, 1.0 / p.tau, p.k / p.mass, p.kappa / p.mass,
+                float(p.speed_factor), self.dt / p.substeps, int(p.substeps), float(p.goal_tol))
+
+    def needs_finish(self, reached_row: np.ndarray, deepest: float) -> bool:
+        """Whether an env's update (its ``reached`` row and deepest overlap) has events for
+        :meth:`finish_update` (new goals, escapes); the compiled motion loop skips the call otherwise."""
+        return bool(reached_row.any()) or deepest > 0.5 * self.radius
+
+    def finish_update(self, ids, reached, deepest, rngs, robot_pos=None) -> None:
+        """The random part of an update of envs ``ids`` after :func:`sf_env`: goals reached (``reached``
+        (K, n)) get a new goal; walkers found outside Ω (never expected; checked only where the env's deepest
+        overlap ``deepest`` (K,) exceeds r/2) get a new start and goal. Draws from ``rngs[i]`` only."""
+        p, sc = self.params, self.scene
         # a walker can only cross a wall (≤ 2.4 cm per substep) after overlapping it by more than r/2
-        escaped = ~sc.contains(self.pos[ids]) if deepest > 0.5 * self.radius else np.zeros_like(reached)
+        check = np.asarray(deepest) > 0.5 * self.radius
+        escaped = np.zeros_like(reached)
+        if check.any():
+            escaped[check] = ~sc.contains(self.pos[ids[check]])
+        # goals reached → new goal; escaped walkers (never expected) → new start and goal
         for k in np.flatnonzero((reached | escaped).any(axis=1)):
             i = ids[k]
             if escaped[k].any():
@@ -354,9 +378,9 @@ def _new_goals(rng, W, xmin, ymin, xmax, ymax, start, margin, min_dist, rounds):
 
 
 @njit(cache=True)
-def sf_update(ids, pos, vel, goal, via, via_point, v0, W, R, route_clearance, waypoint_reach, has_robot, rpos,
-              rvel, r, r_robot, A_m, lam, inv_B, inv_tau, k_m, kappa_m, speed_factor, h, substeps, goal_tol,
-              reached):
+def sf_update(ids, pos, vel, goal, via, via_point, v0, W, R, has_robot, rpos, rvel, route_clearance,
+              waypoint_reach, r, r_robot, A_m, lam, inv_B, inv_tau, k_m, kappa_m, speed_factor, h, substeps,
+              goal_tol, reached):
     """One update of the crowds of envs ``ids`` (K,): routing, ``substeps`` semi-implicit Euler substeps of h of
     the HFV social force model (MODEL.md §10.2) and the goal check, in place on the (B, n, ...) crowd arrays.
 
@@ -373,113 +397,127 @@ def sf_update(ids, pos, vel, goal, via, via_point, v0, W, R, route_clearance, wa
     (4 m at B = 0.08 m) are skipped: their force, below A/m · e^-50 ≈ 5e-21 m/s², is under the rounding of
     any acceleration it would be added to. Returns the deepest overlap max(r_ij − d_ij) met among the partners
     in range (for the escape check)."""
-    K, n = ids.shape[0], pos.shape[1]
+    n = pos.shape[1]
+    scratch = np.empty((8, n))
+    deepest = -np.inf
+    for kb in range(ids.shape[0]):
+        deepest = max(deepest, sf_env(ids[kb], pos, vel, goal, via, via_point, v0, W, R, has_robot, rpos, rvel,
+                                      route_clearance, waypoint_reach, r, r_robot, A_m, lam, inv_B, inv_tau,
+                                      k_m, kappa_m, speed_factor, h, substeps, goal_tol, reached[kb], scratch))
+    return deepest
+
+
+@njit(cache=True)
+def sf_env(b, pos, vel, goal, via, via_point, v0, W, R, has_robot, rpos, rvel, route_clearance, waypoint_reach,
+           r, r_robot, A_m, lam, inv_B, inv_tau, k_m, kappa_m, speed_factor, h, substeps, goal_tol, reached,
+           scratch):
+    """The update of env ``b`` of :func:`sf_update` (``reached`` its (n,) row; ``scratch`` (8, n) work
+    space). Returns the env's deepest overlap."""
+    n = pos.shape[1]
     S = W.shape[0]
     w0p, w1p = 0.5 * (1.0 + lam) * A_m, 0.5 * (1.0 - lam) * A_m
     cutoff = 50.0 / inv_B  # partners farther than r_ij + 50 B exert less than A/m e^-50 (~5e-21 m/s²)
-    ax_, ay_, ex_, ey_, fx_, fy_ = np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n)
-    tgt = np.empty((n, 2))
+    ax_, ay_, ex_, ey_, fx_, fy_ = scratch[0], scratch[1], scratch[2], scratch[3], scratch[4], scratch[5]
+    tgx, tgy = scratch[6], scratch[7]
     deepest = -np.inf
-    for kb in range(K):
-        b = ids[kb]
+    for i in range(n):
+        if via[b, i]:
+            px, py = pos[b, i, 0], pos[b, i, 1]
+            via[b, i] = path_blocked_1(W, R, px, py, goal[b, i, 0], goal[b, i, 1], route_clearance) and \
+                math.hypot(px - via_point[b, i, 0], py - via_point[b, i, 1]) > waypoint_reach
+        src = via_point if via[b, i] else goal
+        tgx[i], tgy[i] = src[b, i, 0], src[b, i, 1]
+    for k in range(substeps):
+        rx, ry = rpos[b, 0] + rvel[b, 0] * (k * h), rpos[b, 1] + rvel[b, 1] * (k * h)
         for i in range(n):
-            if via[b, i]:
-                px, py = pos[b, i, 0], pos[b, i, 1]
-                via[b, i] = path_blocked_1(W, R, px, py, goal[b, i, 0], goal[b, i, 1], route_clearance) and \
-                    math.hypot(px - via_point[b, i, 0], py - via_point[b, i, 1]) > waypoint_reach
-            src = via_point if via[b, i] else goal
-            tgt[i, 0], tgt[i, 1] = src[b, i, 0], src[b, i, 1]
-        for k in range(substeps):
-            rx, ry = rpos[b, 0] + rvel[b, 0] * (k * h), rpos[b, 1] + rvel[b, 1] * (k * h)
-            for i in range(n):
-                tx, ty = tgt[i, 0] - pos[b, i, 0], tgt[i, 1] - pos[b, i, 1]
-                inv = 1.0 / max(math.hypot(tx, ty), 1e-9)
-                ex_[i], ey_[i] = tx * inv, ty * inv
-                vt = v0[b, i] * inv_tau * inv
-                ax_[i] = tx * vt - vel[b, i, 0] * inv_tau
-                ay_[i] = ty * vt - vel[b, i, 1] * inv_tau
-                fx_[i], fy_[i] = 0.0, 0.0
-            # walker pairs, each once: distance, overlap and exp(·) are shared; each side adds its own term, so
-            # every walker still sums its partners in ascending order (then the robot, then the walls)
-            rw = 2.0 * r
-            cw = (rw + cutoff) ** 2
-            for i in range(n):
-                zx, zy, ux, uy = pos[b, i, 0], pos[b, i, 1], vel[b, i, 0], vel[b, i, 1]
-                for j in range(i + 1, n):
-                    dx, dy = zx - pos[b, j, 0], zy - pos[b, j, 1]
-                    d2 = dx * dx + dy * dy
-                    if d2 > cw:  # exp((r_ij - d_ij)/B) < e^-50: a force below 1e-20 m/s², left out
-                        continue
-                    d = max(math.sqrt(d2), 1e-9)
-                    inv_d = 1.0 / d
-                    sg = rw - d
-                    deepest = max(deepest, sg)
-                    E = math.exp(sg * inv_B)
-                    mi = (w0p - w1p * ((dx * ex_[i] + dy * ey_[i]) * inv_d)) * E
-                    mj = (w0p - w1p * (((-dx) * ex_[j] + (-dy) * ey_[j]) * inv_d)) * E
-                    if sg > 0.0:  # body force k g and sliding friction κ g Δv^t_ji t_ij, t_ij = i n_ij
-                        im = kappa_m * sg * ((vel[b, j, 0] - ux) * (-dy) + (vel[b, j, 1] - uy) * dx) * inv_d
-                        re = mi + k_m * sg
-                        fx_[i] += (dx * re - dy * im) * inv_d
-                        fy_[i] += (dx * im + dy * re) * inv_d
-                        re = mj + k_m * sg
-                        fx_[j] += ((-dx) * re - (-dy) * im) * inv_d
-                        fy_[j] += ((-dx) * im + (-dy) * re) * inv_d
-                    else:
-                        fx_[i] += dx * (mi * inv_d)
-                        fy_[i] += dy * (mi * inv_d)
-                        fx_[j] += (-dx) * (mj * inv_d)
-                        fy_[j] += (-dy) * (mj * inv_d)
-            for i in range(n):
-                zx, zy, ux, uy = pos[b, i, 0], pos[b, i, 1], vel[b, i, 0], vel[b, i, 1]
-                ex, ey = ex_[i], ey_[i]
-                fx, fy = fx_[i], fy_[i]
-                for j in range(1 + S):
-                    if j == 0:  # the robot
-                        if not has_robot:
-                            continue
-                        dx, dy = zx - rx, zy - ry
-                        rsum, w0, w1, ox, oy = r + r_robot, w0p, w1p, rvel[b, 0], rvel[b, 1]
-                    else:  # a wall, at its closest point
-                        m = j - 1
-                        wx, wy = W[m, 0], W[m, 1]
-                        abx, aby = W[m, 2] - wx, W[m, 3] - wy
-                        qx, qy = zx - wx, zy - wy
-                        t = (qx * abx + qy * aby) / (abx * abx + aby * aby)
-                        t = min(max(t, 0.0), 1.0)
-                        if t >= 1.0:  # the closest point is the end vertex: the next wall accounts for it
-                            continue
-                        dx, dy = qx - t * abx, qy - t * aby
-                        rsum, w0, w1, ox, oy = r, A_m, 0.0, 0.0, 0.0
-                    d2 = dx * dx + dy * dy
-                    cut = rsum + cutoff
-                    if d2 > cut * cut:
-                        continue
-                    d = max(math.sqrt(d2), 1e-9)
-                    inv_d = 1.0 / d
-                    sg = rsum - d
-                    deepest = max(deepest, sg)
-                    mag = (w0 - w1 * ((dx * ex + dy * ey) * inv_d)) * math.exp(sg * inv_B)
-                    if sg > 0.0:
-                        dvt = (ox - ux) * (-dy) + (oy - uy) * dx
-                        re, im = mag + k_m * sg, kappa_m * sg * dvt * inv_d
-                        fx += (dx * re - dy * im) * inv_d
-                        fy += (dx * im + dy * re) * inv_d
-                    else:
-                        fx += dx * (mag * inv_d)
-                        fy += dy * (mag * inv_d)
-                ax_[i] += fx
-                ay_[i] += fy
-            for i in range(n):
-                ux, uy = vel[b, i, 0] + ax_[i] * h, vel[b, i, 1] + ay_[i] * h
-                sp = math.hypot(ux, uy)
-                f = min(1.0, speed_factor * v0[b, i] / max(sp, 1e-12))
-                ux, uy = ux * f, uy * f
-                vel[b, i, 0], vel[b, i, 1] = ux, uy
-                pos[b, i, 0] += ux * h
-                pos[b, i, 1] += uy * h
+            tx, ty = tgx[i] - pos[b, i, 0], tgy[i] - pos[b, i, 1]
+            inv = 1.0 / max(math.hypot(tx, ty), 1e-9)
+            ex_[i], ey_[i] = tx * inv, ty * inv
+            vt = v0[b, i] * inv_tau * inv
+            ax_[i] = tx * vt - vel[b, i, 0] * inv_tau
+            ay_[i] = ty * vt - vel[b, i, 1] * inv_tau
+            fx_[i], fy_[i] = 0.0, 0.0
+        # walker pairs, each once: distance, overlap and exp(·) are shared; each side adds its own term, so
+        # every walker still sums its partners in ascending order (then the robot, then the walls)
+        rw = 2.0 * r
+        cw = (rw + cutoff) ** 2
         for i in range(n):
-            reached[kb, i] = math.hypot(pos[b, i, 0] - goal[b, i, 0], pos[b, i, 1] - goal[b, i, 1]) < goal_tol
+            zx, zy, ux, uy = pos[b, i, 0], pos[b, i, 1], vel[b, i, 0], vel[b, i, 1]
+            for j in range(i + 1, n):
+                dx, dy = zx - pos[b, j, 0], zy - pos[b, j, 1]
+                d2 = dx * dx + dy * dy
+                if d2 > cw:  # exp((r_ij - d_ij)/B) < e^-50: a force below 1e-20 m/s², left out
+                    continue
+                d = max(math.sqrt(d2), 1e-9)
+                inv_d = 1.0 / d
+                sg = rw - d
+                deepest = max(deepest, sg)
+                E = math.exp(sg * inv_B)
+                mi = (w0p - w1p * ((dx * ex_[i] + dy * ey_[i]) * inv_d)) * E
+                mj = (w0p - w1p * (((-dx) * ex_[j] + (-dy) * ey_[j]) * inv_d)) * E
+                if sg > 0.0:  # body force k g and sliding friction κ g Δv^t_ji t_ij, t_ij = i n_ij
+                    im = kappa_m * sg * ((vel[b, j, 0] - ux) * (-dy) + (vel[b, j, 1] - uy) * dx) * inv_d
+                    re = mi + k_m * sg
+                    fx_[i] += (dx * re - dy * im) * inv_d
+                    fy_[i] += (dx * im + dy * re) * inv_d
+                    re = mj + k_m * sg
+                    fx_[j] += ((-dx) * re - (-dy) * im) * inv_d
+                    fy_[j] += ((-dx) * im + (-dy) * re) * inv_d
+                else:
+                    fx_[i] += dx * (mi * inv_d)
+                    fy_[i] += dy * (mi * inv_d)
+                    fx_[j] += (-dx) * (mj * inv_d)
+                    fy_[j] += (-dy) * (mj * inv_d)
+        for i in range(n):
+            zx, zy, ux, uy = pos[b, i, 0], pos[b, i, 1], vel[b, i, 0], vel[b, i, 1]
+            ex, ey = ex_[i], ey_[i]
+            fx, fy = fx_[i], fy_[i]
+            for j in range(1 + S):
+                if j == 0:  # the robot
+                    if not has_robot:
+                        continue
+                    dx, dy = zx - rx, zy - ry
+                    rsum, w0, w1, ox, oy = r + r_robot, w0p, w1p, rvel[b, 0], rvel[b, 1]
+                else:  # a wall, at its closest point
+                    m = j - 1
+                    wx, wy = W[m, 0], W[m, 1]
+                    abx, aby = W[m, 2] - wx, W[m, 3] - wy
+                    qx, qy = zx - wx, zy - wy
+                    t = (qx * abx + qy * aby) / (abx * abx + aby * aby)
+                    t = min(max(t, 0.0), 1.0)
+                    if t >= 1.0:  # the closest point is the end vertex: the next wall accounts for it
+                        continue
+                    dx, dy = qx - t * abx, qy - t * aby
+                    rsum, w0, w1, ox, oy = r, A_m, 0.0, 0.0, 0.0
+                d2 = dx * dx + dy * dy
+                cut = rsum + cutoff
+                if d2 > cut * cut:
+                    continue
+                d = max(math.sqrt(d2), 1e-9)
+                inv_d = 1.0 / d
+                sg = rsum - d
+                deepest = max(deepest, sg)
+                mag = (w0 - w1 * ((dx * ex + dy * ey) * inv_d)) * math.exp(sg * inv_B)
+                if sg > 0.0:
+                    dvt = (ox - ux) * (-dy) + (oy - uy) * dx
+                    re, im = mag + k_m * sg, kappa_m * sg * dvt * inv_d
+                    fx += (dx * re - dy * im) * inv_d
+                    fy += (dx * im + dy * re) * inv_d
+                else:
+                    fx += dx * (mag * inv_d)
+                    fy += dy * (mag * inv_d)
+            ax_[i] += fx
+            ay_[i] += fy
+        for i in range(n):
+            ux, uy = vel[b, i, 0] + ax_[i] * h, vel[b, i, 1] + ay_[i] * h
+            sp = math.hypot(ux, uy)
+            f = min(1.0, speed_factor * v0[b, i] / max(sp, 1e-12))
+            ux, uy = ux * f, uy * f
+            vel[b, i, 0], vel[b, i, 1] = ux, uy
+            pos[b, i, 0] += ux * h
+            pos[b, i, 1] += uy * h
+    for i in range(n):
+        reached[i] = math.hypot(pos[b, i, 0] - goal[b, i, 0], pos[b, i, 1] - goal[b, i, 1]) < goal_tol
     return deepest
 
 
