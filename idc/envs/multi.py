@@ -89,11 +89,15 @@ class MultiSim:
                 merged[key] = np.concatenate([o[key] for o in outs])
         return merged
 
-    def observe(self) -> np.ndarray:
-        return np.concatenate([s.observe() for s in self.sims])
+    def observe(self, ids=None) -> np.ndarray:
+        """The states of all envs, or of the envs ``ids`` (ascending)."""
+        if ids is None:
+            return np.concatenate([s.observe() for s in self.sims])
+        return np.concatenate([s.observe(local) for s, local in zip(self.sims, self._split(ids))])
 
-    def log(self) -> dict:
-        logs = [s.log() for s in self.sims]
+    def log(self, ids=None) -> dict:
+        parts = [None] * len(self.sims) if ids is None else self._split(ids)
+        logs = [s.log(local) for s, local in zip(self.sims, parts)]
         return {k: np.concatenate([lg[k] for lg in logs]) for k in logs[0]}
 
     def split_apply(self, fn) -> np.ndarray:

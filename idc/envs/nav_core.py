@@ -354,54 +354,64 @@ class NavSim:
                 0.0, self._scratch)
 
     # ------------------------------------------------------------------------------------------ views
-    def observe(self) -> np.ndarray:
-        """The current (normalised) policy state, (B, obs_dim)."""
-        pos, vel = self.q[:, :2], self.qd[:, :2]
-        ped_pos, ped_vel, ped_mask = self.pedestrians()
-        return self._observe(pos, vel, self.scene.ray_distances(pos), ped_pos, ped_vel, ped_mask)
+    def observe(self, ids=None) -> np.ndarray:
+        """The current (normalised) policy state, (B, obs_dim), or of the envs ``ids`` only (len(ids), obs_dim)."""
+        rows = slice(None) if ids is None else np.asarray(ids, dtype=np.int64)
+        if ids is not None and rows.size == 0:
+            return np.zeros((0, self.obs_dim))
+        pos, vel = self.q[rows, :2], self.qd[rows, :2]
+        ped_pos, ped_vel, ped_mask = (a[rows] for a in self.pedestrians())
+        return self._observe(pos, vel, self.scene.ray_distances(pos), ped_pos, ped_vel, ped_mask, rows=rows)
 
-    def target(self, pos: np.ndarray | None = None) -> np.ndarray:
+    def target(self, pos: np.ndarray | None = None, rows=slice(None)) -> np.ndarray:
         """(B, 2) what the state's goal vector points at: the goal, or with ``guidance="route"`` the scene's
         route target (:meth:`idc.envs.scene.Scene.route`, the corner waypoint while the straight path to the
-        goal is blocked for a disc of the robot's radius + 0.3 m)."""
-        pos = self.q[:, :2] if pos is None else pos
+        goal is blocked for a disc of the robot's radius + 0.3 m). ``rows``: of those envs only (``pos`` then
+        holds their positions)."""
+        pos = self.q[rows, :2] if pos is None else pos
         if self.s.guidance == "route":
-            return self.scene.route(pos, self.goal, clearance=self.robot.radius + 0.3)
-        return self.goal
+            return self.scene.route(pos, self.goal[rows], clearance=self.robot.radius + 0.3)
+        return self.goal[rows]
 
     def _observe(self, pos, vel, boundary, ped_pos, ped_vel, ped_mask, near_idx=None,
-                 target=None) -> np.ndarray:
-        goal = self.target(pos) if target is None else target
+                 target=None, rows=slice(None)) -> np.ndarray:
+        goal = self.target(pos, rows) if target is None else target
         if self.s.mode == "adm":
             return observation.adm_state(pos, goal, boundary, ped_pos, ped_vel, ped_mask, self.scene_size,
                                          neighbours=near_idx)
         heading = {}
         if self.s.yaw_mode == "observe":
-            heading = {"phi": self.q[:, 2], "omega": self.qd[:, 2]}
-        return observation.robot_state(pos, vel, goal, boundary, ped_pos, ped_vel, ped_mask, self.tau,
+            heading = {"phi": self.q[rows, 2], "omega": self.qd[rows, 2]}
+        return observation.robot_state(pos, vel, goal, boundary, ped_pos, ped_vel, ped_mask, self.tau[rows],
                                        self.scene_size, self.robot.tau_max, neighbours=near_idx, **heading)
 
-    def log(self) -> dict[str, np.ndarray]:
-        ped_pos, _, ped_mask = self.pedestrians()
-        _, dist = observation.nearest_k(self.q[:, :2], ped_pos, ped_mask, 4)
-        wrench = (fmwr.world_force(self.robot, self.q[:, 2], self.tau) if self.s.mode == "idc"
-                  else np.zeros((self.B, 3)))
-        return self._log(dist, wrench, np.zeros((self.B, 2)))
+    def log(self, ids=None) -> dict[str, np.ndarray]:
+        """The :data:`LOG_KEYS` records of the current state (acceleration 0), of all envs or of ``ids``."""
+        rows = slice(None) if ids is None else np.asarray(ids, dtype=np.int64)
+        if ids is not None and rows.size == 0:
+            return {k: np.zeros((0, w)) for k, w in LOG_KEYS.items()}
+        ped_pos, _, ped_mask = (a[rows] for a in self.pedestrians())
+        _, dist = observation.nearest_k(self.q[rows, :2], ped_pos, ped_mask, 4)
+        n = len(dist)
+        wrench = (fmwr.world_force(self.robot, self.q[rows, 2], self.tau[rows]) if self.s.mode == "idc"
+                  else np.zeros((n, 3)))
+        return self._log(dist, wrench, np.zeros((n, 2)), rows)
 
-    def _log(self, dist, wrench, accel) -> dict[str, np.ndarray]:
+    def _log(self, dist, wrench, accel, rows=slice(None)) -> dict[str, np.ndarray]:
+        q, qd = self.q[rows], self.qd[rows]
         if self.s.mode == "idc":
-            wheel = fmwr.inverse_kinematics(self.robot, _body_twist(self.q[:, 2], self.qd))
+            wheel = fmwr.inverse_kinematics(self.robot, _body_twist(q[:, 2], qd))
         else:
-            wheel = np.zeros((self.B, 4))
+            wheel = np.zeros((len(q), 4))
         return {
-            "pose": self.q.copy(),
-            "velocity": self.qd.copy(),
+            "pose": q.copy(),
+            "velocity": qd.copy(),
             "acceleration": accel,
-            "torque": self.tau.copy(),
+            "torque": self.tau[rows].copy(),
             "wheel_speed": wheel,
             "driving_force": wrench,
             "ped_dist": np.where(np.isfinite(dist), dist, 99.0),
-            "time": self.t[:, None].copy(),
+            "time": self.t[rows, None].copy(),
         }
 
 

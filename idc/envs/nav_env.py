@@ -92,10 +92,17 @@ class NavEnv(EnvBase):
             ids = np.flatnonzero(mask)
         self.sim.reset(ids)
         done = torch.from_numpy(self.sim.done.copy()).unsqueeze(-1)
+        if ids is None or ids.size == self.sim.B:
+            obs, log = self._t(self.sim.observe()), self._log_t(self.sim.log(), self.sim.outcome)
+        else:  # a partial reset: torchrl takes the reset rows only, so only they are computed
+            obs = torch.zeros(self.sim.B, self.sim.obs_dim)
+            log = torch.zeros(self.sim.B, len(LOG_COLUMNS))
+            obs[ids] = self._t(self.sim.observe(ids))
+            log[ids] = self._log_t(self.sim.log(ids), self.sim.outcome[ids])
         return TensorDict(
             {
-                "observation": self._t(self.sim.observe()),
-                "log": self._log_t(self.sim.log(), self.sim.outcome),
+                "observation": obs,
+                "log": log,
                 "terms": self._terms_t(None),
                 "done": done,
                 "terminated": done.clone(),

@@ -243,10 +243,12 @@ class Scene:
         p, goal = _points(p), _points(goal)
         if len(self.waypoints) == 0:
             return goal.copy()
-        blocked = self.path_blocked(p, goal, clearance)
-        zp, zg, w = to_complex(p)[..., None], to_complex(goal)[..., None], to_complex(self.waypoints)
-        best = self.waypoints[np.argmin(np.abs(zp - w) + np.abs(w - zg), axis=-1)]
-        return np.where(blocked[..., None], best, goal)
+        shape = np.broadcast_shapes(p.shape, goal.shape)
+        P = np.ascontiguousarray(np.broadcast_to(p, shape).reshape(-1, 2))
+        G = np.ascontiguousarray(np.broadcast_to(goal, shape).reshape(-1, 2))
+        out = np.empty_like(P)
+        route_rows(self.wall_rows, self.reflex_rows, self.waypoints, P, G, float(clearance), out)
+        return out.reshape(shape)
 
     # ------------------------------------------------------------------ collision (MODEL.md §7.4)
     @property
@@ -468,6 +470,26 @@ def path_blocked_1(W, R, px, py, qx, qy, clearance):
             if math.hypot(px + t * dx - R[k, 0], py + t * dy - R[k, 1]) < clearance:
                 return True
     return False
+
+
+@njit(cache=True)
+def route_1(W, R, WP, px, py, gx, gy, clearance):
+    """The target of :meth:`Scene.route` for one walker: the goal, or while :func:`path_blocked_1` the
+    waypoint of WP (K, 2) minimising |p − w| + |w − g| (the first of equals)."""
+    if WP.shape[0] == 0 or not path_blocked_1(W, R, px, py, gx, gy, clearance):
+        return gx, gy
+    best, k_best = np.inf, 0
+    for k in range(WP.shape[0]):
+        c = math.hypot(px - WP[k, 0], py - WP[k, 1]) + math.hypot(WP[k, 0] - gx, WP[k, 1] - gy)
+        if c < best:
+            best, k_best = c, k
+    return WP[k_best, 0], WP[k_best, 1]
+
+
+@njit(cache=True)
+def route_rows(W, R, WP, P, G, clearance, out):
+    for m in range(P.shape[0]):
+        out[m, 0], out[m, 1] = route_1(W, R, WP, P[m, 0], P[m, 1], G[m, 0], G[m, 1], clearance)
 
 
 @njit(cache=True)
