@@ -1,6 +1,7 @@
 """Reward terms of IDC-SRAN as small, pure, batched numpy functions (MODEL.md §6–§7).
 
-Every term is a function of arrays with a leading batch axis B and returns a float64 array of shape (B,).
+Every term is a function of arrays with a leading batch axis B and returns a float64 array of shape (B,)
+(R_f and R_o loop over the rows in compiled code, :func:`_force_rows`, :func:`_avoidance_rows`).
 Weights are plain floats (:class:`RewardWeights`); nothing here reads a config. The env computes each raw
 term, hands them to :func:`combine` by name, and logs both the raw and the weighted values
 (``reward/<term>``), as ARCHITECTURE.md asks.
@@ -38,7 +39,10 @@ from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, fields
 from typing import Any
 
+import math
+
 import numpy as np
+from numba import njit
 
 __all__ = [
     "EXPERT_DT",
@@ -128,22 +132,51 @@ def force_reward(
     Returns:
         (B,) R_f ∈ [−1, 1]; 0 when ‖F‖ < F_eps or the reference direction is the zero vector.
     """
-    F = _f(F)
-    d = _f(goal_vec)
-    if variant == "goal":
-        ref = d
-    elif variant == "velocity_error":
-        if vel is None:
-            raise ValueError("force_reward(variant='velocity_error') needs vel")
-        d_hat, _ = _unit(d)
-        with np.errstate(over="ignore"):
-            ref = v_pref * d_hat - _f(vel)
-    else:
+    if variant not in ("goal", "velocity_error"):
         raise ValueError(f"unknown force_reward variant {variant!r}; choose 'goal' or 'velocity_error'")
-    uF, nF = _unit(F)
-    ur, nr = _unit(ref)
-    cos = np.clip(np.sum(uF * ur, axis=-1), -1.0, 1.0)
-    return np.where((nF >= F_eps) & (nr > 0), cos, 0.0)
+    if variant == "velocity_error" and vel is None:
+        raise ValueError("force_reward(variant='velocity_error') needs vel")
+    F, d = _f(F), _f(goal_vec)
+    v = d if vel is None else _f(vel)
+    F, d, v = np.broadcast_arrays(F, d, v)
+    shape = F.shape[:-1]
+    out = np.empty(int(np.prod(shape)))
+    _force_rows(np.ascontiguousarray(F.reshape(-1, 2)), np.ascontiguousarray(d.reshape(-1, 2)),
+                np.ascontiguousarray(v.reshape(-1, 2)), float(F_eps), variant == "velocity_error", float(v_pref), out)
+    return out.reshape(shape)
+
+
+@njit(cache=True)
+def _unit_1(x, y):
+    """:func:`_unit` of one vector: (ux, uy, norm)."""
+    ix, iy = math.isinf(x), math.isinf(y)
+    inf_row = ix or iy
+    if inf_row:  # the direction of the infinities
+        x = (1.0 if x > 0 else -1.0) if ix else 0.0
+        y = (1.0 if y > 0 else -1.0) if iy else 0.0
+    ax, ay = abs(x), abs(y)
+    s = math.nan if (math.isnan(ax) or math.isnan(ay)) else max(ax, ay)
+    if s > 0:
+        wx, wy = x / s, y / s
+        h = math.hypot(wx, wy)
+        ux, uy, norm = wx / h, wy / h, s * h
+    else:  # 0 (or NaN): the unit vector is 0
+        ux, uy, norm = 0.0, 0.0, s * math.hypot(x, y)
+    return ux, uy, (math.inf if inf_row else norm)
+
+
+@njit(cache=True)
+def _force_rows(F, d, vel, F_eps, velocity_error, v_pref, out):
+    """R_f of :func:`force_reward` per row of F, d, vel (M, 2)."""
+    for m in range(F.shape[0]):
+        rx, ry = d[m, 0], d[m, 1]
+        if velocity_error:
+            hx, hy, _ = _unit_1(rx, ry)
+            rx, ry = v_pref * hx - vel[m, 0], v_pref * hy - vel[m, 1]
+        fx, fy, nF = _unit_1(F[m, 0], F[m, 1])
+        ux, uy, nr = _unit_1(rx, ry)
+        cos = min(max(fx * ux + fy * uy, -1.0), 1.0)
+        out[m] = cos if (nF >= F_eps and nr > 0) else 0.0
 
 
 # --------------------------------------------------------------------------------------------------------
@@ -213,28 +246,68 @@ def avoidance_reward(
     mask = np.asarray(ped_mask, dtype=bool)
     if not F_ref > 0:
         raise ValueError(f"need F_ref > 0, got {F_ref}")
-    with np.errstate(over="ignore", invalid="ignore"):
-        # pedestrians
-        dp = pos[..., None, :] - ped_pos  # (B, K, 2)
-        dv = vel[..., None, :] - ped_vel
-        closing = np.sign(dv) * np.sign(dp) < 0  # per axis, (B, K, 2)
-        active = closing[..., 0] & closing[..., 1] & mask
-        Fb = np.broadcast_to(F[..., None, :], dp.shape)
-        rx = _axis_terms(Fb[..., 0], dv[..., 0], active, F_eps, magnitude_scaled, F_ref)
-        ry = _axis_terms(Fb[..., 1], dv[..., 1], active, F_eps, magnitude_scaled, F_ref)
-        d_ped = np.hypot(dp[..., 0], dp[..., 1])
-        ped = np.where(active, distance_weight(d_ped, d_act, d_coll_ped) * 0.5 * (rx + ry), 0.0)
-        total = ped.sum(axis=-1)
-        # walls: nearest in the direction of motion, one per axis
-        for ax in (0, 1):
-            s = np.sign(vel[..., ax])
-            d_w = np.where(s > 0, boundary[..., 2 * ax], boundary[..., 2 * ax + 1])
-            dp_w = -s * d_w  # p − p_w with p_w = p + s·d_w along this axis
-            dv_w = vel[..., ax]  # wall velocity 0
-            act_w = np.sign(dv_w) * np.sign(dp_w) < 0
-            r_w = _axis_terms(F[..., ax], dv_w, act_w, F_eps, magnitude_scaled, F_ref)
-            total = total + np.where(act_w, distance_weight(d_w, d_act, d_coll_wall) * 0.5 * r_w, 0.0)
-    return total
+    for d_coll in (d_coll_ped, d_coll_wall):
+        if not d_act > d_coll:
+            raise ValueError(f"need d_act > d_coll, got d_act={d_act}, d_coll={d_coll}")
+    lead = np.broadcast_shapes(pos.shape[:-1], vel.shape[:-1], F.shape[:-1], boundary.shape[:-1],
+                               ped_pos.shape[:-2], ped_vel.shape[:-2], mask.shape[:-1])
+    K = ped_pos.shape[-2]
+    M = int(np.prod(lead))
+
+    def rows(x, tail):
+        return np.ascontiguousarray(np.broadcast_to(x, lead + tail).reshape((M,) + tail))
+
+    out = np.empty(M)
+    _avoidance_rows(rows(pos, (2,)), rows(vel, (2,)), rows(F, (2,)), rows(ped_pos, (K, 2)), rows(ped_vel, (K, 2)),
+                    rows(mask, (K,)), rows(boundary, (4,)), float(d_act), float(d_coll_ped), float(d_coll_wall),
+                    float(F_eps), bool(magnitude_scaled), float(F_ref), out)
+    return out.reshape(lead)
+
+
+@njit(cache=True)
+def _sign(x):
+    return 1.0 if x > 0 else (-1.0 if x < 0 else (0.0 if x == 0 else math.nan))
+
+
+@njit(cache=True)
+def _weight_1(d, d_act, d_coll):
+    """:func:`distance_weight` of one distance."""
+    w = (d_act - d) / (d_act - d_coll)
+    return w if math.isnan(w) else min(max(w, 0.0), 1.0)
+
+
+@njit(cache=True)
+def _axis_1(F_axis, dv, F_eps, magnitude_scaled, F_ref):
+    """:func:`_axis_terms` of one axis of one active obstacle."""
+    r = -(_sign(F_axis) if abs(F_axis) >= F_eps else 0.0) * _sign(dv)
+    if magnitude_scaled:
+        r = r * min(1.0, abs(F_axis) / F_ref)
+    return r
+
+
+@njit(cache=True)
+def _avoidance_rows(pos, vel, F, ped_pos, ped_vel, mask, boundary, d_act, d_coll_ped, d_coll_wall, F_eps,
+                    magnitude_scaled, F_ref, out):
+    """R_o of :func:`avoidance_reward` per row (M): the K pedestrian slots in order, then the X and Y walls."""
+    for m in range(pos.shape[0]):
+        total = 0.0
+        for k in range(ped_pos.shape[1]):
+            dpx, dpy = pos[m, 0] - ped_pos[m, k, 0], pos[m, 1] - ped_pos[m, k, 1]
+            dvx, dvy = vel[m, 0] - ped_vel[m, k, 0], vel[m, 1] - ped_vel[m, k, 1]
+            if not (mask[m, k] and _sign(dvx) * _sign(dpx) < 0 and _sign(dvy) * _sign(dpy) < 0):
+                continue
+            rx = _axis_1(F[m, 0], dvx, F_eps, magnitude_scaled, F_ref)
+            ry = _axis_1(F[m, 1], dvy, F_eps, magnitude_scaled, F_ref)
+            total += _weight_1(math.hypot(dpx, dpy), d_act, d_coll_ped) * 0.5 * (rx + ry)
+        for ax in range(2):  # walls: the nearest in the direction of motion, one per axis
+            s = _sign(vel[m, ax])
+            d_w = boundary[m, 2 * ax] if s > 0 else boundary[m, 2 * ax + 1]
+            dv_w = vel[m, ax]  # wall velocity 0; p − p_w = −s·d_w
+            if _sign(dv_w) * _sign(-s * d_w) < 0:
+                total += _weight_1(d_w, d_act, d_coll_wall) * 0.5 * _axis_1(F[m, ax], dv_w, F_eps,
+                                                                            magnitude_scaled, F_ref)
+        out[m] = total
+    return out
 
 
 # --------------------------------------------------------------------------------------------------------
