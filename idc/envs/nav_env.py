@@ -99,7 +99,7 @@ class NavEnv(EnvBase):
             log = torch.zeros(self.sim.B, len(LOG_COLUMNS))
             obs[ids] = self._t(self.sim.observe(ids))
             log[ids] = self._log_t(self.sim.log(ids), self.sim.outcome[ids])
-        return TensorDict(
+        return TensorDict._new_unsafe(  # the keys and shapes are the specs' by construction
             {
                 "observation": obs,
                 "log": log,
@@ -115,7 +115,7 @@ class NavEnv(EnvBase):
         out = self.sim.step(tensordict.get("action").detach().numpy())
         term = torch.from_numpy(out["terminated"]).unsqueeze(-1)
         trunc = torch.from_numpy(out["truncated"]).unsqueeze(-1)
-        return TensorDict(
+        return TensorDict._new_unsafe(  # the keys and shapes are the specs' by construction
             {
                 "observation": self._t(out["obs"]),
                 "reward": self._t(out["reward"]).unsqueeze(-1),
