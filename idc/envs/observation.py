@@ -33,9 +33,11 @@ so a padded slot reads (0.707, 0.707, 0, 0) after normalisation.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 N_NEIGHBOURS = 4
 PAD_REL_POS = (7.07, 7.07)  # m, MODEL.md §5.1 padding: a phantom pedestrian 10 m away, at rest
@@ -189,16 +191,32 @@ def nearest_k(pos, others_pos, others_mask, k: int = N_NEIGHBOURS) -> tuple[np.n
         raise ValueError(f"others_mask: expected shape {op.shape[:2]}, got {mask.shape}")
     if k < 0:
         raise ValueError(f"k must be >= 0, got {k}")
-    d = np.hypot(op[..., 0] - pos[:, None, 0], op[..., 1] - pos[:, None, 1])
-    d = np.where(mask, d, np.inf)  # masked slots may hold NaN or garbage
-    order = np.argsort(d, axis=1, kind="stable")[:, :k]
-    dist = np.take_along_axis(d, order, axis=1)
-    if order.shape[1] < k:  # fewer than k slots at all
-        pad = k - order.shape[1]
-        order = np.concatenate([order, np.zeros((m, pad), dtype=order.dtype)], axis=1)
-        dist = np.concatenate([dist, np.full((m, pad), np.inf)], axis=1)
-    idx = np.where(np.isfinite(dist), order, -1).astype(np.int64)
+    idx, dist = np.empty((m, k), dtype=np.int64), np.empty((m, k))
+    _nearest_rows(pos, np.ascontiguousarray(op), np.ascontiguousarray(mask), idx, dist, np.empty(op.shape[1]),
+                  np.empty(op.shape[1], dtype=np.int64))
     return idx, dist
+
+
+@njit(cache=True)
+def _nearest_rows(pos, op, mask, idx, dist, d, order):
+    """:func:`nearest_k` per row: centre distances (masked slots inf), a stable insertion sort (NaN last, as
+    ``np.argsort(kind="stable")``), the first k; slots beyond K are inf; non-finite distances get index −1."""
+    K, k = op.shape[1], idx.shape[1]
+    for m in range(pos.shape[0]):
+        for j in range(K):
+            d[j] = math.hypot(op[m, j, 0] - pos[m, 0], op[m, j, 1] - pos[m, 1]) if mask[m, j] else math.inf
+            order[j] = j
+            i = j
+            while i > 0 and (not math.isnan(d[j])) and (math.isnan(d[order[i - 1]]) or d[j] < d[order[i - 1]]):
+                order[i] = order[i - 1]
+                i -= 1
+            order[i] = j
+        for i in range(k):
+            if i < K:
+                dist[m, i] = d[order[i]]
+                idx[m, i] = order[i] if math.isfinite(dist[m, i]) else -1
+            else:
+                dist[m, i], idx[m, i] = math.inf, -1
 
 
 def _neighbour_block(pos: np.ndarray, others_pos: np.ndarray, others_vel: np.ndarray,
