@@ -123,6 +123,83 @@ LOG_KEYS = {  # per-step records for evaluation and plots: name -> width
 }
 
 
+class Robot:
+    """What :class:`NavSim` needs of a robot kind (one small class per kind, :data:`ROBOTS`): its action
+    width, its motion-kernel kind and command (:meth:`command`), its driving force (:meth:`wrench`), its
+    policy state (:meth:`observe`) and its wheel speeds for the log (:meth:`wheels`)."""
+
+    mode: str = ""
+    act_dim: int = 0
+    kernel: int = -1  # the robot kind of idc.envs.motion.control_steps
+
+    def __init__(self, settings: NavSettings, params: fmwr.FMWRParams, pm: point_mass.PointMassParams):
+        self.s, self.params, self.pm = settings, params, pm
+        self.layout = observation.policy_layout(settings.mode, settings.yaw_mode)
+
+    def command(self, sim: NavSim, act: np.ndarray, run: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(tau_from, tau_to, v_cmd)`` of the kernel for the clipped action ``act`` of the envs ``run``."""
+        raise NotImplementedError
+
+    def wrench(self, sim: NavSim, rows=slice(None)) -> np.ndarray | None:
+        """The world-frame driving force (F_X, F_Y, M_z) (n, 3), or None for a robot without one."""
+        return None
+
+    def observe(self, sim: NavSim, pos, vel, goal, boundary, ped_pos, ped_vel, ped_mask, near_idx,
+                rows=slice(None)) -> np.ndarray:
+        raise NotImplementedError
+
+    def wheels(self, sim: NavSim, rows=slice(None)) -> np.ndarray:
+        """Wheel speeds (n, 4) [rad/s] for the log."""
+        return np.zeros((len(sim.q[rows]), 4))
+
+
+class FMWRRobot(Robot):
+    """The four-mecanum-wheel robot: torque increments, RK4 of the Lagrangian model (mode ``idc``)."""
+
+    mode, act_dim, kernel = "idc", 4, motion.FMWR
+
+    def command(self, sim, act, run):
+        # a decision of k control steps sets a target torque_step (default k) increments away; the torque
+        # ramps to it linearly, so the rate limit dtau_max per control step (50 N m/s) holds at every control
+        # step, and the ramp (a convex combination of two yaw-free torques) stays yaw-free in project mode
+        tau_from = sim.tau.copy()
+        tau_to = fmwr.update_torque(self.params, sim.tau, act, increment_scale=self.s.torque_step,
+                                    yaw_mode=self.s.yaw_mode)
+        tau_to[~run] = tau_from[~run]
+        return tau_from, np.ascontiguousarray(tau_to), np.zeros((sim.B, 2))
+
+    def wrench(self, sim, rows=slice(None)):
+        return fmwr.world_force(self.params, sim.q[rows, 2], sim.tau[rows])
+
+    def observe(self, sim, pos, vel, goal, boundary, ped_pos, ped_vel, ped_mask, near_idx, rows=slice(None)):
+        heading = {}
+        if self.s.yaw_mode == "observe":
+            heading = {"phi": sim.q[rows, 2], "omega": sim.qd[rows, 2]}
+        return observation.robot_state(pos, vel, goal, boundary, ped_pos, ped_vel, ped_mask, sim.tau[rows],
+                                       sim.scene_size, self.params.tau_max, neighbours=near_idx, **heading)
+
+    def wheels(self, sim, rows=slice(None)):
+        return fmwr.inverse_kinematics(self.params, _body_twist(sim.q[rows, 2], sim.qd[rows]))
+
+
+class PointMassRobot(Robot):
+    """The ADM-RL point mass: velocity commands held over the decision (mode ``adm``)."""
+
+    mode, act_dim, kernel = "adm", 2, motion.POINT_MASS
+
+    def command(self, sim, act, run):
+        z4 = np.zeros((sim.B, 4))
+        return z4, z4, np.ascontiguousarray(point_mass.velocity_from_action(self.pm, act), dtype=np.float64)
+
+    def observe(self, sim, pos, vel, goal, boundary, ped_pos, ped_vel, ped_mask, near_idx, rows=slice(None)):
+        return observation.adm_state(pos, goal, boundary, ped_pos, ped_vel, ped_mask, sim.scene_size,
+                                     neighbours=near_idx)
+
+
+#: robot kind of each ``NavSettings.mode``
+ROBOTS: dict[str, type[Robot]] = {r.mode: r for r in (FMWRRobot, PointMassRobot)}
+
+
 class NavSim:
     """B navigation episodes advanced together. All arrays are float64 numpy, batch axis first.
 
@@ -151,9 +228,10 @@ class NavSim:
             raise ValueError(f"crowd batch {crowd.pos.shape[0]} != env batch {B}")
         xmin, ymin, xmax, ymax = scene.bounds
         self.scene_size = np.array([xmax - xmin, ymax - ymin])
-        self.layout = observation.policy_layout(settings.mode, settings.yaw_mode)
+        self.body = ROBOTS[settings.mode](settings, robot, self.pm)  # the robot kind's pieces
+        self.layout = self.body.layout
         self.obs_dim = self.layout.dim
-        self.act_dim = 4 if settings.mode == "idc" else 2
+        self.act_dim = self.body.act_dim
         self.q = np.zeros((B, 3))
         self.qd = np.zeros((B, 3))
         self.tau = np.zeros((B, 4))
@@ -260,12 +338,11 @@ class NavSim:
         target = self.target(pos)
         timeout = task.timed_out(self.t, self.t_max) & ~collided & ~reached
 
-        wrench = (fmwr.world_force(self.robot, self.q[:, 2], self.tau) if s.mode == "idc"
-                  else np.zeros((self.B, 3)))
+        wrench = self.body.wrench(self)
         accel = (vel - vel_before) / s.decision_dt
         batch = rewards.StepBatch(
             s=s, robot=self.robot, pos=pos, vel=vel, target=target, tau=self.tau,
-            wrench=wrench if s.mode == "idc" else None, boundary=boundary, ped_pos=ped_pos, ped_vel=ped_vel,
+            wrench=wrench, boundary=boundary, ped_pos=ped_pos, ped_vel=ped_vel,
             ped_mask=ped_mask, near_idx=near_idx, collided=collided, reached=reached, accel=accel,
             social_fn=self.social_fn)
         w = s.weights.by_term()
@@ -279,7 +356,7 @@ class NavSim:
         self.done |= terminated | truncated
 
         obs = self._observe(pos, vel, boundary, ped_pos, ped_vel, ped_mask, near_idx, target)
-        log = self._log(near_dist, wrench, accel)
+        log = self._log(near_dist, np.zeros((self.B, 3)) if wrench is None else wrench, accel)
         return {"obs": obs, "reward": total, "terms": weighted, "raw_terms": raw, "terminated": terminated,
                 "truncated": truncated, "outcome": self.outcome.copy(), "log": log}
 
@@ -287,34 +364,18 @@ class NavSim:
         """The physics of one decision for the running envs (no reward, termination or observation): the
         action becomes the robot's command, then the control steps move robot and crowd and find contacts.
         Returns ``collided`` (B,) bool; :meth:`step` builds on it."""
-        s = self.s
         act = np.clip(np.nan_to_num(np.asarray(action, dtype=np.float64), nan=0.0), -1.0, 1.0)
         run = ~self.done
         collided = np.zeros(self.B, dtype=bool)
-        if s.mode == "idc":
-            # a decision of k control steps sets a target torque_step (default k) increments away; the torque
-            # ramps to it linearly, so the rate limit dtau_max per control step (50 N m/s) holds at every control
-            # step, and the ramp (a convex combination of two yaw-free torques) stays yaw-free in project mode
-            tau_from = self.tau.copy()
-            tau_to = fmwr.update_torque(self.robot, self.tau, act, increment_scale=s.torque_step,
-                                        yaw_mode=s.yaw_mode)
-            tau_to[~run] = tau_from[~run]
-            self._move(run, collided, tau_from=tau_from, tau_to=tau_to)
-        else:
-            self._move(run, collided, v_cmd=point_mass.velocity_from_action(self.pm, act))
+        self._move(run, collided, *self.body.command(self, act, run))
         return collided
 
-    def _move(self, run: np.ndarray, collided: np.ndarray, tau_from=None, tau_to=None, v_cmd=None) -> None:
+    def _move(self, run: np.ndarray, collided: np.ndarray, tau_from, tau_to, v_cmd) -> None:
         """The motion of one decision (:func:`idc.envs.motion.control_steps`): every control step moves the
         robot (RK4 for the FMWR with the torque ramp ``tau_from`` → ``tau_to``, or the point mass at ``v_cmd``
         (B, 2)), advances the crowd when due and checks walls (swept), pedestrians and the goal. Marks
         ``collided`` in place. One compiled call per crowd update."""
         s, B = self.s, self.B
-        fm = s.mode == "idc"
-        z4, z2 = np.zeros((B, 4)), np.zeros((B, 2))
-        tau_from = z4 if tau_from is None else np.ascontiguousarray(tau_from)
-        tau_to = z4 if tau_to is None else np.ascontiguousarray(tau_to)
-        v_cmd = z2 if v_cmd is None else np.ascontiguousarray(v_cmd, dtype=np.float64)
         alive = run.copy()
         pending = np.zeros(B, dtype=bool)
         j_next = np.zeros(B, dtype=np.int64)
@@ -328,7 +389,7 @@ class NavSim:
         crowd_args = self._crowd_args()
         while True:
             n_due = motion.control_steps(
-                motion.FMWR if fm else motion.POINT_MASS, s.substeps, alive, pending, j_next, due, collided,
+                self.body.kernel, s.substeps, alive, pending, j_next, due, collided,
                 self.q, self.qd, self.tau, tau_from, tau_to, v_cmd, self.t, self.ped_t, p_old, s.control_dt,
                 *consts, s.rk4_substeps, self.crowd.pos, self.ped_prev, self.crowd.vel, self.crowd.active,
                 s.ped_dt, jump2, walls, self.robot.radius, reach, self.goal, s.goal_eps, inline, *crowd_args)
@@ -376,14 +437,7 @@ class NavSim:
     def _observe(self, pos, vel, boundary, ped_pos, ped_vel, ped_mask, near_idx=None,
                  target=None, rows=slice(None)) -> np.ndarray:
         goal = self.target(pos, rows) if target is None else target
-        if self.s.mode == "adm":
-            return observation.adm_state(pos, goal, boundary, ped_pos, ped_vel, ped_mask, self.scene_size,
-                                         neighbours=near_idx)
-        heading = {}
-        if self.s.yaw_mode == "observe":
-            heading = {"phi": self.q[rows, 2], "omega": self.qd[rows, 2]}
-        return observation.robot_state(pos, vel, goal, boundary, ped_pos, ped_vel, ped_mask, self.tau[rows],
-                                       self.scene_size, self.robot.tau_max, neighbours=near_idx, **heading)
+        return self.body.observe(self, pos, vel, goal, boundary, ped_pos, ped_vel, ped_mask, near_idx, rows)
 
     def log(self, ids=None) -> dict[str, np.ndarray]:
         """The :data:`LOG_KEYS` records of the current state (acceleration 0), of all envs or of ``ids``."""
@@ -393,22 +447,18 @@ class NavSim:
         ped_pos, _, ped_mask = (a[rows] for a in self.pedestrians())
         _, dist = observation.nearest_k(self.q[rows, :2], ped_pos, ped_mask, 4)
         n = len(dist)
-        wrench = (fmwr.world_force(self.robot, self.q[rows, 2], self.tau[rows]) if self.s.mode == "idc"
-                  else np.zeros((n, 3)))
+        wrench = self.body.wrench(self, rows)
+        wrench = np.zeros((n, 3)) if wrench is None else wrench
         return self._log(dist, wrench, np.zeros((n, 2)), rows)
 
     def _log(self, dist, wrench, accel, rows=slice(None)) -> dict[str, np.ndarray]:
         q, qd = self.q[rows], self.qd[rows]
-        if self.s.mode == "idc":
-            wheel = fmwr.inverse_kinematics(self.robot, _body_twist(q[:, 2], qd))
-        else:
-            wheel = np.zeros((len(q), 4))
         return {
             "pose": q.copy(),
             "velocity": qd.copy(),
             "acceleration": accel,
             "torque": self.tau[rows].copy(),
-            "wheel_speed": wheel,
+            "wheel_speed": self.body.wheels(self, rows),
             "driving_force": wrench,
             "ped_dist": np.where(np.isfinite(dist), dist, 99.0),
             "time": self.t[rows, None].copy(),
