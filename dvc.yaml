@@ -48,8 +48,8 @@ stages:
       - idc/data/goed.py
       - idc/data/tracks.py
       - idc/envs/observation.py
-      - idc/envs/scene.py
       - idc/io.py
+      - idc/sim/scene.py
       - idc/stages/fetch.py
       - idc/stages/goed.py
     params:
@@ -88,17 +88,12 @@ stages:
       - idc/data/goed.py
       - idc/data/tracks.py
       - idc/envs/controllers.py
-      - idc/envs/fmwr.py
-      - idc/envs/motion.py
       - idc/envs/multi.py
       - idc/envs/nav_core.py
       - idc/envs/nav_env.py
       - idc/envs/observation.py
-      - idc/envs/pedestrians.py
-      - idc/envs/point_mass.py
       - idc/envs/replay.py
       - idc/envs/rewards.py
-      - idc/envs/scene.py
       - idc/envs/sf_robot.py
       - idc/envs/task.py
       - idc/eval/conditions.py
@@ -109,6 +104,13 @@ stages:
       - idc/params.py
       - idc/plots.py
       - idc/shipped.py
+      - idc/sim/crowd/base.py
+      - idc/sim/crowd/random_walk.py
+      - idc/sim/crowd/social_force.py
+      - idc/sim/fmwr.py
+      - idc/sim/motion.py
+      - idc/sim/point_mass.py
+      - idc/sim/scene.py
       - idc/stages/fetch.py
       - idc/stages/goed.py
       - idc/stages/irl.py
@@ -175,17 +177,12 @@ stages:
         - idc/data/goed.py
         - idc/data/tracks.py
         - idc/envs/controllers.py
-        - idc/envs/fmwr.py
-        - idc/envs/motion.py
         - idc/envs/multi.py
         - idc/envs/nav_core.py
         - idc/envs/nav_env.py
         - idc/envs/observation.py
-        - idc/envs/pedestrians.py
-        - idc/envs/point_mass.py
         - idc/envs/replay.py
         - idc/envs/rewards.py
-        - idc/envs/scene.py
         - idc/envs/sf_robot.py
         - idc/envs/task.py
         - idc/eval/conditions.py
@@ -196,6 +193,13 @@ stages:
         - idc/params.py
         - idc/plots.py
         - idc/shipped.py
+        - idc/sim/crowd/base.py
+        - idc/sim/crowd/random_walk.py
+        - idc/sim/crowd/social_force.py
+        - idc/sim/fmwr.py
+        - idc/sim/motion.py
+        - idc/sim/point_mass.py
+        - idc/sim/scene.py
         - idc/stages/rl.py
         - idc/stages/sections.py
       params:
@@ -243,16 +247,11 @@ stages:
       - idc/data/goed.py
       - idc/data/tracks.py
       - idc/envs/controllers.py
-      - idc/envs/fmwr.py
-      - idc/envs/motion.py
       - idc/envs/nav_core.py
       - idc/envs/nav_env.py
       - idc/envs/observation.py
-      - idc/envs/pedestrians.py
-      - idc/envs/point_mass.py
       - idc/envs/replay.py
       - idc/envs/rewards.py
-      - idc/envs/scene.py
       - idc/envs/sf_robot.py
       - idc/envs/task.py
       - idc/eval/conditions.py
@@ -271,6 +270,13 @@ stages:
       - idc/params.py
       - idc/plots.py
       - idc/shipped.py
+      - idc/sim/crowd/base.py
+      - idc/sim/crowd/random_walk.py
+      - idc/sim/crowd/social_force.py
+      - idc/sim/fmwr.py
+      - idc/sim/motion.py
+      - idc/sim/point_mass.py
+      - idc/sim/scene.py
       - idc/stages/evaluate.py
       - idc/stages/sections.py
     # Learned policies carry their own env settings; the scripted baselines read sim.kp/kv/v_pref.

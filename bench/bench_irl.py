@@ -8,7 +8,7 @@ Run (needs the fetched data and the GOED under ``--root``, e.g. after ``idc data
 It prints, in one process:
 
 * ``adm step`` — the point mass's simulator step (``NavSim.step``, random actions, auto-reset) in a GOED-replay
-  env and in the TE (one motion path, the compiled ``idc.envs.motion.control_steps``);
+  env and in the TE (one motion path, the compiled ``idc.sim.motion.control_steps``);
 * ``irl round`` — ``idc irl train profile=paper`` for ``--rounds`` rounds after the baseline round 0, without
   the warm start: the mean seconds per round of forward RL, sampling and the reward update with the previous
   default estimator (``irl.estimator=maxent``, its env phase every round: the baseline, a fifth of the

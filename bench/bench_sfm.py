@@ -37,8 +37,8 @@ import time
 
 import numpy as np
 
-from idc.envs.pedestrians import make_crowd
-from idc.envs.scene import make_scene
+from idc.sim.crowd import make_crowd
+from idc.sim.scene import make_scene
 
 PSF_CONFIG = """
 [scene]

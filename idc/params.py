@@ -17,9 +17,11 @@ import dataclasses
 import numpy as np
 import pandas as pd
 
-from idc.envs import fmwr, pedestrians, point_mass, rewards
-from idc.envs import scene as scene_mod
+from idc.envs import rewards
 from idc.envs.nav_core import NavSettings, NavSim
+from idc.sim import crowd as crowd_models
+from idc.sim import fmwr, point_mass
+from idc.sim import scene as scene_mod
 
 __all__ = ["fmwr_params", "make_crowd", "make_replay", "make_scene", "make_sim", "point_mass_params",
            "replay_targets", "reward_weights", "settings"]
@@ -45,7 +47,7 @@ def make_crowd(cfg, scene, batch_size: int):
     params = {k: v for k, v in dataclasses.asdict(cfg.crowd).items()
               if not k.startswith("replay_") and k != "respawn_avoid_robot"}
     params["kind"] = cfg.crowd.kind.value
-    return pedestrians.make_crowd(cfg.crowd.kind.value, scene, cfg.scene.n_pedestrians, batch_size,
+    return crowd_models.make_crowd(cfg.crowd.kind.value, scene, cfg.scene.n_pedestrians, batch_size,
                                   radius=cfg.env.r_ped, dt=cfg.env.ped_dt, **params)
 
 
@@ -144,8 +146,8 @@ def make_replay(cfg, batch_size: int):
     """
     from idc.data.goed import SCENE_CODES, fit_walkable_box
     from idc.envs.replay import ORDERS, ReplayCrowd, ReplayParams, build_replay
-    from idc.envs.scene import make_box_scene
     from idc.errors import ConfigError, IdcError
+    from idc.sim.scene import make_box_scene
 
     name = cfg.scene.data_scene
     if not name:

@@ -16,14 +16,14 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent / "idc"
 
-#: physics modules while they still live in idc/envs (they move to idc/sim, which the rules cover by prefix)
-PHYSICS_IN_ENVS = ("idc.envs.fmwr", "idc.envs.point_mass", "idc.envs.pedestrians", "idc.envs.scene",
-                   "idc.envs.replay", "idc.envs.sf_robot", "idc.envs.controllers")
+#: physics-side modules still in idc/envs (the replay crowd and the scripted robots); the rest is idc/sim
+PHYSICS_IN_ENVS = ("idc.envs.replay", "idc.envs.sf_robot", "idc.envs.controllers")
 CONFIG_SIDE = ("idc.config", "idc.params", "idc.tracking", "idc.stages")
 
 #: (who, must not import) — module-name prefixes
 RULES: tuple[tuple[tuple[str, ...], tuple[str, ...]], ...] = (
-    (("idc.sim", *PHYSICS_IN_ENVS), (*CONFIG_SIDE, "idc.algos", "idc.eval", "idc.models")),
+    (("idc.sim",), (*CONFIG_SIDE, "idc.algos", "idc.eval", "idc.models", "idc.envs", "idc.launch")),
+    (PHYSICS_IN_ENVS, (*CONFIG_SIDE, "idc.algos", "idc.eval", "idc.models")),
     (("idc.envs",), (*CONFIG_SIDE, "idc.algos", "idc.eval", "idc.models", "idc.launch")),
     (("idc.models",), (*CONFIG_SIDE, "idc.envs", "idc.sim", "idc.algos", "idc.eval")),
     (("idc.data",), ("idc.config", "idc.params", "idc.tracking", "idc.stages", "idc.algos", "idc.eval")),

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from idc.envs import fmwr
+from idc.sim import fmwr
 
 
 def _desired_velocity(sim, kp: float, v_pref: float) -> np.ndarray:

@@ -20,7 +20,7 @@ Multi-rate timing (MODEL.md §11.2):
   kept one update *ahead* of the robot clock for that purpose.
 * Contacts are checked at every control step: pedestrians by centre distance ≤ r_R + r_P (Eq. 22), walls
   by a swept-disc test from the old to the new position, so nothing tunnels through a wall. The motion of a
-  decision is one compiled loop for both robots (:mod:`idc.envs.motion`), called once per crowd update.
+  decision is one compiled loop for both robots (:mod:`idc.sim.motion`), called once per crowd update.
 
 Randomness: env i draws from its own ``np.random.Generator``; :meth:`NavSim.reset` can re-seed chosen envs,
 so an evaluation episode with seed s sees the same task and initial crowd whatever the policy. The whole crowd
@@ -34,9 +34,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from idc.envs import fmwr, motion, observation, point_mass, rewards, task
+from idc.envs import observation, rewards, task
 from idc.envs.task import Outcome
 from idc.errors import require
+from idc.sim import fmwr, motion, point_mass
 
 EXPERT_DT = rewards.EXPERT_DT  # s, the sampling interval of the IRL reward R_theta (MODEL.md §7.6)
 JUMP_SPEED = 4.0  # m/s: a pedestrian displacement faster than this between two updates is a respawn
@@ -130,7 +131,7 @@ class Robot:
 
     mode: str = ""
     act_dim: int = 0
-    kernel: int = -1  # the robot kind of idc.envs.motion.control_steps
+    kernel: int = -1  # the robot kind of idc.sim.motion.control_steps
 
     def __init__(self, settings: NavSettings, params: fmwr.FMWRParams, pm: point_mass.PointMassParams):
         self.s, self.params, self.pm = settings, params, pm
@@ -205,10 +206,10 @@ class NavSim:
 
     Args:
         settings: :class:`NavSettings`.
-        scene: a :class:`idc.envs.scene.Scene`.
-        crowd: a crowd from :func:`idc.envs.pedestrians.make_crowd` with the same batch size.
-        robot: :class:`idc.envs.fmwr.FMWRParams` (used for the radius in ``adm`` mode too).
-        pm: :class:`idc.envs.point_mass.PointMassParams` for ``adm`` mode.
+        scene: a :class:`idc.sim.scene.Scene`.
+        crowd: a crowd from :func:`idc.sim.crowd.make_crowd` with the same batch size.
+        robot: :class:`idc.sim.fmwr.FMWRParams` (used for the radius in ``adm`` mode too).
+        pm: :class:`idc.sim.point_mass.PointMassParams` for ``adm`` mode.
         social_fn: optional callable mapping normalised social features (B, 24) to R_theta (B,) in [-1, 0].
         seed: base seed; env i starts from ``np.random.default_rng([seed, i])``.
     """
@@ -371,7 +372,7 @@ class NavSim:
         return collided
 
     def _move(self, run: np.ndarray, collided: np.ndarray, tau_from, tau_to, v_cmd) -> None:
-        """The motion of one decision (:func:`idc.envs.motion.control_steps`): every control step moves the
+        """The motion of one decision (:func:`idc.sim.motion.control_steps`): every control step moves the
         robot (RK4 for the FMWR with the torque ramp ``tau_from`` → ``tau_to``, or the point mass at ``v_cmd``
         (B, 2)), advances the crowd when due and checks walls (swept), pedestrians and the goal. Marks
         ``collided`` in place. One compiled call per crowd update."""
@@ -403,7 +404,7 @@ class NavSim:
                 self._advance_crowd(ids)
 
     def _crowd_args(self) -> tuple:
-        """The crowd's arguments of :func:`idc.envs.motion.control_steps` after ``inline``: the social-force
+        """The crowd's arguments of :func:`idc.sim.motion.control_steps` after ``inline``: the social-force
         crowd's arrays and parameters (it is advanced inside the kernel), or placeholders of the same types."""
         if self._inline:
             st = self.crowd.kernel_state()  # pos, vel (passed already), goal, via, via_point, v0, W, R
@@ -426,7 +427,7 @@ class NavSim:
 
     def target(self, pos: np.ndarray | None = None, rows=slice(None)) -> np.ndarray:
         """(B, 2) what the state's goal vector points at: the goal, or with ``guidance="route"`` the scene's
-        route target (:meth:`idc.envs.scene.Scene.route`, the corner waypoint while the straight path to the
+        route target (:meth:`idc.sim.scene.Scene.route`, the corner waypoint while the straight path to the
         goal is blocked for a disc of the robot's radius + 0.3 m). ``rows``: of those envs only (``pos`` then
         holds their positions)."""
         pos = self.q[rows, :2] if pos is None else pos

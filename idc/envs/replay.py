@@ -55,9 +55,9 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from idc.envs import pedestrians
-from idc.envs.pedestrians import DT_PED, Crowd
-from idc.envs.scene import Scene
+from idc.sim import crowd as crowd_models
+from idc.sim.crowd import DT_PED, Crowd
+from idc.sim.scene import Scene
 
 PARK = 1.0e3  # m: never-used slots sit this far below-left of the box (masked out, far from everything)
 SPLITS = ("all", "train", "val")
@@ -412,4 +412,4 @@ class ReplayCrowd(Crowd):
         return np.where(self.active, d.ped[d.offset[e] + j], -1)
 
 
-pedestrians.CROWD_KINDS.setdefault(ReplayCrowd.kind, ReplayCrowd)
+crowd_models.CROWD_KINDS.setdefault(ReplayCrowd.kind, ReplayCrowd)

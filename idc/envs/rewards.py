@@ -35,11 +35,10 @@ Total reward (Eqs. 24–25): R = Σ_name weight[name] · scale[name] · term[nam
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, fields
 from typing import Any
-
-import math
 
 import numpy as np
 from numba import njit
@@ -542,7 +541,7 @@ class StepBatch:
     """What the reward terms of one decision see, for B envs (float64, world frame, SI units).
 
     ``s`` is the simulator's :class:`idc.envs.nav_core.NavSettings` (``mode``, ``F_eps``, ``d_act``, ...),
-    ``robot`` its :class:`idc.envs.fmwr.FMWRParams` (radius, L, r, τ_max). ``wrench`` (B, 3) is the
+    ``robot`` its :class:`idc.sim.fmwr.FMWRParams` (radius, L, r, τ_max). ``wrench`` (B, 3) is the
     world-frame B(φ)τ = (F_X, F_Y, M_z) of the FMWR after the action (None for the point mass); ``target``
     what the goal vector points at (the goal, or the route waypoint); ``near_idx`` (B, 4) the 4 nearest
     pedestrians (−1 padded); ``accel`` (B, 2) Δv / Δt_decision; ``social_fn`` the learned R_θ (or None).

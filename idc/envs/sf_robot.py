@@ -3,7 +3,7 @@
 A classical baseline that needs no training. The robot is one more social-force agent: it is attracted by
 its goal (or, in scene 1, by the inner-corner waypoint while the straight path is blocked) and repelled by
 the pedestrians and the walls with the Helbing–Farkas–Vicsek 2000 force law that drives the crowd
-(:class:`idc.envs.pedestrians.SocialForceCrowd`), using the robot's radius r_R:
+(:class:`idc.sim.crowd.SocialForceCrowd`), using the robot's radius r_R:
 
     a_sfm = (v0·e − v)/τ + Σ_j f_ij/m + Σ_W f_iW/m,                                         (MODEL.md §10.2)
     f_ij  = [A e^{(r_ij − d_ij)/B} w(φ_ij) + k g(r_ij − d_ij)] n_ij + κ g(r_ij − d_ij) Δv^t_ji t_ij,
@@ -37,7 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from idc.envs import fmwr
+from idc.sim import fmwr
 
 
 @dataclass(frozen=True)
@@ -81,7 +81,7 @@ def sfm_acceleration(p: SFRobotParams, pos, vel, target, goal, ped_pos, ped_vel,
     Args:
         target: (B, 2) the point the robot heads for (goal or waypoint); goal: (B, 2) its goal (arrival).
         ped_pos, ped_vel: (B, N, 2); ped_mask: (B, N) bool (absent pedestrians exert nothing).
-        scene: :class:`idc.envs.scene.Scene` (walls). r_robot, r_ped: radii [m].
+        scene: :class:`idc.sim.scene.Scene` (walls). r_robot, r_ped: radii [m].
     """
     pos, vel = np.asarray(pos, float), np.asarray(vel, float)
     to_t = target - pos

@@ -74,7 +74,7 @@ def make_sim(cfg, batch_size: int, mode: str, replay_data=None, box=None):
         return params.make_sim(cfg, batch_size=batch_size, mode=mode, seed=cfg.seed)
     from idc.envs.nav_core import NavSim
     from idc.envs.replay import ReplayCrowd, ReplayParams
-    from idc.envs.scene import make_box_scene
+    from idc.sim.scene import make_box_scene
 
     scene = make_box_scene(*box, name=cfg.scene.name)
     rp = ReplayParams(radius=cfg.env.r_ped, dt=cfg.env.ped_dt, order="uniform", seed=cfg.seed)

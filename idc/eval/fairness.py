@@ -2,7 +2,7 @@
 
 An episode is *fair* when, at t = 0 and for the first ``horizon`` seconds (1 s) of the crowd's motion, no
 active pedestrian comes within ``r_R + r_P + margin`` of the robot's start or of its goal. Pedestrians move
-linearly between two crowd updates (the :class:`idc.envs.pedestrians.Crowd` contract), so the check takes
+linearly between two crowd updates (the :class:`idc.sim.crowd.Crowd` contract), so the check takes
 the exact point-to-segment distance over every update interval, not only the update instants.
 
 * Simulated crowds (conditions ``reactive`` and ``blind``): the crowd of a seed is drawn by

@@ -61,7 +61,7 @@ def params_from_dict(d: dict | None, robot=None) -> OracleParams:
 
 def fmwr_accel_limit(robot) -> float:
     """min over directions θ of the largest world acceleration (B(φ)τ)·e_θ / m̄ with |τ_i| ≤ τ_max [m/s²]."""
-    from idc.envs import fmwr
+    from idc.sim import fmwr
 
     cols = np.stack([fmwr.world_force(robot, np.zeros(1), np.eye(4)[i][None])[0, :2] for i in range(4)])
     best = np.inf

@@ -299,7 +299,7 @@ def velocity_torque(sim, v_des: np.ndarray, kv: float, k_omega: float) -> np.nda
     world force m̄·kv·(v_des − v), yaw-rate damping, least-norm wheel torques B(φ)⁺ (Eq. 7) plus the wheel
     friction, and the increment toward them (the controller of idc.envs.controllers.goal_pd_torque with the
     ORCA velocity as its set point)."""
-    from idc.envs import fmwr
+    from idc.sim import fmwr
 
     rob = sim.robot
     q, qd = sim.q, sim.qd

@@ -48,7 +48,7 @@ def _run(cfg: Config, run_) -> StageResult:
 
     from idc.data.ethucy import SCENE_FILES
     from idc.data.goed import build_goed, fit_walkable_box, goed_summary, plot_goed_frame, split_by_pedestrian
-    from idc.envs.scene import make_box_scene
+    from idc.sim.scene import make_box_scene
     from idc.stages.fetch import raw_dir
 
     g = cfg.goed

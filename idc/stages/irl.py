@@ -459,8 +459,8 @@ def score(cfg: Config, path: str | Path) -> StageResult:
     from idc.algos import irl_eval
     from idc.data.goed import FEATURE_COLUMNS, build_goed, fit_walkable_box
     from idc.envs.observation import SOCIAL_LAYOUT, normalise_social
-    from idc.envs.scene import make_box_scene
     from idc.models.reward_net import load_reward
+    from idc.sim.scene import make_box_scene
 
     path = Path(path)
     if not path.is_file():

@@ -12,12 +12,13 @@ import torch
 from idc.algos import irl_bc
 from idc.algos.dagger import dagger
 from idc.config import load_config
-from idc.envs import point_mass, replay
-from idc.envs.fmwr import FMWRParams
+from idc.envs import replay
 from idc.envs.nav_core import NavSettings, NavSim
-from idc.envs.scene import make_box_scene
 from idc.errors import ConfigError
 from idc.models.policy import MeanNet
+from idc.sim import point_mass
+from idc.sim.fmwr import FMWRParams
+from idc.sim.scene import make_box_scene
 
 SAMPLE_DT = 0.4
 

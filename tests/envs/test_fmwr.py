@@ -1,4 +1,4 @@
-"""Tests of the FMWR model (idc/envs/fmwr.py) against closed forms and independent derivations.
+"""Tests of the FMWR model (idc/sim/fmwr.py) against closed forms and independent derivations.
 
 References written here on purpose instead of imported: the §2.1 rolling constraint, Eq. (1), Eq. (7),
 the body-frame form of §3.5, a Lagrange-multiplier model in (q, theta) (the "full DAE" of §3.6), the
@@ -18,8 +18,8 @@ from hypothesis.extra.numpy import arrays
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
-from idc.envs import fmwr
-from idc.envs.fmwr import FMWRParams
+from idc.sim import fmwr
+from idc.sim.fmwr import FMWRParams
 
 P = FMWRParams()
 ECC = FMWRParams(delta_m_b=6.0, delta_I_b=0.25, eccentricity=(0.04, -0.03))

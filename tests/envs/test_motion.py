@@ -1,4 +1,4 @@
-"""The compiled motion of a decision (idc.envs.motion): contacts found at the control step where they happen,
+"""The compiled motion of a decision (idc.sim.motion): contacts found at the control step where they happen,
 for both robot models, in an episode's first decision and a later one (the first decision after a reset has no
 crowd update at its first control step). The episodes themselves are compared with 27a2fd9's in
 test_golden.py."""

@@ -8,12 +8,12 @@ import torch
 from torchrl.envs.utils import check_env_specs
 
 from idc.config import load_config
-from idc.envs import fmwr
 from idc.envs.controllers import goal_p_velocity, goal_pd_torque
 from idc.envs.nav_core import TERMS
 from idc.envs.nav_env import LOG_COLUMNS, unpack
-from idc.envs.pedestrians import make_crowd
 from idc.params import make_env, make_sim
+from idc.sim import fmwr
+from idc.sim.crowd import make_crowd
 
 
 def cfg(*ov):

@@ -7,11 +7,11 @@ import sys
 
 import pytest
 
-from idc.envs.fmwr import FMWRParams
 from idc.envs.nav_core import NavSettings
-from idc.envs.pedestrians import RandomWalkParams, SFMParams
-from idc.envs.point_mass import PointMassParams
 from idc.errors import ParameterError
+from idc.sim.crowd import RandomWalkParams, SFMParams
+from idc.sim.fmwr import FMWRParams
+from idc.sim.point_mass import PointMassParams
 
 
 @pytest.mark.parametrize("make, names", [

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from idc.envs.pedestrians import Crowd, RandomWalkCrowd, SFMParams, SocialForceCrowd, make_crowd
-from idc.envs.scene import make_box_scene, make_scene
+from idc.sim.crowd import Crowd, RandomWalkCrowd, SFMParams, SocialForceCrowd, make_crowd
+from idc.sim.scene import make_box_scene, make_scene
 
 R_P, R_R = 0.25, 0.36
 

@@ -1,4 +1,4 @@
-"""Tests of the ADM-RL point mass (idc/envs/point_mass.py, MODEL.md §5.2)."""
+"""Tests of the ADM-RL point mass (idc/sim/point_mass.py, MODEL.md §5.2)."""
 
 from __future__ import annotations
 
@@ -10,8 +10,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from idc.envs import point_mass as pm
-from idc.envs.point_mass import PointMassParams
+from idc.sim import point_mass as pm
+from idc.sim.point_mass import PointMassParams
 
 P = PointMassParams()
 

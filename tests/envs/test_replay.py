@@ -15,10 +15,11 @@ import pytest
 from idc import params
 from idc.config import load_config
 from idc.data.goed import FEATURE_COLUMNS, fit_walkable_box
-from idc.envs import pedestrians, replay
-from idc.envs.scene import make_box_scene
+from idc.envs import replay
 from idc.errors import ConfigError, IdcError
 from idc.params import make_sim
+from idc.sim import crowd as crowd_models
+from idc.sim.scene import make_box_scene
 from idc.stages import fetch
 from idc.stages import goed as goed_stage
 
@@ -95,7 +96,7 @@ def test_scene_is_the_fitted_box_and_matches_the_yaml(root, name):
     box = fit_walkable_box(goed_stage.load_tracks(cfg, name), cfg.goed.box_pad)
     assert scene.bounds == pytest.approx(box, abs=1e-12)
     np.testing.assert_allclose(np.array(cfg.scene.polygon)[[0, 2]].ravel(), box, atol=1e-6)
-    assert crowd.kind == "zara_replay" and pedestrians.CROWD_KINDS["zara_replay"] is replay.ReplayCrowd
+    assert crowd.kind == "zara_replay" and crowd_models.CROWD_KINDS["zara_replay"] is replay.ReplayCrowd
     assert crowd.radius == cfg.env.r_ped and crowd.dt == cfg.env.ped_dt
 
 
@@ -382,7 +383,7 @@ def test_errors(root, tmp_path, data_source):
         params.make_replay(_cfg(tmp_path, "scene=zara02", "crowd=zara_replay"), 1)
     scene, crowd = params.make_replay(_cfg(root, "scene=zara01", "crowd=zara_replay"), 1)
     with pytest.raises(ValueError, match="make_replay"):
-        pedestrians.make_crowd("zara_replay", scene, crowd.n, 1)
+        crowd_models.make_crowd("zara_replay", scene, crowd.n, 1)
     with pytest.raises(ValueError, match="queue"):
         crowd.queue([0], [crowd.data.n_episodes])
 

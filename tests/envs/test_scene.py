@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from idc.envs.scene import Scene, make_box_scene, make_scene
+from idc.sim.scene import Scene, make_box_scene, make_scene
 
 DIRS = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])  # order of MODEL.md §5.1
 

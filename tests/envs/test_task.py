@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from idc.envs import task
-from idc.envs.scene import make_box_scene
 from idc.envs.task import Outcome
+from idc.sim.scene import make_box_scene
 
 
 def test_outcome_codes_are_the_stored_values():

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from idc.envs import sf_robot
-from idc.envs.scene import make_box_scene
+from idc.sim.scene import make_box_scene
 
 P = sf_robot.SFRobotParams()
 BIG = make_box_scene(0.0, 0.0, 100.0, 100.0)
@@ -58,7 +58,7 @@ def test_unknown_parameter():
 
 
 def test_wrench_to_torques_is_the_pseudo_inverse_of_B():
-    from idc.envs import fmwr
+    from idc.sim import fmwr
 
     rob = fmwr.FMWRParams()
     rng = np.random.default_rng(0)

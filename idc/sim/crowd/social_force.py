@@ -1,191 +1,18 @@
-"""Batched pedestrian crowds: TE random walk and social force model (MODEL.md §10.1, §10.2, §11.2).
-
-Interface (every crowd kind; a new kind such as ``"zara_replay"`` subclasses :class:`Crowd`, sets
-``kind`` and ``Params``, implements ``_reset_env`` and ``step``, and registers itself in ``CROWD_KINDS``):
-
-===============  ===========  ==================================================================
-attribute        shape        meaning
-===============  ===========  ==================================================================
-``n``            int          pedestrians per env
-``radius``       float        body radius r_P [m] (0.25)
-``dt``           float        pedestrian update period Δt_p [s] (0.05, MODEL.md §11.2)
-``pos``          (B, n, 2)    positions [m], world frame
-``vel``          (B, n, 2)    velocities [m/s]; constant between updates, so
-                              ``positions_at(t) = pos + vel·t`` is exact for 0 ≤ t ≤ dt
-``active``       (B, n) bool  pedestrian present (always True after ``reset`` for these two kinds)
-``goal``         (B, n, 2)    current goal [m] (NaN for the random walk, which has none)
-``respawns``     (B, n) int   respawn / goal-reached events since the env's last reset
-===============  ===========  ==================================================================
-
-``reset(env_ids, rngs, avoid=None)`` re-initialises the envs ``env_ids``; ``avoid`` (len(env_ids), K, 2) are
-points (robot start and goal) that spawns keep ``robot_clearance`` (1.5 m) away from.
-``step(env_ids, rngs, robot_pos=None, robot_vel=None)`` advances those envs by one Δt_p. ``rngs`` is the full
-list of B ``np.random.Generator`` (env i draws only from ``rngs[i]``); ``robot_pos`` / ``robot_vel`` are full
-(B, 2) arrays indexed by env id: respawns also keep clear of the robot's current position, and the social
-force crowd with ``robot_visible=True`` treats the robot as an extra repulsive agent of radius r_R.
-
-Determinism: the same generator states give bit-identical arrays, and an env's trajectory does not depend on
-which other envs are stepped with it (all numerics are per-env elementwise or reductions over the env's own
-pedestrians). There are no Python loops over pedestrians or pairs; the only loops run over envs where an
-env's own generator must be drawn from, and over the 5 SFM substeps.
-"""
+"""The social force crowd (MODEL.md §10.2): its parameters, the crowd and its compiled update."""
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
-from dataclasses import dataclass, fields
-from typing import Any, ClassVar
+from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
 
-from idc.envs.scene import Scene, inside_1, path_blocked_1
 from idc.errors import require
-
-DT_PED = 0.05  # pedestrian update period [s] (MODEL.md §11.2)
-
-
-class Crowd:
-    """Base class: storage, reset bookkeeping, spawn rules (see the module docstring for the interface)."""
-
-    kind: ClassVar[str] = ""
-    Params: ClassVar[type] = object
-
-    def __init__(self, scene: Scene, n: int, batch_size: int, params: Any = None):
-        self.scene, self.n, self.batch_size = scene, int(n), int(batch_size)
-        self.params = self.Params() if params is None else params
-        self.radius = float(self.params.radius)
-        self.dt = float(self.params.dt)
-        shape = (self.batch_size, self.n)
-        self.pos = np.zeros(shape + (2,))
-        self.vel = np.zeros(shape + (2,))
-        self.goal = np.full(shape + (2,), np.nan)
-        self.active = np.zeros(shape, dtype=bool)
-        self.respawns = np.zeros(shape, dtype=np.int64)
-        self._avoid = [np.empty((0, 2)) for _ in range(self.batch_size)]
-
-    # -------------------------------------------------------------- interface
-    def reset(self, env_ids: np.ndarray, rngs: Sequence[np.random.Generator],
-              avoid: np.ndarray | None = None) -> None:
-        ids = self._ids(env_ids)
-        for k, i in enumerate(ids):
-            self._avoid[i] = np.empty((0, 2)) if avoid is None else np.asarray(avoid[k], float).reshape(-1, 2)
-            self._reset_env(i, rngs[i])
-        self.active[ids] = True
-        self.respawns[ids] = 0
-
-    def step(self, env_ids: np.ndarray, rngs: Sequence[np.random.Generator],
-             robot_pos: np.ndarray | None = None, robot_vel: np.ndarray | None = None) -> None:
-        raise NotImplementedError
-
-    def positions_at(self, dt_since_update: float) -> np.ndarray:
-        """(B, n, 2) positions ``dt_since_update`` seconds after the last update (constant velocity)."""
-        return self.pos + self.vel * dt_since_update
-
-    # -------------------------------------------------------------- helpers for subclasses
-    def _reset_env(self, i: int, rng: np.random.Generator) -> None:
-        raise NotImplementedError
-
-    def _ids(self, env_ids) -> np.ndarray:
-        ids = np.arange(self.batch_size) if env_ids is None else np.asarray(env_ids, dtype=np.int64).ravel()
-        if ids.size and (ids.min() < 0 or ids.max() >= self.batch_size):
-            raise IndexError(f"env ids {ids} out of range for batch size {self.batch_size}")
-        return ids
-
-    def _spawn(self, i: int, rng: np.random.Generator, which: np.ndarray | None, margin: float,
-               robot_pos: np.ndarray | None) -> np.ndarray:
-        """Spawn points for env i: all pedestrians (``which`` None) or those in the bool mask ``which``.
-
-        Uniform in Ω, ≥ ``margin`` from walls, ≥ robot_clearance from the avoid points (and the robot's
-        current position), ≥ ped_clearance from the other pedestrians and from each other (MODEL.md §10.1).
-        """
-        p = self.params
-        pts = [self._avoid[i]]
-        if robot_pos is not None:
-            pts.append(np.asarray(robot_pos[i], dtype=np.float64).reshape(1, 2))
-        dists = [np.full(len(a), p.robot_clearance) for a in pts]
-        count = self.n
-        if which is not None:
-            pts.append(self.pos[i][~which])
-            dists.append(np.full(len(pts[-1]), p.ped_clearance))
-            count = int(which.sum())
-        return self.scene.sample_free(rng, count, margin, avoid=np.concatenate(pts),
-                                      avoid_dist=np.concatenate(dists), min_sep=p.ped_clearance)
+from idc.sim.crowd.base import DT_PED, Crowd
+from idc.sim.scene import inside_1, path_blocked_1
 
 
-# ====================================================================== random walk (MODEL.md §10.1)
-@dataclass(frozen=True)
-class RandomWalkParams:
-    """TE random walk (MODEL.md §10.1, A33). Speeds in m/s, lengths in m."""
-
-    dv: float = 0.05  # per-axis velocity increment bound per step
-    v_max: float = 1.8  # speed cap
-    v_init: float = 1.2  # per-axis initial velocity bound
-    v_init_min: float = 0.5  # initial speed resampled until in [v_init_min, v_init_max]
-    v_init_max: float = 1.7
-    robot_clearance: float = 1.5  # spawn distance from the robot's start/goal (and current position)
-    ped_clearance: float = 0.6  # spawn distance between pedestrians
-    radius: float = 0.25
-    dt: float = DT_PED
-    wall_margin: float | None = None  # centre-to-wall margin defining "inside Ω"; None → radius
-
-    def __post_init__(self) -> None:
-        for name in ("radius", "dt", "v_max"):
-            require(getattr(self, name) > 0, f"RandomWalkParams.{name} must be > 0, got {getattr(self, name)}")
-        for name in ("dv", "v_init", "v_init_min", "robot_clearance", "ped_clearance"):
-            require(getattr(self, name) >= 0, f"RandomWalkParams.{name} must be >= 0, got {getattr(self, name)}")
-        require(self.v_init_min <= self.v_init_max and self.v_init_min < self.v_init * math.sqrt(2),
-                f"RandomWalkParams: initial speeds [{self.v_init_min}, {self.v_init_max}] cannot be drawn with "
-                f"per-axis velocities within +-{self.v_init}")
-
-
-class RandomWalkCrowd(Crowd):
-    """v ← clip_{‖v‖≤v_max}(v + U[−dv, dv]²), p ← p + v·Δt_p; respawn (new position and velocity) when the
-    next position would leave Ω. "Inside Ω" means the whole body: centre ≥ ``wall_margin`` (= r_P) from every
-    wall, so a walker never overlaps a wall."""
-
-    kind = "random_walk"
-    Params = RandomWalkParams
-
-    @property
-    def _margin(self) -> float:
-        m = self.params.wall_margin
-        return self.radius if m is None else float(m)
-
-    def _init_vel(self, rng: np.random.Generator, count: int) -> np.ndarray:
-        p = self.params
-        v = np.empty((count, 2))
-        bad = np.ones(count, dtype=bool)
-        while bad.any():
-            v[bad] = rng.uniform(-p.v_init, p.v_init, size=(int(bad.sum()), 2))
-            s = np.hypot(v[:, 0], v[:, 1])
-            bad = (s < p.v_init_min) | (s > p.v_init_max)
-        return v
-
-    def _reset_env(self, i, rng):
-        self.pos[i] = self._spawn(i, rng, None, self._margin, None)
-        self.vel[i] = self._init_vel(rng, self.n)
-
-    def step(self, env_ids, rngs, robot_pos=None, robot_vel=None):
-        ids = self._ids(env_ids)
-        if ids.size == 0:
-            return
-        p = self.params
-        v = self.vel[ids] + np.stack([rngs[i].uniform(-p.dv, p.dv, size=(self.n, 2)) for i in ids])
-        speed = np.hypot(v[..., 0], v[..., 1])
-        v *= np.minimum(1.0, p.v_max / np.maximum(speed, 1e-12))[..., None]
-        nxt = self.pos[ids] + v * self.dt
-        out = ~self.scene.contains(nxt, self._margin)
-        self.pos[ids], self.vel[ids] = nxt, v
-        for k in np.flatnonzero(out.any(axis=1)):
-            i, which = ids[k], out[k]
-            self.pos[i, which] = self._spawn(i, rngs[i], which, self._margin, robot_pos)
-            self.vel[i, which] = self._init_vel(rngs[i], int(which.sum()))
-            self.respawns[i, which] += 1
-
-
-# ====================================================================== social force (MODEL.md §10.2)
 @dataclass(frozen=True)
 class SFMParams:
     """Helbing–Farkas–Vicsek 2000 social force model (MODEL.md §10.2). SI units."""
@@ -385,7 +212,7 @@ def sf_update(ids, pos, vel, goal, via, via_point, v0, W, R, has_robot, rpos, rv
     the HFV social force model (MODEL.md §10.2) and the goal check, in place on the (B, n, ...) crowd arrays.
 
     Walkers at pos with velocities vel (B, n, 2) head for their goal, or for ``via_point`` while ``via``; the
-    flag is dropped first where the straight path to the goal is clear (:func:`idc.envs.scene.path_blocked_1`
+    flag is dropped first where the straight path to the goal is clear (:func:`idc.sim.scene.path_blocked_1`
     with ``route_clearance`` of the reflex corners R) or the waypoint is within ``waypoint_reach``. v0 (B, n)
     desired speeds; walls W (S, 4); with ``has_robot`` the robot of each env (rpos, rvel (B, 2), moving at rvel
     during the update) is an extra partner of radius ``r_robot``. ``reached`` (K, n) is set where a walker ends
@@ -519,39 +346,3 @@ def sf_env(b, pos, vel, goal, via, via_point, v0, W, R, has_robot, rpos, rvel, r
     for i in range(n):
         reached[i] = math.hypot(pos[b, i, 0] - goal[b, i, 0], pos[b, i, 1] - goal[b, i, 1]) < goal_tol
     return deepest
-
-
-# ====================================================================== factory
-CROWD_KINDS: dict[str, type[Crowd]] = {c.kind: c for c in (RandomWalkCrowd, SocialForceCrowd)}
-_ALIASES = {"sfm_v0": "v0", "sfm_v0_random": "v0_random", "sfm_lambda": "anisotropy"}
-
-
-def make_crowd(kind: str, scene: Scene, n: int, batch_size: int, /, **params: Any) -> Crowd:
-    """Crowd of ``kind`` ("random_walk", "social_force", or any kind registered in ``CROWD_KINDS``).
-
-    ``params`` are fields of the kind's ``Params`` dataclass; the config-file names ``sfm_v0``,
-    ``sfm_v0_random``, ``sfm_lambda`` are accepted as aliases, and a "kind" key or random-walk fields
-    passed to the social force crowd (its config group inherits the random-walk group) are ignored.
-    ``robot_visible`` is accepted by both kinds (the random walk never reacts to the robot).
-    """
-    kind = str(getattr(kind, "value", kind))  # accepts str enums such as idc.config.CrowdKind
-    if "kind" in params and str(getattr(params["kind"], "value", params["kind"])) != kind:
-        raise ValueError(f"crowd kind {kind!r} given with parameters of kind {params['kind']!r}")
-    if kind not in CROWD_KINDS:
-        raise ValueError(f"unknown crowd kind {kind!r}; choose one of {sorted(CROWD_KINDS)}")
-    cls = CROWD_KINDS[kind]
-    names = {f.name for f in fields(cls.Params)}
-    if cls is RandomWalkCrowd:
-        aliases, ignorable = {}, {"kind", "robot_visible", *_ALIASES}
-    else:
-        aliases, ignorable = _ALIASES, {"kind", "robot_visible", *(f.name for f in fields(RandomWalkParams))}
-    kw, unknown = {}, []
-    for key, val in params.items():
-        key = aliases.get(key, key)
-        if key in names:
-            kw[key] = val
-        elif key not in ignorable:
-            unknown.append(key)
-    if unknown:
-        raise TypeError(f"unknown {kind} crowd parameters {unknown}; valid: {sorted(names)}")
-    return cls(scene, n, batch_size, cls.Params(**kw))

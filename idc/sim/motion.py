@@ -1,9 +1,9 @@
 """The motion of one decision over a batch of envs: robot, contacts and the crowd schedule, compiled.
 
 One implementation for both robot models (MODEL.md §11.2): every control step of ``control_dt`` moves the
-robot (the FMWR by RK4 with the torque ramped from ``tau_from`` to ``tau_to``, :func:`idc.envs.fmwr._rk4_1`;
+robot (the FMWR by RK4 with the torque ramped from ``tau_from`` to ``tau_to``, :func:`idc.sim.fmwr._rk4_1`;
 the point mass at its commanded velocity), advances the env's clock, and checks the contacts at that instant:
-walls by the swept disc (:func:`idc.envs.scene.sweep_1`; the robot stops at the contact point, it never passes
+walls by the swept disc (:func:`idc.sim.scene.sweep_1`; the robot stops at the contact point, it never passes
 a wall), pedestrians by centre distance ≤ r_R + r_P (Eq. 22) at their positions interpolated between two
 crowd updates, and the goal. The first contact ends the env's motion for this decision.
 
@@ -21,9 +21,9 @@ import math
 import numpy as np
 from numba import njit
 
-from idc.envs.fmwr import _rk4_1
-from idc.envs.pedestrians import sf_env
-from idc.envs.scene import sweep_1
+from idc.sim.crowd.social_force import sf_env
+from idc.sim.fmwr import _rk4_1
+from idc.sim.scene import sweep_1
 
 FMWR, POINT_MASS = 0, 1  # robot kinds of the kernel
 
@@ -61,16 +61,16 @@ def control_steps(kind, J, alive, pending, j_next, due, collided, q, qd, tau, ta
     Stops an env at a contact (``collided``) or the goal (``alive`` cleared), or after integrating a control
     step at which its crowd is due (``pending`` and ``due`` set; call again once the crowd is advanced).
     ``kind`` is :data:`FMWR` (torque ramp tau_from → tau_to over the J steps, RK4 with the constants of
-    :attr:`idc.envs.fmwr.FMWRParams._kernel_args`) or :data:`POINT_MASS` (velocity ``v_cmd``). The pedestrian
+    :attr:`idc.sim.fmwr.FMWRParams._kernel_args`) or :data:`POINT_MASS` (velocity ``v_cmd``). The pedestrian
     velocity between two updates is (pos − prev)/Δt_p, or the crowd's own velocity after a jump (a respawn,
     displacement² > ``jump2``).
 
-    With ``inline`` (a social-force crowd, :meth:`idc.envs.pedestrians.SocialForceCrowd.kernel_state`) the
+    With ``inline`` (a social-force crowd, :meth:`idc.sim.crowd.SocialForceCrowd.kernel_state`) the
     kernel advances the crowd itself at an update instant (``ped_prev`` ← positions, :func:`sf_env` with the
     robot where the control step left it, ``ped_t`` += Δt_p) and carries on; it leaves the env ``due`` only
     when that update has events that draw random numbers (a walker's ``reached`` row set, or the env's
     ``deepest`` overlap above ``finish_depth``), for the caller's
-    :meth:`~idc.envs.pedestrians.SocialForceCrowd.finish_update`. Returns the number of envs left ``due``."""
+    :meth:`~idc.sim.crowd.SocialForceCrowd.finish_update`. Returns the number of envs left ``due``."""
     B = q.shape[0]
     D = np.zeros(3)
     z, zs = np.empty(4), np.empty(4)
