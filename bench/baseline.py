@@ -34,11 +34,19 @@ def tree(rev: str) -> Path:
     return out
 
 
+#: run a script with the editable install's import finder removed: a module the old tree lacks (e.g.
+#: ``idc.params`` at 27a2fd9) must be an ImportError there (the benchmarks' fallbacks for the old APIs), not
+#: the current checkout's module found by the finder of ``pip install -e``
+_BOOT = ("import os, runpy, sys; sys.meta_path[:] = [f for f in sys.meta_path if not str(getattr(f, '__module__', ''))"
+         ".startswith('__editable__')]; sys.argv = sys.argv[1:]; sys.path[0] = os.path.dirname(sys.argv[0]); "
+         "runpy.run_path(sys.argv[0], run_name='__main__')")
+
+
 def run(script: str | Path, args: list[str], rev: str) -> dict:
-    """Run ``script args`` with commit ``rev``'s idc on the path; the JSON of its last stdout line."""
+    """Run ``script args`` with commit ``rev``'s idc on the path (and only it); the JSON of its last stdout line."""
     env = {**os.environ, "PYTHONPATH": str(tree(rev))}
-    proc = subprocess.run([sys.executable, str(script), *args], env=env, capture_output=True, text=True, check=False,
-                          cwd=str(ROOT))
+    proc = subprocess.run([sys.executable, "-c", _BOOT, str(script), *args], env=env, capture_output=True, text=True,
+                          check=False, cwd=str(ROOT))
     if proc.returncode != 0:
         raise SystemExit(f"baseline run at {rev} failed:\n{proc.stderr[-2000:]}")
     return json.loads(proc.stdout.strip().splitlines()[-1])
