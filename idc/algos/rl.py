@@ -42,7 +42,6 @@ import copy
 import functools
 import json
 import math
-import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -55,7 +54,6 @@ from torchrl.envs.utils import ExplorationType
 from idc.envs.nav_env import NavEnv
 from idc.envs.task import Outcome
 from idc.errors import IdcError
-from idc.io import atomic_path
 from idc.models import policy as pol
 from idc.params import make_sim
 
@@ -515,31 +513,32 @@ class Trainer:
     def checkpoint(self, path, extra: dict | None = None) -> Path:
         """Atomically write everything a resume needs (networks, optimiser, torch RNG, env state, curves);
         ``extra`` adds entries (the stage records the run's config there, for the resume check)."""
-        payload = {
-            "kind": CHECKPOINT_KIND, "format": CHECKPOINT_FORMAT,
-            "actor": self.nets.actor.state_dict(), "critic": self.nets.critic.state_dict(),
-            "optimizer": self.optim.state_dict(), "torch_rng": torch.get_rng_state(),
-            "env": self.env.snapshot(), "iteration": self.iteration, "frames": self.frames,
-            "converged_at": -1 if self.converged_at is None else self.converged_at,
-            "curves": json.dumps(self.curves), "layout": self.layout.to_dict(), "mode": self.mode,
-            "best": self.best or {}, "bc_stats": json.dumps(self.bc_stats or {}), **(extra or {}),
-        }
-        with atomic_path(path) as tmp, open(tmp, "wb") as fh:
-            torch.save(payload, fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        return Path(path)
+        from idc import checkpoint
+
+        extra = dict(extra or {})
+        run = extra.pop("config", None)
+        state = {"optimizer": self.optim.state_dict(), "torch_rng": torch.get_rng_state(),
+                 "env": self.env.snapshot(), "iteration": self.iteration, "frames": self.frames,
+                 "converged_at": -1 if self.converged_at is None else self.converged_at,
+                 "curves": json.dumps(self.curves), "best": self.best or {},
+                 "bc_stats": json.dumps(self.bc_stats or {}), **extra}
+        return checkpoint.save(path, "trainer", meta={"layout": self.layout.to_dict(), "mode": self.mode},
+                               tensors={"actor": self.nets.actor.state_dict(),
+                                        "critic": self.nets.critic.state_dict()},
+                               state=state, config={} if run is None else {"run": run})
 
     def load_checkpoint(self, path) -> None:
         """Restore a :meth:`checkpoint` (must be called before the collector starts)."""
+        from idc import checkpoint
+
         path = Path(path)
         p = read_checkpoint(path)
         try:
             self.layout.check_compatible(p["layout"])
         except ValueError as exc:
-            raise pol.CheckpointError(f"{path}: {exc}") from None
+            raise checkpoint.MismatchError(f"{path}: {exc}") from None
         if p["mode"] != self.mode:
-            raise pol.CheckpointError(f"{path}: trained in mode {p['mode']!r}, this config is {self.mode!r}")
+            raise checkpoint.MismatchError(f"{path}: trained in mode {p['mode']!r}, this config is {self.mode!r}")
         if self.collector is not None:
             raise RuntimeError("load_checkpoint must precede the first iteration")
         try:
@@ -547,7 +546,8 @@ class Trainer:
             self.nets.critic.load_state_dict(p["critic"])
             self.optim.load_state_dict(p["optimizer"])
         except (RuntimeError, ValueError, KeyError) as exc:
-            raise pol.CheckpointError(f"{path}: networks do not fit this config ({exc!s:.200})") from exc
+            raise checkpoint.MismatchError(f"{path}: networks do not fit this config "
+                                           f"({checkpoint.first_line(exc)})") from None
         self.env.restore(p["env"])
         torch.set_rng_state(p["torch_rng"])
         self.iteration = int(p["iteration"])
@@ -558,40 +558,34 @@ class Trainer:
         self.bc_stats = json.loads(p.get("bc_stats") or "{}") or None
 
 
-_KINDS = {
-    "idc.policy": "a policy file (policy.pt or last.pt of `idc rl train`)",
-    "idc.reward_net": "a reward file (reward.pt of `idc irl train`)",
-    "idc.irl_checkpoint": "an IRL resume checkpoint (outputs/irl/<scene>/checkpoint.pt of `idc irl train`)",
-}
-
-
 def describe_file(payload) -> str:
-    """What a loaded ``.pt`` payload is, in words (for wrong-kind messages)."""
-    if not isinstance(payload, dict):
-        return f"a pickled {type(payload).__name__}, not an idc file"
-    kind = payload.get("kind")
-    if kind == CHECKPOINT_KIND:
-        return f"an RL training checkpoint of format {payload.get('format')!r}"
-    if kind in _KINDS:
-        return _KINDS[kind]
-    return f"a file of kind {kind!r}" if kind is not None else "a dict without an idc 'kind' entry"
+    """What a loaded ``.pt`` payload is, in words (for wrong-kind messages; :func:`idc.checkpoint.describe`)."""
+    from idc import checkpoint
+
+    return checkpoint.describe(payload)
 
 
 def read_checkpoint(path) -> dict:
-    """The payload of a training checkpoint (:meth:`Trainer.checkpoint`); a missing or unreadable file, or a
-    file of another kind or format, is a one-line ``CheckpointError`` saying what the file is."""
+    """The fields of a training checkpoint (:meth:`Trainer.checkpoint`, either :mod:`idc.checkpoint` version) as
+    one flat dict (``actor``, ``critic``, ``layout``, ``mode``, ``optimizer``, ``env``, ..., and ``config``, the
+    run's config as JSON, when recorded). A missing or unreadable file, or one of another kind or version, is a
+    one-line :class:`idc.checkpoint.CheckpointError` saying what the file is."""
+    from idc import checkpoint
+
     path = Path(path)
-    if not path.is_file():
-        raise pol.CheckpointError(f"{path}: no training checkpoint to resume from")
     try:
-        p = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:
-        raise pol.CheckpointError(f"{path}: corrupt or unreadable training checkpoint ({exc!s:.200})") from exc
-    if not isinstance(p, dict) or p.get("kind") != CHECKPOINT_KIND or p.get("format") != CHECKPOINT_FORMAT:
-        raise pol.CheckpointError(
-            f"{path}: this is {describe_file(p)}, not an idc training checkpoint (kind {CHECKPOINT_KIND!r}, "
-            f"format {CHECKPOINT_FORMAT}); resume reads the run's checkpoint.pt")
-    return p
+        c = checkpoint.load(path, "trainer")
+    except checkpoint.MissingCheckpointError:
+        raise checkpoint.MissingCheckpointError(f"{path}: no training checkpoint to resume from") from None
+    except checkpoint.WrongKindError as exc:
+        raise checkpoint.WrongKindError(f"{exc}; resume reads the run's checkpoint.pt") from None
+    need = [k for k in ("layout", "mode") if k not in c.meta] + [k for k in ("actor", "critic") if k not in
+                                                                 c.tensors]
+    need += [k for k in ("optimizer", "torch_rng", "env", "iteration", "frames", "converged_at", "curves")
+             if k not in c.state]
+    if need:
+        raise checkpoint.CorruptCheckpointError(f"{path}: training checkpoint lacks {need}")
+    return {**c.state, **c.meta, **c.tensors, **({"config": c.config["run"]} if "run" in c.config else {})}
 
 
 def imitates(cfg) -> bool:

@@ -149,9 +149,11 @@ def _load(name: str, path: str):
         raise PolicyFileError(f"policy '{name}': cannot load '{path}': {exc}") from None
     try:
         return load_policy(str(p))
-    except IdcError as exc:
+    except IdcError as exc:  # an idc.checkpoint.CheckpointError: keep its exit code (2 for a bad file)
         msg = " ".join(str(exc).split())
-        raise PolicyFileError(msg if str(path) in msg else f"policy '{name}' ({path}): {msg}") from None
+        err = PolicyFileError(msg if str(path) in msg else f"policy '{name}' ({path}): {msg}")
+        err.exit_code = exc.exit_code
+        raise err from None
     except Exception as exc:  # noqa: BLE001 - any unreadable checkpoint is a user-facing error
         msg = " ".join(str(exc).split())[:300]
         raise PolicyFileError(f"policy '{name}': cannot load '{path}': {type(exc).__name__}: {msg}") from None

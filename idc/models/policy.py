@@ -18,13 +18,13 @@ The deterministic action (evaluation, TAR) is the mean ``tanh(MLP(s))``, already
 
 Critic (torchrl ``ValueOperator``): MLP obs_dim->128->128->128->1, ReLU, writing ``state_value`` (B, 1).
 
-Checkpoint (:func:`save_policy` / :func:`load_policy`): a plain dict readable by
-``torch.load(weights_only=True)`` with ``kind = "idc.policy"``: actor and critic state dicts, the optimizer
-state (for resume), the observation layout (:meth:`idc.envs.observation.FeatureLayout.to_dict`), the action
-mode ("idc" | "adm"), the env settings the policy was trained with (``yaw_mode``, ``decision_steps``,
-``increment_scale``, ``control_dt``, ``adm_decision_dt``, ``guidance``), the resolved config dict and the git commit. Any problem with a file
-(missing, unreadable, of another kind, another layout) raises :class:`CheckpointError` (one line, naming the
-file); it is the same class as :mod:`idc.models.reward_net`'s.
+Checkpoint (:func:`save_policy` / :func:`load_policy`): an :mod:`idc.checkpoint` of kind ``policy`` (read with
+``torch.load(weights_only=True)``): tensors ``actor`` and ``critic`` (state dicts); meta ``obs_dim``, ``act_dim``,
+``hidden``, the observation layout (:meth:`idc.envs.observation.FeatureLayout.to_dict`), the action mode ("idc" |
+"adm") and the env settings the policy was trained with (``yaw_mode``, ``decision_steps``, ``increment_scale``,
+``control_dt``, ``adm_decision_dt``, ``guidance``); state: the optimizer state (for resume) and ``extra``; the
+config keys that determine the policy. Any problem with a file (missing, unreadable, of another kind, another
+layout) raises an :class:`idc.checkpoint.CheckpointError` (one line, naming the file).
 """
 
 from __future__ import annotations
@@ -42,9 +42,8 @@ from tensordict.nn import AddStateIndependentNormalScale, TensorDictModule
 from torch import nn
 from torchrl.modules import IndependentNormal, ProbabilisticActor, ValueOperator
 
-from idc.io import atomic_path
-from idc.models.reward_net import CHECKPOINT_KIND as REWARD_KIND
-from idc.models.reward_net import CheckpointError, _check_plain, _first_line, _to_plain
+from idc import checkpoint as ckpt
+from idc.checkpoint import CheckpointError
 
 __all__ = [
     "CHECKPOINT_FORMAT",
@@ -59,8 +58,8 @@ __all__ = [
     "save_policy",
 ]
 
-CHECKPOINT_KIND = "idc.policy"
-CHECKPOINT_FORMAT = 1
+CHECKPOINT_KIND = "policy"  # the idc.checkpoint kind
+CHECKPOINT_FORMAT = ckpt.VERSION
 SETTING_KEYS = ("yaw_mode", "decision_steps", "increment_scale", "control_dt", "adm_decision_dt", "guidance")
 #: settings a file may lack (written by an older idc), with the value that reproduces its behaviour
 OPTIONAL_SETTINGS = {"increment_scale": None}
@@ -141,10 +140,10 @@ def save_policy(path: str | os.PathLike[str], actor: ProbabilisticActor, critic:
                 layout, mode: str, settings: Mapping[str, Any],
                 config: Mapping[str, Any] | None = None, optimizer: torch.optim.Optimizer | None = None,
                 git_commit: str = "unknown", extra: Mapping[str, Any] | None = None) -> Path:
-    """Write a policy checkpoint atomically (temp file beside it, fsync, rename). Returns the path.
+    """Write a ``policy`` checkpoint (:func:`idc.checkpoint.save`: atomic, content-stable). Returns the path.
 
     ``settings`` must hold :data:`SETTING_KEYS`; ``config`` and ``extra`` must be plain
-    dict/list/str/int/float/bool/None/Tensor (TypeError before anything is written).
+    dict/list/str/int/float/bool/None (``extra`` may hold Tensors; TypeError before anything is written).
     """
     if mode not in ("idc", "adm"):
         raise ValueError(f"mode must be 'idc' or 'adm', got {mode!r}")
@@ -153,54 +152,30 @@ def save_policy(path: str | os.PathLike[str], actor: ProbabilisticActor, critic:
     if missing:
         raise ValueError(f"settings lack {missing}")
     net = mean_net(actor)
-    first = net.body[0]
-    payload = {
-        "kind": CHECKPOINT_KIND,
-        "format": CHECKPOINT_FORMAT,
-        "actor": {k: v.detach().cpu().clone() for k, v in actor.state_dict().items()},
-        "critic": {k: v.detach().cpu().clone() for k, v in critic.state_dict().items()},
-        "optimizer": optimizer.state_dict() if optimizer is not None else None,
-        "obs_dim": int(first.in_features),
-        "act_dim": int(net.body[-1].out_features),
-        "hidden": [int(m.out_features) for m in net.body if isinstance(m, nn.Linear)][:-1],
-        "layout": layout_record(layout),
-        "mode": mode,
-        "settings": _to_plain({k: settings[k] for k in SETTING_KEYS}),
-        "config": _to_plain(dict(config or {})),
-        "git_commit": str(git_commit),
-        "extra": _to_plain(dict(extra or {})),
-    }
-    for key in ("settings", "config", "extra"):
-        _check_plain(payload[key], key)
-    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
-        torch.save(payload, fh)
-        fh.flush()
-        os.fsync(fh.fileno())
-    return Path(path)
+    meta = {"obs_dim": int(net.body[0].in_features), "act_dim": int(net.body[-1].out_features),
+            "hidden": [int(m.out_features) for m in net.body if isinstance(m, nn.Linear)][:-1],
+            "layout": layout_record(layout), "mode": mode, "settings": {k: settings[k] for k in SETTING_KEYS}}
+    state = {"optimizer": optimizer.state_dict() if optimizer is not None else None,
+             "git_commit": str(git_commit), "extra": dict(extra or {})}
+    return ckpt.save(path, CHECKPOINT_KIND, meta=meta,
+                     tensors={"actor": actor.state_dict(), "critic": critic.state_dict()},
+                     state=state, config=config)
+
+
+_META = ("obs_dim", "act_dim", "hidden", "layout", "mode", "settings")
 
 
 def read_checkpoint(path: str | os.PathLike[str]) -> dict:
-    """The raw payload of a policy checkpoint, with the kind/format checks of :func:`load_policy`."""
-    path = Path(path)
-    if not path.is_file():
-        raise CheckpointError(f"{path}: no such policy checkpoint")
-    try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:
-        raise CheckpointError(f"{path}: corrupt or unreadable checkpoint ({_first_line(exc)})") from exc
-    kind = payload.get("kind") if isinstance(payload, dict) else type(payload).__name__
-    if kind == REWARD_KIND:
-        raise CheckpointError(f"{path}: this is a reward checkpoint (idc irl), not a policy checkpoint")
-    if kind != CHECKPOINT_KIND:
-        raise CheckpointError(f"{path}: not a policy checkpoint (kind {kind!r}, expected {CHECKPOINT_KIND!r})")
-    if payload.get("format") != CHECKPOINT_FORMAT:
-        raise CheckpointError(f"{path}: unsupported policy checkpoint format {payload.get('format')!r} "
-                              f"(this code reads format {CHECKPOINT_FORMAT})")
-    need = ("actor", "critic", "obs_dim", "act_dim", "hidden", "layout", "mode", "settings")
-    absent = [k for k in need if k not in payload]
+    """The fields of a policy checkpoint (either version of :mod:`idc.checkpoint`) as one flat dict: ``actor``,
+    ``critic``, ``obs_dim``, ``act_dim``, ``hidden``, ``layout``, ``mode``, ``settings``, ``optimizer``,
+    ``config``, ``git_commit``, ``extra``. Errors: :func:`idc.checkpoint.load`'s."""
+    c = ckpt.load(path, CHECKPOINT_KIND)
+    absent = [k for k in _META if k not in c.meta] + [k for k in ("actor", "critic") if k not in c.tensors]
     if absent:
-        raise CheckpointError(f"{path}: policy checkpoint lacks {absent}")
-    return payload
+        raise ckpt.CorruptCheckpointError(f"{c.path}: policy checkpoint lacks {absent}")
+    return {**c.meta, **c.tensors, "optimizer": c.state.get("optimizer"),
+            "git_commit": c.state.get("git_commit", "unknown"), "extra": c.state.get("extra") or {},
+            "config": c.config}
 
 
 @dataclass
@@ -286,24 +261,23 @@ def load_policy(path: str | os.PathLike[str], expected_layout=None) -> LoadedPol
     try:
         layout = layout_record(p["layout"])
     except (KeyError, TypeError, ValueError, AttributeError) as exc:
-        raise CheckpointError(f"{path}: bad observation layout record ({_first_line(exc)})") from exc
+        raise ckpt.CorruptCheckpointError(f"{path}: bad observation layout record "
+                                          f"({ckpt.first_line(exc)})") from None
     if expected_layout is not None:
         why = layout_mismatch(layout_record(expected_layout), layout)
         if why is not None:
-            raise CheckpointError(f"{path}: {why}")
+            raise ckpt.MismatchError(f"{path}: {why}")
     if len(layout["names"]) != int(p["obs_dim"]):
-        raise CheckpointError(f"{path}: layout has {len(layout['names'])} columns but the actor takes "
-                              f"{p['obs_dim']}")
+        raise ckpt.CorruptCheckpointError(f"{path}: layout has {len(layout['names'])} columns but the actor "
+                                          f"takes {p['obs_dim']}")
     try:
         actor = make_actor(int(p["obs_dim"]), int(p["act_dim"]), tuple(p["hidden"]))
         critic = make_critic(int(p["obs_dim"]), tuple(p["hidden"]))
         actor.load_state_dict(p["actor"])
         critic.load_state_dict(p["critic"])
     except (RuntimeError, ValueError, TypeError, KeyError) as exc:
-        raise CheckpointError(f"{path}: weights do not fit the recorded shapes ({_first_line(exc)})") from exc
-    params = list(actor.parameters()) + list(critic.parameters())
-    if not all(bool(torch.isfinite(t).all()) for t in params):
-        raise CheckpointError(f"{path}: checkpoint holds non-finite weights")
+        raise ckpt.CorruptCheckpointError(f"{path}: weights do not fit the recorded shapes "
+                                          f"({ckpt.first_line(exc)})") from None
     actor.eval()
     critic.eval()
     return LoadedPolicy(actor=actor, critic=critic, mode=str(p["mode"]), layout=layout,

@@ -23,8 +23,8 @@ from typing import Any
 import torch
 from torch import nn
 
-from idc.errors import IdcError
-from idc.io import atomic_path
+from idc import checkpoint as ckpt
+from idc.checkpoint import CheckpointError
 
 __all__ = [
     "CHECKPOINT_FORMAT",
@@ -39,19 +39,12 @@ __all__ = [
     "save_reward",
 ]
 
-CHECKPOINT_KIND = "idc.reward_net"
-"""Value of the ``kind`` key that marks a file as a reward checkpoint."""
-CHECKPOINT_FORMAT = 1
-"""Version of the checkpoint dictionary layout written by :func:`save_reward`."""
+CHECKPOINT_KIND = "reward"
+"""The :mod:`idc.checkpoint` kind of a reward checkpoint."""
+CHECKPOINT_FORMAT = ckpt.VERSION
+"""The :mod:`idc.checkpoint` version :func:`save_reward` writes."""
 
 DEFAULT_HIDDEN_SIZES: tuple[int, ...] = (128, 128, 128)
-
-
-class CheckpointError(IdcError, ValueError):
-    """A reward checkpoint is missing, unreadable, of another kind, or does not fit the caller's layout.
-
-    The message is one line and starts with the file path (the CLI prints it without a traceback).
-    """
 
 
 class RewardNet(nn.Module):
@@ -138,77 +131,24 @@ def make_reward_optimizer(net: nn.Module, lr: float = 5e-5, weight_decay: float 
 
 # --------------------------------------------------------------------------------------------- checkpoints
 
-# Types torch.load(weights_only=True) can restore; config/extra must be built from these.
-_PLAIN_SCALARS = (str, int, float, bool, type(None))
-
-
-def _check_plain(obj: Any, where: str) -> None:
-    """Raise TypeError if ``obj`` holds anything a weights-only load would refuse."""
-    if isinstance(obj, (*_PLAIN_SCALARS, torch.Tensor)):
-        return
-    if isinstance(obj, Mapping):
-        for k, v in obj.items():
-            if not isinstance(k, (str, int)):
-                raise TypeError(f"{where}: key {k!r} must be str or int for a weights-only checkpoint")
-            _check_plain(v, f"{where}.{k}")
-        return
-    if isinstance(obj, (list, tuple)):
-        for i, v in enumerate(obj):
-            _check_plain(v, f"{where}[{i}]")
-        return
-    raise TypeError(
-        f"{where}: {type(obj).__name__} cannot be stored in a weights-only checkpoint; "
-        "convert it to plain dict/list/str/int/float/bool/None/Tensor first"
-    )
-
-
-def _to_plain(obj: Any) -> Any:
-    """Mappings become plain dicts (a weights-only load restores dict, not e.g. OmegaConf containers)."""
-    if isinstance(obj, Mapping):
-        return {k: _to_plain(v) for k, v in obj.items()}
-    if isinstance(obj, list):
-        return [_to_plain(v) for v in obj]
-    if isinstance(obj, tuple):
-        return tuple(_to_plain(v) for v in obj)
-    return obj
-
-
 def save_reward(
     path: str | os.PathLike[str],
     net: RewardNet,
     config: Mapping[str, Any] | None = None,
     extra: Mapping[str, Any] | None = None,
 ) -> Path:
-    """Write a reward checkpoint atomically (:func:`idc.io.atomic_path`: temp file beside it, fsync, rename).
+    """Write a ``reward`` checkpoint (:func:`idc.checkpoint.save`: atomic, content-stable; parent directories
+    are created, a crash mid-write leaves any previous file untouched and no temp file behind).
 
-    The file is a plain dict: ``kind``, ``format``, ``state_dict`` (CPU tensors), ``hidden_sizes``,
-    ``feature_names``, ``layout_version``, ``config`` and ``extra`` (e.g. the IRL round, the feature
-    normaliser's statistics). ``config`` and ``extra`` must consist of dict/list/tuple/str/int/float/bool/
-    None/Tensor (TypeError otherwise, raised before anything is written). A crash mid-write leaves any
-    previous file at ``path`` untouched and no temp file behind. Parent directories are created.
-
-    Returns the path written.
+    Tensors ``net`` (CPU state dict); meta ``hidden_sizes``, ``feature_names``, ``layout_version``; state
+    ``extra`` (e.g. the IRL round, the feature normaliser's statistics); ``config``. ``config`` must be plain
+    dict/list/str/int/float/bool/None, ``extra`` may also hold Tensors (TypeError otherwise, raised before
+    anything is written). Returns the path written.
     """
-    path = Path(path)
-    config = _to_plain(dict(config or {}))
-    extra = _to_plain(dict(extra or {}))
-    _check_plain(config, "config")
-    _check_plain(extra, "extra")
-    payload = {
-        "kind": CHECKPOINT_KIND,
-        "format": CHECKPOINT_FORMAT,
-        "state_dict": {k: v.detach().cpu().clone() for k, v in net.state_dict().items()},
-        "hidden_sizes": list(net.hidden_sizes),
-        "feature_names": list(net.feature_names),
-        "layout_version": net.layout_version,
-        "config": config,
-        "extra": extra,
-    }
-    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
-        torch.save(payload, fh)
-        fh.flush()
-        os.fsync(fh.fileno())  # the bytes are on disk before the rename makes them visible
-    return path
+    meta = {"hidden_sizes": list(net.hidden_sizes), "feature_names": list(net.feature_names),
+            "layout_version": net.layout_version}
+    return ckpt.save(path, "reward", meta=meta, tensors={"net": net.state_dict()},
+                     state={"extra": dict(extra or {})}, config=config)
 
 
 @dataclass
@@ -219,11 +159,6 @@ class RewardCheckpoint:
     config: dict[str, Any] = field(default_factory=dict)
     extra: dict[str, Any] = field(default_factory=dict)
     path: Path | None = None
-
-
-def _first_line(exc: BaseException) -> str:
-    text = str(exc).strip().splitlines()
-    return f"{type(exc).__name__}: {text[0] if text else ''}".rstrip(": ")
 
 
 def _layout_diff(found: list[str], expected: list[str]) -> str:
@@ -259,34 +194,21 @@ def read_reward_checkpoint(
     layout (the message says which names differ). The net is returned in eval mode on the CPU.
     """
     path = Path(path)
-    if not path.is_file():
-        raise CheckpointError(f"{path}: no such reward checkpoint")
-    try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # torch raises RuntimeError, UnpicklingError, EOFError, zipfile errors...
-        raise CheckpointError(f"{path}: corrupt or unreadable checkpoint ({_first_line(exc)})") from exc
-
-    if not isinstance(payload, dict) or payload.get("kind") != CHECKPOINT_KIND:
-        got = payload.get("kind") if isinstance(payload, dict) else type(payload).__name__
-        raise CheckpointError(f"{path}: not a reward checkpoint (kind {got!r}, expected {CHECKPOINT_KIND!r})")
-    if payload.get("format") != CHECKPOINT_FORMAT:
-        raise CheckpointError(
-            f"{path}: unsupported reward checkpoint format {payload.get('format')!r} "
-            f"(this code reads format {CHECKPOINT_FORMAT})"
-        )
-    needed = ("state_dict", "hidden_sizes", "feature_names", "layout_version")
-    absent = [k for k in needed if k not in payload]
+    c = ckpt.load(path, "reward")
+    absent = [k for k in ("hidden_sizes", "feature_names", "layout_version") if k not in c.meta]
+    absent += [] if "net" in c.tensors else ["net"]
     if absent:
-        raise CheckpointError(f"{path}: reward checkpoint lacks {absent}")
+        raise ckpt.CorruptCheckpointError(f"{path}: reward checkpoint lacks {absent}")
+    payload = {**c.meta, "state_dict": c.tensors["net"]}
 
     names = [str(n) for n in payload["feature_names"]]
     if expected_feature_names is not None:
         expected = [str(n) for n in expected_feature_names]
         if names != expected:
-            raise CheckpointError(f"{path}: feature layout mismatch ({_layout_diff(names, expected)})")
+            raise ckpt.MismatchError(f"{path}: feature layout mismatch ({_layout_diff(names, expected)})")
     version = str(payload["layout_version"])
     if expected_layout_version is not None and version != str(expected_layout_version):
-        raise CheckpointError(
+        raise ckpt.MismatchError(
             f"{path}: feature layout version mismatch (checkpoint {version!r}, expected {expected_layout_version!r})"
         )
 
@@ -294,13 +216,10 @@ def read_reward_checkpoint(
         net = RewardNet(names, version, hidden_sizes=payload["hidden_sizes"])
         net.load_state_dict(payload["state_dict"])
     except (RuntimeError, ValueError, TypeError) as exc:
-        raise CheckpointError(f"{path}: weights do not fit the recorded shapes ({_first_line(exc)})") from exc
-    if not all(bool(torch.isfinite(p).all()) for p in net.parameters()):
-        raise CheckpointError(f"{path}: checkpoint holds non-finite weights")
+        raise ckpt.CorruptCheckpointError(f"{path}: weights do not fit the recorded shapes "
+                                          f"({ckpt.first_line(exc)})") from None
     net.eval()
-    return RewardCheckpoint(
-        net=net, config=dict(payload.get("config") or {}), extra=dict(payload.get("extra") or {}), path=path
-    )
+    return RewardCheckpoint(net=net, config=dict(c.config), extra=dict(c.state.get("extra") or {}), path=path)
 
 
 def load_reward(

@@ -36,8 +36,7 @@ from idc.config import Config, IrlConfig, to_dict, to_yaml
 from idc.errors import IdcError
 from idc.stages import StageResult, preflight
 
-CHECKPOINT_KIND = "idc.irl_checkpoint"
-CHECKPOINT_FORMAT = 1
+CHECKPOINT_KIND = "irl_state"  # the idc.checkpoint kind of checkpoint.pt
 #: IRL keys that may differ between a checkpoint and the run resuming it
 _RESUME_FREE = {"rounds", "resume", "checkpoint_every", "auc_max_rows", "reward_path", "score_dt"}
 #: The sections of the whole config a resume compares besides :func:`_irl_settings` (docs/RESUME.md): the
@@ -80,24 +79,57 @@ def _irl_settings(cfg: Config) -> dict:
             "irl": {k: v for k, v in d["irl"].items() if k not in _RESUME_FREE}}
 
 
-def _save_checkpoint(path: Path, state, rows: list[dict], cfg: Config) -> None:
+def _is_weights(v) -> bool:
     import torch
 
-    payload = {"kind": CHECKPOINT_KIND, "format": CHECKPOINT_FORMAT, "state": state.state_dict(),
-               "rows": rows, "settings": _irl_settings(cfg), "config": json.dumps(to_dict(cfg))}
-    with io.atomic_path(path) as tmp:
-        torch.save(payload, tmp)
+    return isinstance(v, dict) and bool(v) and all(isinstance(k, str) and isinstance(t, torch.Tensor)
+                                                   for k, t in v.items())
+
+
+def _split_state(st: dict) -> tuple[dict, dict]:
+    """``(tensors, rest)`` of an IrlState dict: the networks' state dicts (top level, e.g. ``net``, and one
+    level down, e.g. ``frl`` -> ``frl.actor``) become the checkpoint's weights (checked finite on load)."""
+    tensors, rest = {}, {}
+    for k, v in st.items():
+        if _is_weights(v):
+            tensors[k] = v
+        elif isinstance(v, dict) and any(_is_weights(x) for x in v.values()):
+            tensors.update({f"{k}.{j}": x for j, x in v.items() if _is_weights(x)})
+            rest[k] = {j: x for j, x in v.items() if not _is_weights(x)}
+        else:
+            rest[k] = v
+    return tensors, rest
+
+
+def _join_state(tensors: dict, rest: dict) -> dict:
+    st = {k: (dict(v) if isinstance(v, dict) else v) for k, v in rest.items()}
+    for name, v in tensors.items():
+        if "." in name:
+            k, j = name.split(".", 1)
+            st.setdefault(k, {})[j] = v
+        else:
+            st[name] = v
+    return st
+
+
+def _save_checkpoint(path: Path, state, rows: list[dict], cfg: Config) -> None:
+    """``checkpoint.pt``: an :mod:`idc.checkpoint` of kind ``irl_state`` (the IrlState's networks as tensors,
+    the rest of its state and the curve rows as state, the resume settings as meta, the run's config)."""
+    from idc import checkpoint
+
+    tensors, rest = _split_state(state.state_dict())
+    checkpoint.save(path, "irl_state", meta={"settings": _irl_settings(cfg)}, tensors=tensors,
+                    state={"state": rest, "rows": rows}, config={"run": json.dumps(to_dict(cfg))})
 
 
 def _load_checkpoint(path: Path, state, cfg: Config) -> list[dict]:
-    import torch
+    from idc import checkpoint
 
-    try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # noqa: BLE001 - any unreadable file is the same user error
-        raise IdcError(f"{path}: unreadable IRL checkpoint ({type(exc).__name__})") from None
-    if not isinstance(payload, dict) or payload.get("kind") != CHECKPOINT_KIND:
-        raise IdcError(f"{path}: not an IRL checkpoint")
+    c = checkpoint.load(path, "irl_state")
+    if "settings" not in c.meta or not isinstance(c.state.get("state"), dict) or "rows" not in c.state:
+        raise checkpoint.CorruptCheckpointError(f"{path}: IRL checkpoint lacks its settings, state or rows")
+    payload = {"settings": c.meta["settings"], "state": _join_state(c.tensors, c.state["state"]),
+               "rows": c.state["rows"], **({"config": c.config["run"]} if "run" in c.config else {})}
     saved, now = payload["settings"], _irl_settings(cfg)
     if isinstance(saved, dict) and isinstance(saved.get("irl"), dict):  # settings added since: their defaults
         added = {k: v for k, v in to_dict(IrlConfig()).items() if k not in saved["irl"] and k not in _RESUME_FREE}
@@ -119,7 +151,11 @@ def _load_checkpoint(path: Path, state, cfg: Config) -> list[dict]:
         if diff:
             raise IdcError(f"{path}: checkpoint was made with other settings ({', '.join(diff)}); "
                            "resume with the same config or start afresh (irl.resume=false)")
-    state.load_state_dict(payload["state"])
+    try:
+        state.load_state_dict(payload["state"])
+    except (RuntimeError, ValueError, KeyError, TypeError) as exc:
+        raise checkpoint.MismatchError(f"{path}: IRL state does not fit this config "
+                                       f"({checkpoint.first_line(exc)})") from None
     return list(payload["rows"])[: state.round]
 
 

@@ -115,13 +115,13 @@ def test_truncated_and_tampered_checkpoints(tmp_path):
     with pytest.raises(pol.CheckpointError):
         pol.load_policy(cut)
     p = torch.load(path, weights_only=True)
-    p["actor"] = {k: v[..., :1] if v.ndim else v for k, v in p["actor"].items()}
+    p["tensors"]["actor"] = {k: v[..., :1] if v.ndim else v for k, v in p["tensors"]["actor"].items()}
     torch.save(p, tmp_path / "shapes.pt")
     with pytest.raises(pol.CheckpointError, match="do not fit"):
         pol.load_policy(tmp_path / "shapes.pt")
     p = torch.load(path, weights_only=True)
-    key = next(iter(p["critic"]))
-    p["critic"][key] = torch.full_like(p["critic"][key], float("nan"))
+    key = next(iter(p["tensors"]["critic"]))
+    p["tensors"]["critic"][key] = torch.full_like(p["tensors"]["critic"][key], float("nan"))
     torch.save(p, tmp_path / "nan.pt")
     with pytest.raises(pol.CheckpointError, match="non-finite"):
         pol.load_policy(tmp_path / "nan.pt")

@@ -200,7 +200,7 @@ def test_weights_do_not_fit_recorded_shapes(tmp_path: Path):
     p = tmp_path / "reward.pt"
     save_reward(p, make_net(hidden=(16,)), {}, {})
     payload = torch.load(p, weights_only=True)
-    payload["hidden_sizes"] = [32]
+    payload["meta"]["hidden_sizes"] = [32]
     torch.save(payload, p)
     with pytest.raises(CheckpointError, match="do not fit"):
         load_reward(p)
