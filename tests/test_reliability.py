@@ -395,11 +395,14 @@ def test_a_full_disk_mid_stage_is_one_line_naming_the_file_and_keeps_the_old_uni
 
 
 # --------------------------------------------------------------------------------------------- resume
-def _fake_checkpoint(path: Path, **entries) -> None:
-    from idc.algos import rl
+def _fake_checkpoint(path: Path, config: str) -> None:
+    """A trainer checkpoint with every field a resume reads (tiny stand-ins) and the run's config JSON."""
+    from idc import checkpoint
 
-    path.parent.mkdir(parents=True, exist_ok=True)
-    torch.save({"kind": rl.CHECKPOINT_KIND, "format": rl.CHECKPOINT_FORMAT, **entries}, path)
+    w = {"w": torch.zeros(1)}
+    checkpoint.save(path, "trainer", meta={"layout": {}, "mode": "idc"}, tensors={"actor": w, "critic": w},
+                    state={"optimizer": {}, "torch_rng": torch.get_rng_state(), "env": {}, "iteration": 0,
+                           "frames": 0, "converged_at": -1, "curves": "[]"}, config={"run": config})
 
 
 def test_resume_refuses_a_changed_config_naming_the_keys(tmp_path):
@@ -429,8 +432,10 @@ def test_irl_resume_refuses_a_changed_learner_env(tmp_path):
 
     cfg = load_config(["profile=quick", "tracking.enabled=false"])
     ckpt = tmp_path / "checkpoint.pt"
-    torch.save({"kind": irl.CHECKPOINT_KIND, "format": irl.CHECKPOINT_FORMAT, "state": {}, "rows": [{"round": 0}],
-                "settings": irl._irl_settings(cfg), "config": json.dumps(to_dict(cfg))}, ckpt)
+    from idc import checkpoint
+
+    checkpoint.save(ckpt, "irl_state", meta={"settings": irl._irl_settings(cfg)},
+                    state={"state": {}, "rows": [{"round": 0}]}, config={"run": json.dumps(to_dict(cfg))})
 
     class State:
         round = 1
@@ -446,18 +451,26 @@ def test_irl_resume_refuses_a_changed_learner_env(tmp_path):
 
 
 def test_resume_names_what_a_wrong_file_is(tmp_path):
+    from idc import checkpoint
     from idc.algos import rl
     from idc.models.policy import CheckpointError
 
     ckpt = tmp_path / "checkpoint.pt"
-    for payload, what in [({"kind": "idc.policy", "format": 1}, "this is a policy file (policy.pt or last.pt"),
-                          ({"kind": "idc.reward_net"}, "this is a reward file (reward.pt"),
-                          ({"kind": rl.CHECKPOINT_KIND, "format": 99}, "an RL training checkpoint of format 99"),
-                          ([1, 2], "a pickled list"), ({"a": 1}, "a dict without an idc 'kind'")]:
-        torch.save(payload, ckpt)
+    cases = [("policy", "is a policy checkpoint (policy.pt or last.pt of `idc rl train`), not a trainer"),
+             ("reward", "is a reward checkpoint (reward.pt of `idc irl train`), not a trainer"),
+             ({"kind": "idc.rl_checkpoint", "format": 99}, "trainer checkpoint of version 99"),
+             ({"format": "idc-checkpoint", "kind": "trainer", "version": 3}, "trainer checkpoint of version 3"),
+             ([1, 2], "a pickled list"), ({"a": 1}, "a dict without an idc checkpoint header")]
+    for payload, what in cases:
+        if isinstance(payload, str):
+            checkpoint.save(ckpt, payload)
+        else:
+            torch.save(payload, ckpt)
         with pytest.raises(CheckpointError) as exc:
             rl.read_checkpoint(ckpt)
-        assert what in str(exc.value) and "resume reads the run's checkpoint.pt" in str(exc.value)
+        assert what in str(exc.value) and "\n" not in str(exc.value), str(exc.value)
+        if "version" not in what:
+            assert "resume reads the run's checkpoint.pt" in str(exc.value)
 
 
 def test_resume_allow_list_is_documented():
@@ -532,3 +545,75 @@ def test_ctrl_c_prints_one_line(tmp_path):
     assert "Traceback" not in err
     assert lines[-1].startswith("interrupted: ") and "left as it was" in lines[-1], err
     assert not list(sim_root.iterdir())  # the unfinished unit is gone, nothing half-written
+
+
+# --------------------------------------------------------------------------------------------- bad checkpoints
+#: (name, checkpoint kind the command reads, how to run it with the file at ``bad``) for every command that
+#: loads a checkpoint: ``idc eval`` (policy), ``idc rl train`` with ``--resume`` (trainer), with
+#: ``rl.init_policy`` (policy) and with ``reward.social_path`` (reward), ``idc irl score --reward`` (reward)
+LOADERS = {
+    "eval": ("policy", lambda bad, walk: ["eval", "eval.policies=[idc_sran]", f"eval.policy_paths.idc_sran={bad}"]),
+    "rl-resume": ("trainer", lambda bad, walk: ["rl", "train", "--resume", "reward.social=false"]),
+    "rl-init-policy": ("policy", lambda bad, walk: ["rl", "train", "reward.social=false", f"rl.init_policy={bad}"]),
+    "rl-social-reward": ("reward", lambda bad, walk: ["rl", "train", "reward.social=true",
+                                                      f"reward.social_path={bad}"]),
+    "irl-score": ("reward", lambda bad, walk: ["irl", "score", str(walk), "--dt", "0.4", "--reward", str(bad)]),
+}
+BAD_CHECKPOINTS = ("wrong_kind", "truncated", "pickle", "version")
+
+
+def _files(root: Path) -> set[str]:
+    return {p.relative_to(root).as_posix() for p in root.rglob("*") if p.is_file()}
+
+
+@pytest.mark.parametrize("case", BAD_CHECKPOINTS)
+@pytest.mark.parametrize("command", sorted(LOADERS))
+def test_bad_checkpoints_are_one_line_exit_2_and_write_nothing(tmp_path, command, case):
+    """Issue 23: a wrong kind, a truncated file, a pickle that would run code (its os.system would create a
+    marker file) or another version, at the place each loading command reads it: one line on stderr naming
+    the file, exit 2, no traceback, no file written (``idc rl train`` may leave the empty output folder its
+    write check made), the pickle never run."""
+    from tests.test_checkpoint import make_bad
+
+    root = tmp_path / "proj"
+    base = ["profile=quick", f"paths.root={root}", "tracking.enabled=false"]
+    kind, args = LOADERS[command]
+    if command == "rl-resume":
+        from idc.stages import rl as stage
+
+        where = stage.out_dir(load_config(base + ["reward.social=false"])) / "checkpoint.pt"
+        where.parent.mkdir(parents=True)
+        make_bad(tmp_path, kind, case).replace(where)
+        bad = where
+    else:
+        bad = make_bad(tmp_path, kind, case)
+    walk = tmp_path / "walk.txt"  # two people walking 6 frames in a straight line (idc irl score's input)
+    walk.write_text("".join(f"{10 * f}\t{p}\t{0.5 * f + p}\t{2.0 * p}\n" for f in range(6) for p in (1, 2)))
+    before = _files(tmp_path)
+    code, _, err = invoke_main(*args(bad, walk), *base)
+    line = one_error_line(err)
+    assert code == 2, err
+    assert str(bad) in line, line
+    assert _files(tmp_path) == before  # nothing written, and the pickle's marker file was not made
+    assert not list(tmp_path.rglob("*.ran"))
+
+
+def test_irl_resume_refuses_bad_checkpoints_in_one_line(tmp_path):
+    """``idc irl train irl.resume=true`` reads checkpoint.pt through :func:`idc.stages.irl._load_checkpoint`
+    (called before any round; the stage needs a GOED first, so the loader is called directly here)."""
+    from idc.stages import irl
+    from tests.test_checkpoint import ERRORS, make_bad
+
+    class State:
+        round = 0
+
+        def load_state_dict(self, state):
+            raise AssertionError("a bad checkpoint must be refused before its state is used")
+
+    cfg = load_config(["profile=quick", "tracking.enabled=false"])
+    for case in (*BAD_CHECKPOINTS, "nan"):
+        bad = make_bad(tmp_path, "irl_state", case)
+        with pytest.raises(ERRORS[case]) as exc:
+            irl._load_checkpoint(bad, State(), cfg)
+        assert str(bad) in str(exc.value) and "\n" not in str(exc.value) and exc.value.exit_code == 2
+    assert not list(tmp_path.rglob("*.ran"))
