@@ -82,6 +82,7 @@ stages:
       - idc/algos/maxent.py
       - idc/algos/reward_loss.py
       - idc/algos/rl.py
+      - idc/checkpoint.py
       - idc/config.py
       - idc/data/ethucy.py
       - idc/data/fetch.py
@@ -169,6 +170,7 @@ stages:
         - outputs/irl/eth/reward.pt
         - idc/algos/dagger.py
         - idc/algos/rl.py
+        - idc/checkpoint.py
         - idc/config.py
         - idc/data/ethucy.py
         - idc/data/fetch.py
@@ -237,6 +239,7 @@ stages:
       - outputs/rl/idc_sran-eth-social_force-ppo-fast/policy.pt
       - outputs/rl/idc-eth-social_force-ppo-fast/policy.pt
       - outputs/rl/adm_rl-eth-social_force-ppo-fast/policy.pt
+      - idc/checkpoint.py
       - idc/config.py
       - idc/data/ethucy.py
       - idc/data/fetch.py
@@ -267,7 +270,6 @@ stages:
       - idc/io.py
       - idc/metrics.py
       - idc/models/policy.py
-      - idc/models/reward_net.py
       - idc/params.py
       - idc/plots.py
       - idc/shipped.py
