@@ -7,6 +7,11 @@ Run from the repository root after the paper-profile pipeline:
 
 ``--only`` ships just the named folders and keeps the other entries of the existing manifest as they are
 (e.g. a retrained reward beside policies trained earlier).
+
+``--reexport`` retrains nothing and copies nothing: it rewrites every checkpoint the manifest lists in the
+current :mod:`idc.checkpoint` version (read with ``weights_only=True``, an older version converted; weights,
+metadata and config unchanged) and updates only those entries' ``sha256`` and ``bytes``:
+    .venv/bin/python tools/ship_models.py --reexport [--models models]
 """
 
 from __future__ import annotations
@@ -41,15 +46,49 @@ HEADLINE = ("heldout_auc", "val_zara01_reward_auc", "val_zara02_reward_auc", "va
             "final_completion", "stop_reason", "git_commit")
 
 
-def main() -> int:
+def reexport(models: Path) -> int:
+    """Rewrite each ``.pt`` of ``models/MANIFEST.json`` in the current checkpoint version; update its sha256
+    and bytes (every other field of the manifest is kept as it is). A file already in the current version
+    is rewritten too (same content: the bytes do not change)."""
+    from idc import checkpoint
+    from idc.errors import IdcError
+
+    path = models / "MANIFEST.json"
+    if not path.is_file():
+        print(f"error: {path}: no manifest to re-export", file=sys.stderr)
+        return 1
+    manifest = json.loads(path.read_text())
+    for entry in manifest.get("entries", []):
+        f = models / entry["path"]
+        if f.suffix != ".pt":
+            continue
+        kind = "reward" if f.name == "reward.pt" else "policy"
+        try:
+            c = checkpoint.load(f, kind)
+        except IdcError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        checkpoint.save(f, kind, meta=c.meta, tensors=c.tensors, state=c.state, config=c.config)
+        entry["sha256"], entry["bytes"] = sha256(f), f.stat().st_size
+        print(f"re-exported {f} (version {c.version} -> {checkpoint.VERSION}, {entry['bytes'] / 1e3:.0f} kB)")
+    path.write_text(json.dumps(manifest, indent=2) + "\n")
+    print(f"wrote {path}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--outputs", default=str(ROOT / "outputs"))
     ap.add_argument("--models", default=str(ROOT / "models"))
     ap.add_argument("--code", default=None, help="a note on the code the models were trained with (commit)")
     ap.add_argument("--only", nargs="+", default=None, metavar="FOLDER",
                     help=f"ship only these folders, keep the manifest's other entries ({', '.join(i[0] for i in ITEMS)})")
-    args = ap.parse_args()
+    ap.add_argument("--reexport", action="store_true",
+                    help="rewrite the manifest's checkpoints in the current checkpoint version (nothing else)")
+    args = ap.parse_args(argv)
     out, models = Path(args.outputs), Path(args.models)
+    if args.reexport:
+        return reexport(models)
     manifest = {"note": "Trained by idc's own pipeline; `idc eval` uses these when outputs/ lacks them "
                         "(idc/shipped.py). Retrain with the command of each entry.", "entries": []}
     items = ITEMS
