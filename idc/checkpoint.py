@@ -269,7 +269,7 @@ def _pickle_globals(path: Path) -> list[str]:
                 if op.name in _STRING_OPS:
                     strings.append(str(arg))
     except Exception:  # noqa: BLE001 - the rest is not a pickle: keep what was decoded
-        pass
+        strings.clear()
     return [g for g in dict.fromkeys(found) if not g.startswith(_TORCH_GLOBALS)]
 
 

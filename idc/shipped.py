@@ -4,16 +4,18 @@
 ``models/`` mirrors ``outputs/``: ``models/irl/eth/reward.pt`` stands in for ``outputs/irl/eth/reward.pt`` and
 ``models/rl/<run>/policy.pt`` for ``outputs/rl/<run>/policy.pt``. A file the user has produced always wins; the
 shipped copy is used only when the ``outputs/`` file does not exist, and a one-line notice says so.
-``models/MANIFEST.json`` records where each file came from (command, profile, git commit, metrics, sha256).
+``models/MANIFEST.json`` records where each file came from (command, profile, git commit, metrics, sha256); a
+shipped file whose sha256 differs from its manifest entry is refused in one line (exit 2) before it is loaded.
 """
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 from rich.console import Console
 
-from idc.io import sha256  # noqa: F401 - models/MANIFEST.json's hashes (tools/ship_models.py, tests)
+from idc.io import sha256  # models/MANIFEST.json's hashes (also for tools/ship_models.py, tests)
 
 _err = Console(stderr=True, emoji=False, soft_wrap=True)  # file names print as written, on one line
 
@@ -31,6 +33,7 @@ def fallback(cfg, path: str | Path, what: str) -> Path:
         return p
     shipped = Path(cfg.paths.models) / rel
     if shipped.is_file():
+        verify(Path(cfg.paths.models), rel)
         from rich.markup import escape
 
         _err.print(f"[dim]{escape(f'{what}: {p} not found; using the shipped {shipped}')} (models/MANIFEST.json "
@@ -39,3 +42,26 @@ def fallback(cfg, path: str | Path, what: str) -> Path:
     return p
 
 
+
+
+def verify(models: Path, rel: Path) -> None:
+    """Refuse the shipped file ``models/rel`` if ``models/MANIFEST.json`` lists it with another sha256 (a file
+    damaged or replaced since it was shipped): an :class:`idc.checkpoint.CorruptCheckpointError` (exit 2). A
+    file the manifest does not list, or a folder without a manifest, passes."""
+    from idc.checkpoint import CorruptCheckpointError
+
+    manifest = models / "MANIFEST.json"
+    if not manifest.is_file():
+        return
+    try:
+        entries = json.loads(manifest.read_text())["entries"]
+        want = next((e["sha256"] for e in entries if e.get("path") == rel.as_posix()), None)
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise CorruptCheckpointError(f"{manifest}: unreadable manifest ({type(exc).__name__})") from None
+    if want is None:
+        return
+    got = sha256(models / rel)
+    if got != want:
+        raise CorruptCheckpointError(
+            f"{models / rel}: shipped file differs from {manifest} (sha256 {got[:12]}..., recorded {want[:12]}...); "
+            "restore it (git checkout -- models/) or re-export it (tools/ship_models.py --reexport)")

@@ -35,3 +35,27 @@ def test_sha256_of_a_known_file(tmp_path):
     f = tmp_path / "f"
     f.write_bytes(b"abc")
     assert shipped.sha256(f) == "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad"
+
+
+def test_a_shipped_file_that_differs_from_its_manifest_is_refused(tmp_path):
+    import json
+
+    import pytest
+
+    from idc.checkpoint import CorruptCheckpointError
+
+    cfg = _cfg(tmp_path)
+    out = tmp_path / "outputs" / "rl" / "run" / "policy.pt"
+    ship = tmp_path / "models" / "rl" / "run" / "policy.pt"
+    ship.parent.mkdir(parents=True)
+    ship.write_bytes(b"shipped")
+    manifest = tmp_path / "models" / "MANIFEST.json"
+    manifest.write_text(json.dumps({"entries": [{"path": "rl/run/policy.pt", "sha256": shipped.sha256(ship)}]}))
+    assert shipped.fallback(cfg, out, "policy") == ship
+    ship.write_bytes(b"damaged")
+    with pytest.raises(CorruptCheckpointError, match=r"policy\.pt: shipped file differs from .*MANIFEST\.json") as e:
+        shipped.fallback(cfg, out, "policy")
+    assert "\n" not in str(e.value) and e.value.exit_code == 2
+    manifest.write_text("{")
+    with pytest.raises(CorruptCheckpointError, match="unreadable manifest"):
+        shipped.fallback(cfg, out, "policy")
