@@ -550,7 +550,8 @@ def test_ctrl_c_prints_one_line(tmp_path):
 # --------------------------------------------------------------------------------------------- bad checkpoints
 #: (name, checkpoint kind the command reads, how to run it with the file at ``bad``) for every command that
 #: loads a checkpoint: ``idc eval`` (policy), ``idc rl train`` with ``--resume`` (trainer), with
-#: ``rl.init_policy`` (policy) and with ``reward.social_path`` (reward), ``idc irl score --reward`` (reward)
+#: ``rl.init_policy`` (policy) and with ``reward.social_path`` (reward), ``idc rl sweep`` (reward),
+#: ``idc irl score --reward`` (reward)
 LOADERS = {
     "eval": ("policy", lambda bad, walk: ["eval", "eval.policies=[idc_sran]", f"eval.policy_paths.idc_sran={bad}"]),
     "rl-resume": ("trainer", lambda bad, walk: ["rl", "train", "--resume", "reward.social=false"]),
@@ -558,6 +559,8 @@ LOADERS = {
     "rl-social-reward": ("reward", lambda bad, walk: ["rl", "train", "reward.social=true",
                                                       f"reward.social_path={bad}"]),
     "irl-score": ("reward", lambda bad, walk: ["irl", "score", str(walk), "--dt", "0.4", "--reward", str(bad)]),
+    "rl-sweep-reward": ("reward", lambda bad, walk: ["rl", "sweep", "reward.social=true",
+                                                     f"reward.social_path={bad}"]),
 }
 BAD_CHECKPOINTS = ("wrong_kind", "truncated", "pickle", "version")
 

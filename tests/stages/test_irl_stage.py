@@ -10,6 +10,7 @@ import pandas as pd
 import pytest
 import torch
 
+from idc import checkpoint
 from idc.config import load_config
 from idc.envs.observation import SOCIAL_LAYOUT, FeatureLayout
 from idc.errors import IdcError
@@ -95,7 +96,7 @@ def test_reward_round_trip_and_layout_error(trained, tmp_path):
     assert FeatureLayout.from_dict(ck.extra["layout"]) == SOCIAL_LAYOUT
     assert ck.config["irl"]["rounds"] == 3 and ck.extra["rounds"] == 3
     # the saved weights are the trained ones: same rewards as the net in the resume checkpoint
-    state = torch.load(res.outputs["checkpoint"], weights_only=True)["state"]
+    state = checkpoint.load(res.outputs["checkpoint"], "irl_state").tensors  # the IrlState's networks
     net = RewardNet(SOCIAL_LAYOUT.names, SOCIAL_LAYOUT.version)
     net.load_state_dict(state["net"])
     x = torch.rand(16, 24)
@@ -177,7 +178,7 @@ def test_resume_repeats_the_uninterrupted_run_and_nan_keeps_checkpoint(trained, 
 
     import torch  # a checkpoint from before a setting existed resumes if the setting keeps its default
     payload = torch.load(ckpt, map_location="cpu", weights_only=True)
-    del payload["settings"]["irl"]["goed_contact"]
+    del payload["meta"]["settings"]["irl"]["goed_contact"]
     torch.save(payload, ckpt)
     with pytest.raises(IdcError, match=r"other settings \(irl\.goed_contact\)"):
         irl.run(_cfg(root, "irl.rounds=3", "irl.resume=true", "irl.goed_contact=false"))
