@@ -73,24 +73,28 @@ stages:
     deps:
       - data/goed/goed.parquet
       - data/raw/eth_ucy
+      - idc/algos/actor_critic.py
       - idc/algos/ciirl.py
       - idc/algos/conditional.py
       - idc/algos/dagger.py
+      - idc/algos/forward_rl.py
       - idc/algos/irl_bc.py
+      - idc/algos/irl_envs.py
       - idc/algos/irl_eval.py
+      - idc/algos/irl_expert.py
+      - idc/algos/irl_sampling.py
       - idc/algos/irl_workers.py
       - idc/algos/maxent.py
       - idc/algos/reward_loss.py
       - idc/algos/rl.py
+      - idc/algos/rollout.py
       - idc/config.py
       - idc/data/ethucy.py
       - idc/data/fetch.py
       - idc/data/goed.py
       - idc/data/tracks.py
-      - idc/envs/controllers.py
       - idc/envs/fmwr.py
       - idc/envs/motion.py
-      - idc/envs/multi.py
       - idc/envs/nav_core.py
       - idc/envs/nav_env.py
       - idc/envs/observation.py
@@ -99,7 +103,6 @@ stages:
       - idc/envs/replay.py
       - idc/envs/rewards.py
       - idc/envs/scene.py
-      - idc/envs/sf_robot.py
       - idc/envs/task.py
       - idc/eval/conditions.py
       - idc/eval/fairness.py
@@ -109,12 +112,13 @@ stages:
       - idc/params.py
       - idc/plots.py
       - idc/shipped.py
+      - idc/stages/algo_params.py
       - idc/stages/fetch.py
       - idc/stages/goed.py
       - idc/stages/irl.py
       - idc/stages/sections.py
-    # The learner's reward, robot and A2C settings come from irl.* (idc/algos/ciirl.py: learner_config,
-    # learner_algo_config), so conf/reward and conf/algo are not params: a reward weight never reruns IRL.
+    # The learner's reward, robot and A2C settings come from irl.* (idc/algos/irl_envs.py: learner_config,
+    # idc/stages/algo_params.py: learner_params), so conf/reward and conf/algo are not params: a reward weight never reruns IRL.
     params:
       - conf/config.yaml:
           - seed
@@ -167,8 +171,10 @@ stages:
       cmd: python -m idc rl train algo=${item.algo} ${item.args} profile=${profile}
       deps:
         - outputs/irl/eth/reward.pt
+        - idc/algos/actor_critic.py
         - idc/algos/dagger.py
         - idc/algos/rl.py
+        - idc/algos/rollout.py
         - idc/config.py
         - idc/data/ethucy.py
         - idc/data/fetch.py
@@ -196,7 +202,9 @@ stages:
         - idc/params.py
         - idc/plots.py
         - idc/shipped.py
+        - idc/stages/algo_params.py
         - idc/stages/rl.py
+        - idc/stages/rl_setup.py
         - idc/stages/sections.py
       params:
         - conf/config.yaml:

@@ -87,6 +87,11 @@ def main() -> None:
     from idc.algos import rl
     from idc.config import load_config
 
+    try:  # the config-reading set-up moved out of idc.algos.rl into idc.stages.rl_setup (after ae33dbb)
+        from idc.stages import rl_setup
+    except ImportError:
+        rl_setup = rl
+
     cfg = load_config([f"algo={args.algo}", "reward.social=false", "tracking.enabled=false",
                        "algo.eval_every=1000000", "algo.max_iterations=1000000", "rl.bc_frames=0",
                        *args.overrides])
@@ -103,19 +108,26 @@ def main() -> None:
         kw = {"scenes": train_scenes(cfg)}
     except ImportError:
         kw = {}
-    env_bare = rl.make_train_env(cfg, seed=1, **kw)
+    env_bare = rl_setup.make_train_env(cfg, seed=1, **kw)
     bare = Collector(env_bare, RandomPolicy(env_bare.action_spec), frames_per_batch=fpb, total_frames=-1,
                      auto_register_policy_transforms=False)
-    trainer = rl.make_trainer(cfg, **kw)
-    env_pol = rl.make_train_env(cfg, seed=2, **kw)
+    trainer = rl_setup.make_trainer(cfg, **kw)
+    env_pol = rl_setup.make_train_env(cfg, seed=2, **kw)
     polc = Collector(env_pol, trainer.nets.actor, frames_per_batch=fpb, total_frames=-1,
                      exploration_type=ExplorationType.RANDOM, auto_register_policy_transforms=False)
     multi = None
     if args.multisync:
-        worker_spec = rl._worker_env(cfg, 0, **kw).action_spec  # (num_envs // 2, act_dim)
-        multi = rl.make_collector(cfg, env_bare, RandomPolicy(worker_spec), kind="multisync", **kw)
+        worker_env = getattr(rl_setup, "worker_env", None) or rl._worker_env
+        worker_spec = worker_env(cfg, 0, **kw).action_spec  # (num_envs // 2, act_dim)
+        if rl_setup is rl:  # ae33dbb and before: make_collector(cfg, ...)
+            multi = rl.make_collector(cfg, env_bare, RandomPolicy(worker_spec), kind="multisync", **kw)
+        else:
+            import functools
 
-    env_sim = rl.make_train_env(cfg, seed=3, **kw)
+            factories = [functools.partial(worker_env, cfg, w, kw.get("scenes")) for w in range(2)]
+            multi = rl.make_collector(env_bare, RandomPolicy(worker_spec), fpb, "multisync", factories)
+
+    env_sim = rl_setup.make_train_env(cfg, seed=3, **kw)
     its = {"sim": _sim_batches(env_sim.sim, fpb), "bare": iter(bare), "policy": iter(polc)}
     if multi is not None:
         its["multisync"] = iter(multi)

@@ -20,6 +20,12 @@ ROOT = Path(__file__).resolve().parent.parent / "idc"
 PHYSICS_IN_ENVS = ("idc.envs.fmwr", "idc.envs.point_mass", "idc.envs.pedestrians", "idc.envs.scene",
                    "idc.envs.replay", "idc.envs.sf_robot", "idc.envs.controllers")
 CONFIG_SIDE = ("idc.config", "idc.params", "idc.tracking", "idc.stages")
+#: the modules of idc.algos that still build simulators with idc.params.make_sim from config sections: the IRL
+#: loop's env set-up (its envs are built in a worker process too, from the config the worker receives)
+ALGOS_READING_PARAMS = ("idc.algos.irl_envs", "idc.algos.irl_bc")
+ALGOS_FROM_PARAMS = ("idc.algos.actor_critic", "idc.algos.rl", "idc.algos.forward_rl", "idc.algos.rollout",
+                     "idc.algos.dagger", "idc.algos.irl_sampling", "idc.algos.irl_expert", "idc.algos.ciirl",
+                     "idc.algos.irl_workers")
 
 #: (who, must not import) — module-name prefixes
 RULES: tuple[tuple[tuple[str, ...], tuple[str, ...]], ...] = (
@@ -27,6 +33,10 @@ RULES: tuple[tuple[tuple[str, ...], tuple[str, ...]], ...] = (
     (("idc.envs",), (*CONFIG_SIDE, "idc.algos", "idc.eval", "idc.models", "idc.launch")),
     (("idc.models",), (*CONFIG_SIDE, "idc.envs", "idc.sim", "idc.algos", "idc.eval")),
     (("idc.data",), ("idc.config", "idc.params", "idc.tracking", "idc.stages", "idc.algos", "idc.eval")),
+    # algorithms receive typed parameters built at the stage boundary (idc.stages.algo_params), not the Config
+    (("idc.algos",), ("idc.config", "idc.tracking", "idc.stages")),
+    # ... and build no simulator from a config either, except the IRL loop's env set-up (ALGOS_READING_PARAMS)
+    (ALGOS_FROM_PARAMS, ("idc.params",)),
 )
 
 

@@ -101,8 +101,9 @@ def main() -> None:
             print(name, seed, sim_fingerprint(ov, seed=seed, **kw), flush=True)
 
     # the RL training env and the IRL loop's forward-RL envs, through the algos' own builders
-    from idc.algos import ciirl, rl
+    from idc.algos import ciirl
     from idc.config import load_config
+    from idc.stages import rl_setup
 
     cfg = load_config([f"paths.root={root}"])
     try:
@@ -113,7 +114,7 @@ def main() -> None:
         goed = []
     for seed in (0, 3):
         c = dataclasses.replace(cfg, seed=seed)
-        print("rl_train_env", seed, env_fingerprint(rl.make_train_env(cfg, seed=seed, batch_size=4), seed=seed))
+        print("rl_train_env", seed, env_fingerprint(rl_setup.make_train_env(cfg, seed=seed, batch_size=4), seed=seed))
         print("irl_train_te", seed, env_fingerprint(ciirl.build_irl_env(c, "train_te", _social), seed=seed))
         print("irl_train_goed", seed,
               env_fingerprint(ciirl.build_irl_env(c, "train_goed:0", _social, *goed), seed=seed))

@@ -113,6 +113,7 @@ def main(argv: list[str] | None = None) -> int:
     from idc.errors import IdcError
     from idc.models.reward_net import RewardNet, make_reward_optimizer
     from idc.stages import irl as irl_stage
+    from idc.stages.algo_params import learner_params
     from idc.stages.sections import goed_replay_configs
 
     try:
@@ -125,7 +126,7 @@ def main(argv: list[str] | None = None) -> int:
             raise IdcError(f"{ckpt}: no IRL checkpoint there")
         net = RewardNet(SOCIAL_LAYOUT.names, SOCIAL_LAYOUT.version, hidden_sizes=irl.hidden, seed=cfg.seed)
         state = ciirl.IrlState(net=net, opt=make_reward_optimizer(net, irl.lr, irl.weight_decay),
-                               frl=ciirl.make_forward_rl(cfg, seed=cfg.seed + 1), monitor=RewardLossMonitor(),
+                               frl=ciirl.make_forward_rl(learner_params(cfg), seed=cfg.seed + 1), monitor=RewardLossMonitor(),
                                generator=torch.Generator().manual_seed(int(cfg.seed)))
         rows = irl_stage._load_checkpoint(Path(ckpt), state, cfg)
         goed = irl_stage.load_goed(cfg)
@@ -158,7 +159,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.student:  # the loop's DAgger warm start, redone on a fresh learner under this reward
         from idc.algos.irl_bc import warm_start
 
-        student_rl = ciirl.make_forward_rl(cfg, seed=cfg.seed + 1)
+        student_rl = ciirl.make_forward_rl(learner_params(cfg), seed=cfg.seed + 1)
         try:
             student_cfg = load_config([*args.overrides, *args.student_set])
         except IdcError as exc:

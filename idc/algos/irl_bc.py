@@ -73,12 +73,12 @@ def check_bc_config(irl) -> None:
 
 
 def warm_start(frl, cfg, social_fn, progress=None, goed=None) -> dict[str, float]:
-    """DAgger warm start (module docstring) of the learner ``frl`` (:class:`idc.algos.ciirl.ForwardRL`) in
+    """DAgger warm start (module docstring) of the learner ``frl`` (:class:`idc.algos.forward_rl.ForwardRL`) in
     fresh GOED-replay sims (train split, one per ``goed.scenes`` entry, ``irl.goed_envs`` envs each, seeds
     ``cfg.seed + 7919 + j``) with reward ``social_fn``. Sets the actor's log σ to ``irl.bc_log_std`` if given.
     Returns ``bc_*`` figures for the curve row."""
-    from idc.algos.ciirl import goed_config, goed_contact, learner_config
     from idc.algos.dagger import dagger
+    from idc.algos.irl_envs import goed_config, goed_contact, learner_config
     from idc.models.policy import log_std, mean_net
     from idc.params import make_sim
 

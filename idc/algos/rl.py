@@ -8,15 +8,16 @@ Pieces (all torchrl / tensordict unless noted):
   env's internal state. After :meth:`restore` the next full ``reset()`` (the one a collector does when it
   starts) returns the restored state instead of starting new episodes, so a resumed run continues the
   episodes that were running when it stopped.
-* collector: ``torchrl.collectors.Collector`` (one process; ``rl.collector=single``, the default) or
+* collector: ``torchrl.collectors.Collector`` (one process, :func:`idc.algos.rollout.batch_collector`;
+  ``rl.collector=single``, the default) or
   ``MultiSyncCollector`` with 2 workers (``rl.collector=multisync``). ``bench/bench_rl.py`` measures both; on
   the 2-core box the single process pays (see the report in the docstring of that script). Resume is exact
   with the single-process collector only (worker env state is not checkpointed).
-* losses: ``A2CLoss`` (``algo.name=a2c``) or ``ClipPPOLoss`` (``ppo``), ``loss_critic_type="l2"`` so that the
-  logged critic loss is L_V = mean (G - V)^2 of §9; advantages from ``GAE(gamma, lmbda, vectorized=True)``.
-  Time-outs are truncations: GAE bootstraps them (§9, Eq. 26).
-* optimiser: one Adam over actor and critic, ``lr``, ``weight_decay`` 1e-4, gradient-norm clip, ``epochs`` x
-  ``minibatches`` steps per iteration; optional per-minibatch advantage normalisation
+* update: :func:`idc.algos.actor_critic.update` (the one update of the project, also the IRL loop's): A2C
+  (``algo.name=a2c``) or clipped PPO (``ppo``), L_V = mean (G - V)^2 of §9, advantages from
+  ``GAE(gamma, lmbda, vectorized=True)`` (time-outs are truncations: GAE bootstraps them, §9, Eq. 26),
+  ``epochs`` x ``minibatches`` Adam steps per iteration (one Adam over actor and critic, ``lr``,
+  ``weight_decay`` 1e-4, gradient-norm clip), optional per-minibatch advantage normalisation
   (``algo.normalize_advantage``; off for the paper's A2C, or L_pi loses its meaning for the criterion).
 * convergence (§9): L̄_k = mean over the last ``convergence_window`` iterations of ½(|L_pi| + L_V) <
   ``convergence_threshold``; cap ``algo.max_iterations``.
@@ -27,19 +28,19 @@ Pieces (all torchrl / tensordict unless noted):
 * warm starts (labelled deviations, off by default): ``rl.init_policy`` loads actor and critic from a
   ``policy.pt`` with the same observation layout (a curriculum: e.g. no pedestrians first, then 15);
   ``rl.bc_teacher`` (with ``rl.bc_frames`` > 0) fits the actor to a scripted controller first (goal-PD or the
-  social-force robot; :func:`pretrain_bc`). ``rl.keep_best`` saves the best evaluated iterate as policy.pt.
+  social-force robot; :func:`idc.stages.rl_setup.pretrain_bc`). ``rl.keep_best`` saves the best evaluated iterate as policy.pt.
   ``rl.constant_social`` replaces the learned R_theta by a constant in [-1, 0] (a time cost) while no IRL
   reward has been trained; the real R_s is ``reward.social=true`` with ``outputs/irl/<scene>/reward.pt``.
 * runtime: one torch thread and flush-to-zero denormals (:func:`setup_runtime`).
 
-:class:`Trainer` owns all of it; :meth:`Trainer.iterate` runs one iteration and returns its curve row;
+:class:`Trainer` owns all of it and receives its options as a :class:`TrainerParams`; it is built from the
+config by :func:`idc.stages.rl_setup.make_trainer`. :meth:`Trainer.iterate` runs one iteration and returns its curve row;
 :meth:`Trainer.checkpoint` / :meth:`Trainer.load_checkpoint` write and read everything a resume needs.
 """
 
 from __future__ import annotations
 
 import copy
-import functools
 import json
 import math
 import os
@@ -52,23 +53,30 @@ import torch
 from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType
 
+from idc.algos import actor_critic as ac
+from idc.algos.actor_critic import NonFiniteLossError, UpdateParams
+from idc.algos.rollout import batch_collector
 from idc.envs.nav_env import NavEnv
 from idc.envs.task import Outcome
 from idc.errors import IdcError
 from idc.io import atomic_path
 from idc.models import policy as pol
-from idc.params import make_sim
 
 CHECKPOINT_KIND = "idc.rl_checkpoint"
 CHECKPOINT_FORMAT = 1
 
-
-class NonFiniteLossError(IdcError):
-    """A loss or gradient became NaN/inf; the run stops and the last good checkpoint is kept."""
-
-
-class SocialRewardMissing(IdcError):
-    """``reward.social=true`` but no learned reward checkpoint exists."""
+__all__ = [
+    "NonFiniteLossError",
+    "ResumableNavEnv",
+    "Trainer",
+    "TrainerParams",
+    "WorkerEnv",
+    "converged",
+    "evaluate",
+    "make_collector",
+    "read_checkpoint",
+    "setup_runtime",
+]
 
 
 # ---------------------------------------------------------------------------------------------- runtime
@@ -78,51 +86,6 @@ def setup_runtime(threads: int = 1) -> None:
     the 2-core box while the numpy env shares the cores (2.5 ms vs 0.24 ms per forward pass, measured)."""
     torch.set_flush_denormal(True)
     torch.set_num_threads(threads)
-
-
-# ---------------------------------------------------------------------------------------------- social reward
-def social_path(cfg) -> Path:
-    """``reward.social_path`` or ``<paths.outputs>/irl/<scene>/reward.pt`` (or its shipped copy under
-    ``paths.models`` when that does not exist, :mod:`idc.shipped`)."""
-    if cfg.reward.social_path:
-        return Path(cfg.reward.social_path)
-    from idc import shipped
-
-    return shipped.fallback(cfg, Path(cfg.paths.outputs) / "irl" / cfg.scene.name / "reward.pt", "reward")
-
-
-def make_social_fn(cfg):
-    """The R_theta callable NavSim adds as the social term (§7.6): normalised social features (B, 24) ->
-    (B,) in [-1, 0]; ``None`` when ``reward.social=false``. A missing file is a :class:`SocialRewardMissing`;
-    a file of the wrong kind or layout is the reward module's ``CheckpointError``."""
-    if not cfg.reward.social:
-        return None
-    if cfg.rl.constant_social is not None:
-        # LABELLED STAND-IN, not the paper: R_theta == constant in [-1, 0], i.e. the time cost that R_s is in
-        # §7.6, for training before the IRL stage has produced outputs/irl/<scene>/reward.pt
-        value = float(cfg.rl.constant_social)
-        if not -1.0 <= value <= 0.0:
-            raise IdcError(f"rl.constant_social must lie in [-1, 0] like R_theta, got {value}")
-        return lambda feats: np.full(len(feats), value)
-    from idc.envs.observation import SOCIAL_LAYOUT
-    from idc.models.reward_net import load_reward
-
-    path = social_path(cfg)
-    if not path.is_file():
-        raise SocialRewardMissing(
-            f"{path}: no learned social reward; run `idc irl train` first, set reward.social_path, "
-            "or train without R_s (reward.social=false)")
-    from idc import io
-
-    io.verify_unit(path.parent, need=[path.name])  # not a reward beside another run's files
-    net = load_reward(path, expected_feature_names=SOCIAL_LAYOUT.names)
-    net.eval()
-
-    def social_fn(feats: np.ndarray) -> np.ndarray:
-        with torch.inference_mode():
-            return net(torch.as_tensor(feats, dtype=torch.float32)).double().numpy()
-
-    return social_fn
 
 
 # ---------------------------------------------------------------------------------------------- env
@@ -196,139 +159,42 @@ class ResumableNavEnv(NavEnv):
         return super()._reset(tensordict, **kwargs)
 
 
-def scene_cfg(cfg, name: str, scenes=None):
-    """``cfg`` with the scene section ``name``: its own when it is that scene, else ``scenes[name]`` (the
-    sections the stage composed, :func:`idc.stages.sections.train_scenes`)."""
-    import dataclasses
+@dataclass(frozen=True)
+class WorkerEnv:
+    """Picklable env factory of one collector worker process (``rl.collector=multisync``): in the worker it
+    sets the runtime of :func:`setup_runtime` (one intra-op thread, denormals flushed) and seeds the worker's
+    global torch RNG, which draws its exploration noise, with ``torch_seed`` before ``make()`` builds the env.
 
-    if cfg.scene.name == name:
-        return cfg
-    if not scenes or name not in scenes:
-        raise IdcError(f"env.train_scenes: no scene section '{name}' was passed in (the stage composes them: "
-                       f"idc.stages.sections.train_scenes(cfg))")
-    return dataclasses.replace(cfg, scene=scenes[name])
+    Without the seed every worker process starts from torch's fixed default seed (spawn / forkserver) or a
+    copy of the parent's RNG (fork): reproducible, but the two workers then draw the same noise sequence."""
 
+    make: object  # () -> ResumableNavEnv, picklable
+    torch_seed: int
 
-def make_batch_sim(cfg, batch_size: int, social_fn=None, seed: int = 0, scenes=None):
-    """A NavSim of ``batch_size`` envs, or with ``env.train_scenes`` a :class:`idc.envs.multi.MultiSim` whose
-    envs are split evenly over those scenes (labelled deviation: training in scene 1 and scene 2 at once);
-    ``scenes`` {name: SceneConfig} holds their sections (:func:`idc.stages.sections.train_scenes`)."""
-    names = cfg.env.train_scenes
-    if not names:
-        return make_sim(cfg, batch_size=batch_size, social_fn=social_fn, seed=seed)
-    from idc.envs.multi import MultiSim, split_batch
-
-    try:
-        sizes = split_batch(batch_size, len(names))
-    except ValueError as exc:
-        raise IdcError(f"env.train_scenes={list(names)}: {exc}") from None
-    return MultiSim([make_sim(scene_cfg(cfg, name, scenes), batch_size=b, social_fn=social_fn,
-                              seed=seed + 100_003 * k)
-                     for k, (name, b) in enumerate(zip(names, sizes))])
+    def __call__(self) -> ResumableNavEnv:
+        setup_runtime()
+        torch.manual_seed(int(self.torch_seed))
+        return self.make()
 
 
-def make_train_env(cfg, social_fn=None, seed: int | None = None, batch_size: int | None = None,
-                   scenes=None) -> ResumableNavEnv:
-    """``algo.num_envs`` training episodes (or ``batch_size``) seeded from ``cfg.seed`` (or ``seed``)."""
-    sim = make_batch_sim(cfg, batch_size or cfg.algo.num_envs, social_fn=social_fn,
-                         seed=cfg.seed if seed is None else seed, scenes=scenes)
-    return ResumableNavEnv(sim)
-
-
-def _worker_env(cfg, worker: int, scenes=None):
-    """Env factory for a collector worker (top level so that it pickles)."""
-    B = max(1, cfg.algo.num_envs // 2)
-    return ResumableNavEnv(make_batch_sim(cfg, B, social_fn=make_social_fn(cfg), seed=cfg.seed * 1000 + 17 + worker,
-                                          scenes=scenes))
-
-
-def make_collector(cfg, env: ResumableNavEnv, actor, kind: str | None = None, scenes=None):
-    """``rl.collector``: ``single`` -> ``Collector(env, actor)``; ``multisync`` -> ``MultiSyncCollector`` with
-    2 worker processes of ``num_envs // 2`` envs each. ``frames_per_batch`` from ``algo``."""
-    kind = kind or cfg.rl.collector
-    fpb = cfg.algo.frames_per_batch
+def make_collector(env: ResumableNavEnv, actor, frames_per_batch: int, kind: str = "single", worker_envs=()):
+    """``kind`` (``rl.collector``): ``single`` -> :func:`idc.algos.rollout.batch_collector` over ``env``;
+    ``multisync`` -> ``MultiSyncCollector`` over the env factories ``worker_envs`` (one worker process each,
+    picklable callables returning a :class:`ResumableNavEnv`)."""
+    fpb = int(frames_per_batch)
     if kind == "single":
-        from torchrl.collectors import Collector
-
         if fpb % env.sim.B:
             raise IdcError(f"algo.frames_per_batch={fpb} is not a multiple of algo.num_envs={env.sim.B}")
-        return Collector(env, actor, frames_per_batch=fpb, total_frames=-1,
-                         exploration_type=ExplorationType.RANDOM, auto_register_policy_transforms=False)
+        return batch_collector(env, actor, fpb)
     if kind == "multisync":
         from torchrl.collectors import MultiSyncCollector
 
-        B = max(1, cfg.algo.num_envs // 2)
-        if fpb % (2 * B):
-            raise IdcError(f"algo.frames_per_batch={fpb} is not a multiple of 2 x {B} worker envs")
-        return MultiSyncCollector([functools.partial(_worker_env, cfg, w, scenes) for w in range(2)], actor,
-                                  frames_per_batch=fpb, total_frames=-1, cat_results=0,
+        if not worker_envs:
+            raise IdcError("rl.collector=multisync needs the worker env factories")
+        return MultiSyncCollector(list(worker_envs), actor, frames_per_batch=fpb, total_frames=-1, cat_results=0,
                                   exploration_type=ExplorationType.RANDOM,
                                   auto_register_policy_transforms=False)
     raise IdcError(f"rl.collector must be 'single' or 'multisync', got {kind!r}")
-
-
-# ---------------------------------------------------------------------------------------------- losses
-def make_loss(cfg, actor, critic):
-    """``A2CLoss`` or ``ClipPPOLoss`` with an l2 critic loss and entropy logged (coefficient ``entropy_coef``)."""
-    from torchrl.objectives import A2CLoss, ClipPPOLoss
-
-    common = {"entropy_bonus": True, "entropy_coeff": cfg.algo.entropy_coef, "critic_coeff": 1.0,
-                  "loss_critic_type": "l2"}
-    if cfg.algo.name.value == "ppo":
-        return ClipPPOLoss(actor, critic, clip_epsilon=cfg.algo.clip_epsilon, normalize_advantage=False, **common)
-    return A2CLoss(actor, critic, **common)
-
-
-def make_gae(cfg, critic):
-    from torchrl.objectives.value import GAE
-
-    return GAE(gamma=cfg.algo.gamma, lmbda=cfg.algo.lmbda, value_network=critic, vectorized=True)
-
-
-def gaussian_entropy(actor) -> float:
-    """Entropy [nats] of the diagonal Gaussian policy: sum(log sigma) + d/2 (1 + log 2 pi) (state-independent;
-    torchrl's losses only report entropy when its coefficient is non-zero)."""
-    ls = pol.log_std(actor).detach()
-    return float(ls.sum() + 0.5 * ls.numel() * (1.0 + math.log(2 * math.pi)))
-
-
-def update(loss, gae, optim, data, algo, actor, critic_only: bool = False) -> dict:
-    """One iteration's optimisation on a collected batch ``data`` (B, T): ``algo.epochs`` passes, each
-    recomputing GAE and taking ``algo.minibatches`` Adam steps on a random split of the B*T frames (gradient
-    norm clipped to ``algo.grad_clip``); ``critic_only`` drops the policy and entropy terms (critic warm-up
-    after a warm start, ``rl.critic_warmup``). Returns the means over steps of ``loss_policy`` (L_pi),
-    ``loss_value`` (L_V), ``entropy`` and ``grad_norm``. Raises :class:`NonFiniteLossError` on NaN/inf."""
-    sums = {"loss_policy": 0.0, "loss_value": 0.0, "entropy": 0.0, "grad_norm": 0.0}
-    n_steps = 0
-    for _ in range(algo.epochs):
-        with torch.no_grad():
-            gae(data)
-        flat = data.reshape(-1)
-        perm = torch.randperm(flat.numel())
-        for chunk in perm.chunk(algo.minibatches):
-            mb = flat[chunk]
-            if algo.normalize_advantage:
-                adv = mb.get("advantage")
-                mb.set("advantage", (adv - adv.mean()) / (adv.std() + 1e-8))
-            out = loss(mb)
-            total = (out["loss_critic"] if critic_only else
-                     out["loss_objective"] + out["loss_critic"] + out.get("loss_entropy", 0.0))
-            if not torch.isfinite(total):
-                raise NonFiniteLossError(
-                    f"non-finite loss (policy {float(out['loss_objective'].detach()):.4g}, value "
-                    f"{float(out['loss_critic'].detach()):.4g}); the run stops, the last good checkpoint is kept")
-            optim.zero_grad(set_to_none=True)
-            total.backward()
-            gn = torch.nn.utils.clip_grad_norm_(loss.parameters(), algo.grad_clip)
-            if not torch.isfinite(gn):
-                raise NonFiniteLossError("non-finite gradient; the run stops, the last good checkpoint is kept")
-            optim.step()
-            sums["loss_policy"] += float(out["loss_objective"].detach())
-            sums["loss_value"] += float(out["loss_critic"].detach())
-            sums["entropy"] += gaussian_entropy(actor)
-            sums["grad_norm"] += float(gn)
-            n_steps += 1
-    return {k: v / n_steps for k, v in sums.items()}
 
 
 def converged(curves: list[dict], window: int, threshold: float) -> bool:
@@ -366,22 +232,38 @@ def evaluate(sim, mean_fn, seeds) -> dict:
             "eval_peak_acc": float(peak.max())}
 
 
-def eval_seeds(cfg) -> list[int]:
-    return [cfg.rl.eval_seed * 1000 + j for j in range(cfg.algo.eval_episodes)]
-
-
 # ---------------------------------------------------------------------------------------------- trainer
+@dataclass(frozen=True)
+class TrainerParams:
+    """What :class:`Trainer` needs besides its objects (built by :func:`idc.stages.algo_params.trainer_params`
+    from ``algo.*`` and ``rl.*``)."""
+
+    update: UpdateParams  # the actor-critic update (algo.name, epochs, minibatches, GAE, coefficients)
+    frames_per_batch: int  # algo.frames_per_batch
+    max_iterations: int  # algo.max_iterations
+    eval_seeds: tuple[int, ...]  # one deterministic evaluation episode per seed
+    eval_every: int = 1  # algo.eval_every
+    critic_warmup: int = 0  # rl.critic_warmup: first iterations update the critic only
+    collector: str = "single"  # rl.collector: single | multisync
+    keep_best: bool = False  # rl.keep_best
+    patience: int | None = None  # rl.patience (evaluations without a new best)
+    target_completion: float | None = None  # rl.target_completion
+    stop_at_convergence: bool = False  # algo.stop_at_convergence
+    convergence_window: int = 10  # algo.convergence_window
+    convergence_threshold: float = 0.0  # algo.convergence_threshold
+
+
 @dataclass
 class Trainer:
-    """Everything one training run holds. Build with :func:`make_trainer`."""
+    """Everything one training run holds. Build with :func:`idc.stages.rl_setup.make_trainer`."""
 
-    cfg: object
+    params: TrainerParams
     env: ResumableNavEnv
     eval_sim: object
     nets: pol.PolicyNets
-    loss: object
     gae: object
     optim: torch.optim.Optimizer
+    worker_envs: tuple = ()  # rl.collector=multisync: picklable env factories, one per worker process
     collector: object = None
     iteration: int = 0
     frames: int = 0
@@ -389,7 +271,6 @@ class Trainer:
     converged_at: int | None = None
     bc_stats: dict | None = None
     best: dict | None = None  # rl.keep_best: {"iteration", "completion", "tar", "actor", "critic"} of the best eval
-    scenes: dict | None = None  # the env.train_scenes sections {name: SceneConfig} (idc.stages.sections)
     _iter: object = None
 
     @property
@@ -406,18 +287,27 @@ class Trainer:
 
     def start_collector(self) -> None:
         if self.collector is None:
-            self.collector = make_collector(self.cfg, self.env, self.nets.actor, scenes=self.scenes)
+            p = self.params
+            threads = torch.get_num_threads()
+            self.collector = make_collector(self.env, self.nets.actor, p.frames_per_batch, p.collector,
+                                            self.worker_envs)
+            # MultiSyncCollector sets this process's intra-op threads to (threads - workers) when it starts and
+            # to (threads + workers) when it shuts down: keep the count of setup_runtime, so that the update runs
+            # with the same threads (same float reductions) whichever collector there is
+            torch.set_num_threads(threads)
             self._iter = iter(self.collector)
 
     def close(self) -> None:
         if self.collector is not None:
+            threads = torch.get_num_threads()
             self.collector.shutdown()
+            torch.set_num_threads(threads)
             self.collector = None
 
     # ------------------------------------------------------------------------------------------ one step
     def iterate(self) -> dict:
         """Collect one batch, update, evaluate if due; append and return the curve row."""
-        a = self.cfg.algo
+        a = self.params
         self.start_collector()
         t0 = time.perf_counter()
         data = next(self._iter)
@@ -428,11 +318,11 @@ class Trainer:
         done = data.get(("next", "done")).reshape(-1)
         outcome = data.get(("next", "log"))[..., -1].reshape(-1)[done]
         try:
-            sums = update(self.loss, self.gae, self.optim, data, a, self.nets.actor,
-                          critic_only=self.iteration < self.cfg.rl.critic_warmup)
+            sums = ac.update(a.update, self.nets.actor, self.nets.critic, self.optim, self.gae, data,
+                             critic_only=self.iteration < a.critic_warmup)
         except NonFiniteLossError as exc:
             raise NonFiniteLossError(f"iteration {self.iteration + 1}: {exc}") from None
-        if self.cfg.rl.collector != "single":
+        if a.collector != "single":
             self.collector.update_policy_weights_()
         t_update = time.perf_counter() - t0 - t_collect
         self.iteration += 1
@@ -448,10 +338,10 @@ class Trainer:
         ev = {"tar": float("nan"), "eval_completion": float("nan"), "eval_collision": float("nan"),
               "eval_timeout": float("nan"), "eval_peak_acc": float("nan")}
         last = self.iteration >= a.max_iterations
-        if self.iteration % max(1, self.cfg.algo.eval_every) == 0 or last:
-            ev = evaluate(self.eval_sim, pol.mean_net(self.nets.actor), eval_seeds(self.cfg))
+        if self.iteration % max(1, a.eval_every) == 0 or last:
+            ev = evaluate(self.eval_sim, pol.mean_net(self.nets.actor), list(a.eval_seeds))
         row.update(ev)
-        if self.cfg.rl.keep_best and math.isfinite(ev["tar"]):
+        if a.keep_best and math.isfinite(ev["tar"]):
             self._track_best(ev)
         wall = time.perf_counter() - t0
         row.update({"collect_fps": n_frames / max(t_collect, 1e-9), "train_fps": n_frames / max(
@@ -464,9 +354,9 @@ class Trainer:
     def evaluate_warm_start(self) -> dict:
         """Evaluate the warm-started policy before any RL update (iteration 0); with ``rl.keep_best`` it is
         the first candidate, so a run whose RL updates never beat its warm start says so (selected 0)."""
-        ev = evaluate(self.eval_sim, pol.mean_net(self.nets.actor), eval_seeds(self.cfg))
+        ev = evaluate(self.eval_sim, pol.mean_net(self.nets.actor), list(self.params.eval_seeds))
         self.bc_stats = {**(self.bc_stats or {}), **{f"warm_{k}": v for k, v in ev.items()}}
-        if self.cfg.rl.keep_best:
+        if self.params.keep_best:
             self._track_best(ev)
         return ev
 
@@ -480,17 +370,18 @@ class Trainer:
 
     def should_stop(self) -> str | None:
         """Why training ends now (``None``: go on)."""
-        if self.iteration >= self.cfg.algo.max_iterations:
+        p = self.params
+        if self.iteration >= p.max_iterations:
             return "iteration cap"
-        if self.cfg.algo.stop_at_convergence and self.converged_at is not None:
+        if p.stop_at_convergence and self.converged_at is not None:
             return "converged"
-        pat = self.cfg.rl.patience
+        pat = p.patience
         if pat is not None and self.best is not None:
             evals_since = sum(1 for r in self.curves if r["iteration"] > self.best["iteration"]
                               and math.isfinite(float(r["tar"])))
             if evals_since >= pat:
                 return "patience"
-        tgt = self.cfg.rl.target_completion
+        tgt = p.target_completion
         if tgt is not None and self.curves and self.curves[-1]["eval_completion"] >= tgt:
             return "target completion"
         return None
@@ -593,111 +484,3 @@ def read_checkpoint(path) -> dict:
             f"format {CHECKPOINT_FORMAT}); resume reads the run's checkpoint.pt")
     return p
 
-
-def imitates(cfg) -> bool:
-    """Whether training starts with the imitation warm start (:func:`pretrain_bc`): a teacher, a budget, and
-    no ``rl.init_policy`` (a given policy is the warm start then)."""
-    return bool(cfg.rl.bc_teacher) and cfg.rl.bc_frames > 0 and not cfg.rl.init_policy
-
-
-def bc_teacher(cfg):
-    """The scripted controller ``rl.bc_teacher`` as ``sim -> actions``: ``goal_pd`` (the goal-PD controller of
-    :mod:`idc.envs.controllers`, ``sim.kp``/``sim.kv``/``sim.v_pref``) or ``social_force`` (the social-force
-    robot of :mod:`idc.envs.sf_robot` with ``rl.bc_teacher_params`` and v0 = ``sim.v_pref``)."""
-    from idc.envs import controllers, sf_robot
-
-    name = cfg.rl.bc_teacher
-    if name == "goal_pd":
-        rng = np.random.default_rng([cfg.seed, 7919])
-        return lambda sim: controllers.scripted(sim, "goal_pd", cfg.sim.kp, cfg.sim.kv, cfg.sim.v_pref, rng)
-    if name == "social_force":
-        try:
-            p = sf_robot.params_from_dict({"v0": cfg.sim.v_pref, **dict(cfg.rl.bc_teacher_params)})
-        except KeyError as exc:
-            raise IdcError(f"rl.bc_teacher_params: {exc.args[0]}") from None
-        return lambda sim: (sf_robot.torque_increments(p, sim) if sim.s.mode == "idc"
-                            else sf_robot.velocity_commands(p, sim))
-    raise IdcError(f"rl.bc_teacher must be 'goal_pd' or 'social_force', got {name!r}")
-
-
-def pretrain_bc(cfg, nets: pol.PolicyNets, social_fn=None, progress=None, scenes=None) -> dict:
-    """LABELLED DEVIATION (a curriculum hook, not in the paper): imitation of a scripted controller
-    (:func:`bc_teacher`, ``rl.bc_teacher``) as a warm start, by DAgger (Ross, Gordon & Bagnell 2011).
-
-    Round 0 rolls out the teacher for ``rl.bc_frames`` decisions in ``algo.num_envs`` envs of the training
-    scene and crowd (episodes restart when they end; env seed ``cfg.seed + 7919``); each later round
-    (``rl.bc_rounds`` in all) rolls out the current student's mean action for as many decisions and labels
-    every visited state with the teacher's action, so the student learns to recover from its own mistakes
-    (plain behaviour cloning drifts off the teacher's states: measured, see docs/DEVIATIONS.md). After each
-    round the actor mean tanh(MLP(s)) is fitted to all labels so far (MSE) and the critic to the discounted
-    returns of the rollouts (gamma = ``algo.gamma``; unfinished tails bootstrapped with 0), ``rl.bc_epochs``
-    passes of Adam (lr 1e-3) over minibatches of 512 (the loop is :func:`idc.algos.dagger.dagger`, shared with
-    the IRL learner's warm start). With ``rl.bc_launch_time`` > 0 the states of each episode's first
-    ``rl.bc_launch_time`` seconds (the launch from rest) weigh ``rl.bc_launch_weight`` times as much in the
-    actor's loss. Returns the final losses and per-round completion."""
-    from idc.algos.dagger import dagger
-
-    lt, lw = float(cfg.rl.bc_launch_time), float(cfg.rl.bc_launch_weight)  # checked by idc.config._validate
-    weight = None
-    if lt > 0 and lw != 1.0:
-        def weight(s):
-            return np.where(np.asarray(s.t) < lt, lw, 1.0)
-    teacher = bc_teacher(cfg)
-    B = cfg.algo.num_envs
-    sim = make_batch_sim(cfg, B, social_fn=social_fn, seed=cfg.seed + 7919, scenes=scenes)
-    split = getattr(sim, "split_apply", None)  # a MultiSim labels each scene's envs with that scene's sim
-    sim.reset()
-    res = dagger([sim], pol.mean_net(nets.actor), nets.critic.module,
-                 (lambda s: split(teacher)) if split is not None else teacher,
-                 rounds=cfg.rl.bc_rounds, steps=cfg.rl.bc_frames // B, epochs=cfg.rl.bc_epochs, lr=1e-3,
-                 gamma=cfg.algo.gamma, generator=torch.Generator().manual_seed(cfg.seed), progress=progress,
-                 weight=weight)
-    n = max(1, cfg.rl.bc_rounds)
-    return {"bc_action_mse": res["action_mse"], "bc_value_mse": res["value_mse"], "bc_frames": int(res["frames"]),
-            "bc_pd_completion": res["success_0"], "bc_rounds": n,
-            "bc_student_completion": res[f"success_{n - 1}"] if n > 1 else float("nan")}
-
-
-def make_trainer(cfg, social_fn=None, bc_progress=None, warm_start: bool = True, scenes=None) -> Trainer:
-    """Build env, eval sim, networks (seeded by ``cfg.seed``), loss, GAE and Adam from the config
-    (``scenes``: the sections of ``env.train_scenes``, :func:`idc.stages.sections.train_scenes`).
-
-    The global torch RNG is seeded with ``cfg.seed`` (exploration noise and minibatch order draw from it)."""
-    setup_runtime()
-    torch.manual_seed(cfg.seed)
-    env = make_train_env(cfg, social_fn, scenes=scenes)
-    ecfg = cfg
-    if cfg.rl.eval_task is not None:
-        import dataclasses
-
-        from idc.config import TaskMode
-
-        try:
-            ecfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, task=TaskMode(cfg.rl.eval_task)))
-        except ValueError:
-            raise IdcError(f"rl.eval_task must be null, 'fixed' or 'random', got {cfg.rl.eval_task!r}") from None
-    eval_sim = make_batch_sim(ecfg, max(1, cfg.algo.eval_episodes), social_fn=social_fn, seed=cfg.rl.eval_seed,
-                              scenes=scenes)
-    nets = pol.make_policy(cfg, env.sim.obs_dim, env.sim.act_dim, seed=cfg.seed)
-    if cfg.rl.init_policy:  # curriculum / fine-tuning: start from a trained policy with the same layout
-        from idc import io
-
-        io.verify_unit(Path(cfg.rl.init_policy).parent, need=[Path(cfg.rl.init_policy).name])
-        warm = pol.load_policy(cfg.rl.init_policy, expected_layout=env.sim.layout)
-        if warm.mode != env.sim.s.mode:
-            raise pol.CheckpointError(f"{cfg.rl.init_policy}: trained in mode {warm.mode!r}, this config is "
-                                      f"{env.sim.s.mode!r}")
-        try:
-            nets.actor.load_state_dict(warm.actor.state_dict())
-            nets.critic.load_state_dict(warm.critic.state_dict())
-        except RuntimeError as exc:
-            raise pol.CheckpointError(f"{cfg.rl.init_policy}: networks do not fit algo.hidden ({exc!s:.150})") from None
-    bc = None
-    if warm_start and imitates(cfg):
-        bc = pretrain_bc(cfg, nets, social_fn, progress=bc_progress, scenes=scenes)
-    loss = make_loss(cfg, nets.actor, nets.critic)
-    gae = make_gae(cfg, nets.critic)
-    optim = torch.optim.Adam(loss.parameters(), lr=cfg.algo.lr, weight_decay=cfg.algo.weight_decay)
-    if cfg.algo.minibatches < 1 or cfg.algo.epochs < 1:
-        raise IdcError("algo.minibatches and algo.epochs must be >= 1")
-    return Trainer(cfg, env, eval_sim, nets, loss, gae, optim, bc_stats=bc, scenes=scenes)

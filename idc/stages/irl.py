@@ -278,6 +278,7 @@ def _run(cfg: Config, mlrun) -> StageResult:
     from idc.algos.rl import setup_runtime
     from idc.envs.observation import SOCIAL_LAYOUT
     from idc.models.reward_net import RewardNet, make_reward_optimizer, save_reward
+    from idc.stages.algo_params import learner_params
     from idc.stages.goed import goed_dir
 
     irl = cfg.irl
@@ -302,8 +303,9 @@ def _run(cfg: Config, mlrun) -> StageResult:
     net = RewardNet(SOCIAL_LAYOUT.names, SOCIAL_LAYOUT.version, hidden_sizes=irl.hidden, seed=cfg.seed)
     with torch.no_grad():
         net.g[-1].bias.fill_(float(irl.reward_init_bias))
+    learner = learner_params(cfg)  # the forward RL's typed parameters (idc.stages.algo_params)
     state = ciirl.IrlState(net=net, opt=make_reward_optimizer(net, irl.lr, irl.weight_decay),
-                           frl=ciirl.make_forward_rl(cfg, seed=cfg.seed + 1), monitor=RewardLossMonitor(),
+                           frl=ciirl.make_forward_rl(learner, seed=cfg.seed + 1), monitor=RewardLossMonitor(),
                            generator=torch.Generator().manual_seed(int(cfg.seed)))
     transitions = None
     if irl.estimator == "conditional":  # one-step GCL: expert transitions and the sampling policy q_phi
@@ -319,7 +321,7 @@ def _run(cfg: Config, mlrun) -> StageResult:
             raise IdcError(f"{ckpt}: irl.resume=true but there is no checkpoint to resume from")
         rows = _load_checkpoint(ckpt, state, cfg)
     goed = goed_replay_configs(cfg)
-    envs = ciirl.make_irl_envs(cfg, ciirl.reward_fn(net), workers=int(irl.workers), goed=goed)
+    envs = ciirl.make_irl_envs(cfg, ciirl.reward_fn(net), workers=int(irl.workers), goed=goed, learner=learner)
     first_round = state.round
     t_start = time.perf_counter()
     threads = torch.get_num_threads()

@@ -257,6 +257,7 @@ def _run(cfg: Config, mlrun) -> StageResult:
     from idc import tracking
     from idc.algos import rl
     from idc.models.policy import mean_net
+    from idc.stages import rl_setup
     from idc.stages.sections import train_scenes
 
     dest = out_dir(cfg)
@@ -267,15 +268,15 @@ def _run(cfg: Config, mlrun) -> StageResult:
     if cfg.rl.resume:
         check_resume(ckpt, cfg)
     preflight(dest, "rl")
-    social_fn = rl.make_social_fn(cfg)
+    social_fn = rl_setup.make_social_fn(cfg)
     if social_fn is not None and cfg.rl.constant_social is None:  # lineage: the reward file and its run
-        mlrun.set_tags(tracking.lineage_tags("idc.reward", rl.social_path(cfg)))
+        mlrun.set_tags(tracking.lineage_tags("idc.reward", rl_setup.social_path(cfg)))
     record = {"config": json.dumps(to_dict(cfg))}  # in every checkpoint, for the resume check
 
     def checkpoint() -> None:
         tr.checkpoint(ckpt, extra=record)
         io.note_kept(f"{ckpt} (iteration {tr.iteration}; continue with --resume)")
-    warm = rl.imitates(cfg) and not cfg.rl.resume
+    warm = rl_setup.imitates(cfg) and not cfg.rl.resume
     t_stage = time.perf_counter()
     with Progress(TextColumn("[bold]rl[/bold] warm start ({task.fields[teacher]} DAgger)"), BarColumn(),
                   TextColumn("{task.completed}/{task.total} rounds"), TextColumn("{task.fields[stats]}"),
@@ -285,7 +286,7 @@ def _run(cfg: Config, mlrun) -> StageResult:
         def bc_progress(rnd, rate, mse):
             progress.update(task, completed=rnd + 1, stats=f"rollout success {rate:4.0%}  action mse {mse:.4f}")
 
-        tr = rl.make_trainer(cfg, social_fn, bc_progress=bc_progress, warm_start=not cfg.rl.resume, scenes=scenes)
+        tr = rl_setup.make_trainer(cfg, social_fn, bc_progress=bc_progress, warm_start=not cfg.rl.resume, scenes=scenes)
         if tr.bc_stats is not None:
             tr.evaluate_warm_start()
     if cfg.rl.resume:

@@ -206,9 +206,9 @@ def run(cfg: Config) -> StageResult:
         from idc.launch import ray_backend
 
         ray_backend.require_ray()
-    from idc.algos import rl
+    from idc.stages.rl_setup import make_social_fn
 
-    rl.make_social_fn(cfgs[0])  # a missing or bad reward file fails here, before any run starts
+    make_social_fn(cfgs[0])  # a missing or bad reward file fails here, before any run starts
     name, dest = sweep_name(cfg), out_dir(cfg)
     preflight(dest, "sweep")
     t0 = time.perf_counter()

@@ -13,11 +13,16 @@ from idc.algos.reward_loss import RewardLossMonitor
 from idc.config import load_config
 from idc.envs import observation
 from idc.models.reward_net import RewardNet, make_reward_optimizer
+from idc.stages.algo_params import learner_params
 
 
 @pytest.fixture(scope="module")
 def cfg():
     return load_config(["profile=quick", "tracking.enabled=false", "scene=eth", "crowd=random_walk"])
+
+
+def _frl(cfg, seed=0):
+    return ciirl.make_forward_rl(learner_params(cfg), seed=seed)
 
 
 def _te_env(cfg, batch, social_fn, seed=0, t_max=12.0):
@@ -64,7 +69,7 @@ def test_features_and_descriptor_read_off_the_env_match_the_simulator(cfg):
 
 def test_sample_episodes_first_episode_only_and_seeded(cfg):
     net = RewardNet(observation.SOCIAL_LAYOUT.names, observation.SOCIAL_LAYOUT.version, seed=0)
-    frl = ciirl.make_forward_rl(cfg, seed=1)
+    frl = _frl(cfg, seed=1)
     env = _te_env(cfg, 4, ciirl.reward_fn(net), seed=5, t_max=6.0)
     torch.manual_seed(0)
     a = ciirl.sample_episodes(env, frl.actor, seed=11, chunk=4)
@@ -82,7 +87,7 @@ def test_sample_episodes_first_episode_only_and_seeded(cfg):
 
 def test_forward_rl_updates_the_learner_and_stops_on_nan(cfg):
     net = RewardNet(observation.SOCIAL_LAYOUT.names, observation.SOCIAL_LAYOUT.version, seed=0)
-    frl = ciirl.make_forward_rl(cfg, seed=1)
+    frl = _frl(cfg, seed=1)
     before = [p.detach().clone() for p in frl.actor.parameters()]
     envs = [_te_env(cfg, 3, ciirl.reward_fn(net), seed=s) for s in (1, 2)]
     out = ciirl.forward_rl(frl, envs, steps=6, iterations=2, generator=torch.Generator().manual_seed(0))
@@ -112,7 +117,7 @@ def test_expert_arrays_histogram_and_normalisation():
 def test_irl_state_round_trip(cfg):
     def make():
         net = RewardNet(observation.SOCIAL_LAYOUT.names, observation.SOCIAL_LAYOUT.version, seed=0)
-        return ciirl.IrlState(net, make_reward_optimizer(net), ciirl.make_forward_rl(cfg, seed=1),
+        return ciirl.IrlState(net, make_reward_optimizer(net), _frl(cfg, seed=1),
                               RewardLossMonitor(), torch.Generator().manual_seed(0))
 
     a = make()
@@ -147,12 +152,10 @@ def test_forward_rl_ppo_learner(cfg):
     from idc.errors import ConfigError
 
     c = dataclasses.replace(cfg, irl=dataclasses.replace(cfg.irl, rl_algo="ppo", rl_epochs=3))
-    frl = ciirl.make_forward_rl(c, seed=1)
-    from torchrl.objectives import ClipPPOLoss
-
-    assert isinstance(frl.loss, ClipPPOLoss) and frl.epochs == 3
-    a2c = ciirl.make_forward_rl(dataclasses.replace(cfg, irl=dataclasses.replace(cfg.irl, rl_algo="a2c")))
-    assert not isinstance(a2c.loss, ClipPPOLoss) and a2c.epochs == 1  # a2c: one pass whatever rl_epochs says
+    frl = _frl(c, seed=1)
+    assert frl.params.algo == "ppo" and frl.epochs == 3
+    a2c = _frl(dataclasses.replace(cfg, irl=dataclasses.replace(cfg.irl, rl_algo="a2c")))
+    assert a2c.params.algo == "a2c" and a2c.epochs == 1  # a2c: one pass whatever rl_epochs says
     net = RewardNet(observation.SOCIAL_LAYOUT.names, observation.SOCIAL_LAYOUT.version, seed=0)
     before = [p.detach().clone() for p in frl.actor.parameters()]
     envs = [_te_env(c, 3, ciirl.reward_fn(net), seed=s) for s in (1, 2)]
@@ -164,7 +167,7 @@ def test_forward_rl_ppo_learner(cfg):
     assert [[v.shape for v in vs] for vs in visits] == [[(3, 5, 4)] * 2] * 2  # (env, time, psi) per iteration
     assert [a.shape for a in ciirl._env_clusters(visits)] == [(3, 10, 4), (3, 10, 4)]
     with pytest.raises(ConfigError, match="rl_algo"):
-        ciirl.make_forward_rl(dataclasses.replace(cfg, irl=dataclasses.replace(cfg.irl, rl_algo="sac")))
+        learner_params(dataclasses.replace(cfg, irl=dataclasses.replace(cfg.irl, rl_algo="sac")))
 
 
 def test_expert_histogram_can_cut_long_episodes():
@@ -206,7 +209,7 @@ def test_sample_stats_unbiased_estimator_uses_clusters(cfg):
 def test_forward_rl_critic_only_holds_the_actor(cfg):
     """After a warm start (irl.bc_hold_rounds) the learner's actor is held and only the critic learns."""
     net = RewardNet(observation.SOCIAL_LAYOUT.names, observation.SOCIAL_LAYOUT.version, seed=0)
-    frl = ciirl.make_forward_rl(cfg, seed=1)
+    frl = _frl(cfg, seed=1)
     actor0 = [p.detach().clone() for p in frl.actor.parameters()]
     critic0 = [p.detach().clone() for p in frl.critic.parameters()]
     envs = [_te_env(cfg, 3, ciirl.reward_fn(net), seed=s) for s in (1, 2)]

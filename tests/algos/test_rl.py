@@ -14,12 +14,15 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
+from idc.algos import actor_critic as ac
 from idc.algos import rl
 from idc.config import load_config
 from idc.envs.nav_env import unpack
 from idc.envs.observation import SOCIAL_LAYOUT
 from idc.models import policy as pol
 from idc.models.reward_net import RewardNet, save_reward
+from idc.stages import rl_setup
+from idc.stages.algo_params import update_params
 
 TARGET = torch.tensor([0.5, -0.3])
 
@@ -72,8 +75,10 @@ def test_one_step_problem_improves(algo):
     rl.setup_runtime()
     torch.manual_seed(0)
     actor, critic = pol.make_actor(3, 2, (32, 32)), pol.make_critic(3, (32, 32))
-    loss, gae = rl.make_loss(cfg, actor, critic), rl.make_gae(cfg, critic)
-    optim = torch.optim.Adam(loss.parameters(), lr=cfg.algo.lr, weight_decay=cfg.algo.weight_decay)
+    up = update_params(cfg)
+    gae = ac.make_gae(up, critic)
+    optim = torch.optim.Adam([*actor.parameters(), *critic.parameters()], lr=cfg.algo.lr,
+                             weight_decay=cfg.algo.weight_decay)
     coll = Collector(OneStep(), actor, frames_per_batch=256, total_frames=256 * 25,
                      exploration_type=ExplorationType.RANDOM, auto_register_policy_transforms=False)
     before = _mean_error(actor)
@@ -84,7 +89,7 @@ def test_one_step_problem_improves(algo):
                 v = critic(data.select("observation").clone())["state_value"]
             assert torch.allclose(data["value_target"], data["next", "reward"], atol=1e-6)
             assert torch.allclose(data["advantage"], data["next", "reward"] - v, atol=1e-5)
-        stats = rl.update(loss, gae, optim, data, cfg.algo, actor)
+        stats = ac.update(up, actor, critic, optim, gae, data)
         assert set(stats) == {"loss_policy", "loss_value", "entropy", "grad_norm"}
     coll.shutdown()
     after = _mean_error(actor)
@@ -108,12 +113,12 @@ def _cfg(tmp_path, *extra):
 @pytest.mark.parametrize("steps", [1, 5])
 def test_torque_rate_limit_holds_in_a_trained_policy_rollout(tmp_path, steps):
     cfg = _cfg(tmp_path, f"env.decision_steps={steps}", "algo.lr=1e-2")
-    tr = rl.make_trainer(cfg)
+    tr = rl_setup.make_trainer(cfg)
     tr.iterate()  # a (briefly) trained policy
     tr.close()
     with torch.no_grad():  # wide exploration noise drives the increments into the [-1, 1] bounds
         pol.log_std(tr.nets.actor).fill_(math.log(2.0))
-    env = rl.make_train_env(cfg, seed=5)
+    env = rl_setup.make_train_env(cfg, seed=5)
     with set_exploration_type(ExplorationType.RANDOM):
         rollout = env.rollout(60, tr.nets.actor, break_when_any_done=False)
     before = unpack(rollout["log"].numpy())["torque"]  # at each decision (after any reset), (B, T, 4)
@@ -135,19 +140,19 @@ def _strip(rows):
 @pytest.mark.slow
 def test_resume_gives_the_same_curves(tmp_path):
     cfg = _cfg(tmp_path, "algo=ppo", "algo.minibatches=2", "algo.epochs=2", "algo.eval_every=2")
-    full = rl.make_trainer(cfg)
+    full = rl_setup.make_trainer(cfg)
     for _ in range(4):
         full.iterate()
     full.close()
 
-    first = rl.make_trainer(cfg)
+    first = rl_setup.make_trainer(cfg)
     for _ in range(2):
         first.iterate()
     first.checkpoint(tmp_path / "ck.pt")
     first.close()
     del first
     torch.manual_seed(12345)  # anything the process did in between must not matter
-    resumed = rl.make_trainer(cfg)
+    resumed = rl_setup.make_trainer(cfg)
     resumed.load_checkpoint(tmp_path / "ck.pt")
     for _ in range(2):
         resumed.iterate()
@@ -163,9 +168,9 @@ def test_resume_gives_the_same_curves(tmp_path):
 
 
 def test_resume_refuses_another_layout(tmp_path):
-    tr = rl.make_trainer(_cfg(tmp_path))
+    tr = rl_setup.make_trainer(_cfg(tmp_path))
     tr.checkpoint(tmp_path / "ck.pt")
-    other = rl.make_trainer(_cfg(tmp_path, "env.yaw_mode=observe"))
+    other = rl_setup.make_trainer(_cfg(tmp_path, "env.yaw_mode=observe"))
     with pytest.raises(pol.CheckpointError, match="layout mismatch"):
         other.load_checkpoint(tmp_path / "ck.pt")
     with pytest.raises(pol.CheckpointError, match="no training checkpoint"):
@@ -173,7 +178,7 @@ def test_resume_refuses_another_layout(tmp_path):
 
 
 def test_non_finite_loss_stops_and_keeps_the_checkpoint(tmp_path):
-    tr = rl.make_trainer(_cfg(tmp_path))
+    tr = rl_setup.make_trainer(_cfg(tmp_path))
     tr.iterate()
     tr.checkpoint(tmp_path / "ck.pt")
     good = (tmp_path / "ck.pt").read_bytes()
@@ -184,28 +189,28 @@ def test_non_finite_loss_stops_and_keeps_the_checkpoint(tmp_path):
     tr.close()
     assert "\n" not in str(ei.value)
     assert (tmp_path / "ck.pt").read_bytes() == good
-    fresh = rl.make_trainer(_cfg(tmp_path))
+    fresh = rl_setup.make_trainer(_cfg(tmp_path))
     fresh.load_checkpoint(tmp_path / "ck.pt")
     assert fresh.iteration == 1
 
 
 def test_social_reward_is_picked_up(tmp_path):
     cfg = _cfg(tmp_path, "reward.social=true")
-    with pytest.raises(rl.SocialRewardMissing, match="reward.social=false"):
-        rl.make_social_fn(cfg)
+    with pytest.raises(rl_setup.SocialRewardMissing, match="reward.social=false"):
+        rl_setup.make_social_fn(cfg)
     torch.manual_seed(0)
     net = RewardNet(SOCIAL_LAYOUT.names, SOCIAL_LAYOUT.version, (8,))
     save_reward(tmp_path / "outputs" / "irl" / cfg.scene.name / "reward.pt", net)
-    fn = rl.make_social_fn(cfg)
+    fn = rl_setup.make_social_fn(cfg)
     feats = np.random.default_rng(0).normal(size=(5, 24))
     with torch.no_grad():
         ref = net(torch.as_tensor(feats, dtype=torch.float32)).numpy()
     np.testing.assert_allclose(fn(feats), ref, atol=1e-7)
-    env = rl.make_train_env(cfg, social_fn=fn)
+    env = rl_setup.make_train_env(cfg, social_fn=fn)
     td = env.rollout(3, break_when_any_done=False)
     social = unpack(td["next", "terms"], "terms")["social"]
     assert torch.all(social < 0)  # R_theta in [-1, 0) enters every step
-    assert rl.make_social_fn(_cfg(tmp_path)) is None  # reward.social=false ignores the file
+    assert rl_setup.make_social_fn(_cfg(tmp_path)) is None  # reward.social=false ignores the file
 
 
 @pytest.mark.slow
@@ -227,6 +232,6 @@ def test_bc_warm_start_imitates_the_goal_pd_controller(tmp_path):
             return float(((pol.mean_net(nets.actor)(obs) - target) ** 2).mean())
 
     before = err()
-    stats = rl.pretrain_bc(cfg, nets)
+    stats = rl_setup.pretrain_bc(cfg, nets)
     assert stats["bc_frames"] == 1200 and np.isfinite(stats["bc_value_mse"])
     assert err() < 0.5 * before, (before, err())

@@ -7,12 +7,12 @@ import numpy as np
 import pytest
 import torch
 
-from idc.algos import rl
 from idc.config import load_config
 from idc.envs import sf_robot
 from idc.errors import IdcError
 from idc.models import policy as pol
 from idc.params import make_sim
+from idc.stages import rl_setup
 
 
 def _cfg(tmp_path, *extra):
@@ -46,7 +46,7 @@ def test_route_guidance_is_the_goal_where_nothing_blocks_it(tmp_path):
 
 def test_policy_files_carry_the_guidance_the_eval_env_must_use(tmp_path):
     cfg = _cfg(tmp_path, "env.guidance=route")
-    tr = rl.make_trainer(cfg)
+    tr = rl_setup.make_trainer(cfg)
     assert tr.settings()["guidance"] == "route"
     tr.save_policy(tmp_path / "p.pt")
     assert pol.load_policy(tmp_path / "p.pt").settings["guidance"] == "route"
@@ -55,9 +55,9 @@ def test_policy_files_carry_the_guidance_the_eval_env_must_use(tmp_path):
 # ------------------------------------------------------------------------------------------ teacher
 def test_bc_teacher_names_and_parameters_are_checked(tmp_path):
     with pytest.raises(IdcError, match="rl.bc_teacher must be"):
-        rl.bc_teacher(_cfg(tmp_path, "rl.bc_teacher=orca"))
+        rl_setup.bc_teacher(_cfg(tmp_path, "rl.bc_teacher=orca"))
     with pytest.raises(IdcError, match="rl.bc_teacher_params"):
-        rl.bc_teacher(_cfg(tmp_path, "rl.bc_teacher=social_force", "+rl.bc_teacher_params.not_a_param=1"))
+        rl_setup.bc_teacher(_cfg(tmp_path, "rl.bc_teacher=social_force", "+rl.bc_teacher_params.not_a_param=1"))
 
 
 def test_social_force_teacher_acceleration_cap_limits_the_commanded_force(tmp_path):
@@ -77,7 +77,7 @@ def test_dagger_rounds_label_the_students_own_states(tmp_path):
                "scene.n_pedestrians=3", "env.t_max=6")
     nets = pol.make_policy(cfg, 30, 4, seed=0)
     rounds = []
-    stats = rl.pretrain_bc(cfg, nets, progress=lambda r, rate, mse: rounds.append((r, mse)))
+    stats = rl_setup.pretrain_bc(cfg, nets, progress=lambda r, rate, mse: rounds.append((r, mse)))
     assert [r for r, _ in rounds] == [0, 1, 2]
     assert stats["bc_rounds"] == 3 and stats["bc_frames"] == 3 * 400
     assert np.isfinite(stats["bc_action_mse"]) and np.isfinite(stats["bc_value_mse"])
@@ -86,7 +86,7 @@ def test_dagger_rounds_label_the_students_own_states(tmp_path):
 
 # ------------------------------------------------------------------------------------------ trainer
 def test_critic_warmup_leaves_the_actor_untouched(tmp_path):
-    tr = rl.make_trainer(_cfg(tmp_path, "rl.critic_warmup=1", "algo.max_iterations=2"))
+    tr = rl_setup.make_trainer(_cfg(tmp_path, "rl.critic_warmup=1", "algo.max_iterations=2"))
     try:
         a0 = {k: v.clone() for k, v in tr.nets.actor.state_dict().items()}
         c0 = {k: v.clone() for k, v in tr.nets.critic.state_dict().items()}
@@ -100,7 +100,7 @@ def test_critic_warmup_leaves_the_actor_untouched(tmp_path):
 
 
 def test_keep_best_saves_the_best_evaluated_iterate(tmp_path):
-    tr = rl.make_trainer(_cfg(tmp_path, "rl.keep_best=true", "algo.lr=1e-2", "algo.max_iterations=4"))
+    tr = rl_setup.make_trainer(_cfg(tmp_path, "rl.keep_best=true", "algo.lr=1e-2", "algo.max_iterations=4"))
     try:
         snaps = {}
         for _ in range(4):
@@ -123,7 +123,7 @@ def test_keep_best_saves_the_best_evaluated_iterate(tmp_path):
 
 
 def test_patience_stops_after_evaluations_without_a_better_iterate(tmp_path):
-    tr = rl.make_trainer(_cfg(tmp_path, "rl.keep_best=true", "rl.patience=2", "algo.max_iterations=100"))
+    tr = rl_setup.make_trainer(_cfg(tmp_path, "rl.keep_best=true", "rl.patience=2", "algo.max_iterations=100"))
     nan = float("nan")
     tr.best = {"iteration": 3, "completion": 0.5, "tar": 1.0}
     tr.curves = [{"iteration": i, "tar": t} for i, t in ((3, 1.0), (4, nan), (5, 0.2))]
@@ -135,10 +135,10 @@ def test_patience_stops_after_evaluations_without_a_better_iterate(tmp_path):
 
 
 def test_eval_task_overrides_the_training_task(tmp_path):
-    tr = rl.make_trainer(_cfg(tmp_path, "env.task=random", "rl.eval_task=fixed"))
+    tr = rl_setup.make_trainer(_cfg(tmp_path, "env.task=random", "rl.eval_task=fixed"))
     assert tr.env.sim.s.task == "random" and tr.eval_sim.s.task == "fixed"
     with pytest.raises(IdcError, match="rl.eval_task"):
-        rl.make_trainer(_cfg(tmp_path, "rl.eval_task=sometimes"))
+        rl_setup.make_trainer(_cfg(tmp_path, "rl.eval_task=sometimes"))
 
 
 def test_adm_fast_keeps_the_point_mass_baseline_free_of_the_torque_robots_smoothness_keys(tmp_path):

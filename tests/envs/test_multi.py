@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from idc.algos import rl
 from idc.config import load_config
 from idc.envs.multi import MultiSim, split_batch
 from idc.params import make_sim
+from idc.stages import rl_setup
 from idc.stages.sections import train_scenes
 
 
@@ -25,11 +25,11 @@ def test_split_batch():
 
 def test_multisim_envs_equal_their_own_scene_simulators(tmp_path):
     cfg = _cfg(tmp_path, "env.train_scenes=[eth,corridor]")
-    multi = rl.make_batch_sim(cfg, 5, seed=3, scenes=train_scenes(cfg))
+    multi = rl_setup.make_batch_sim(cfg, 5, seed=3, scenes=train_scenes(cfg))
     assert isinstance(multi, MultiSim) and [s.B for s in multi.sims] == [3, 2]
     assert [s.scene.name for s in multi.sims] == ["eth", "corridor"]
     alone = [make_sim(cfg, batch_size=3, seed=3),
-             make_sim(rl.scene_cfg(cfg, "corridor", train_scenes(cfg)), batch_size=2, seed=3 + 100_003)]
+             make_sim(rl_setup.scene_cfg(cfg, "corridor", train_scenes(cfg)), batch_size=2, seed=3 + 100_003)]
     multi.reset()
     for s in alone:
         s.reset()
@@ -50,9 +50,9 @@ def test_multisim_envs_equal_their_own_scene_simulators(tmp_path):
 
 def test_multisim_reset_with_seeds_routes_each_seed_to_its_env(tmp_path):
     cfg = _cfg(tmp_path, "env.train_scenes=[eth,corridor]")
-    multi = rl.make_batch_sim(cfg, 4, seed=0, scenes=train_scenes(cfg))
+    multi = rl_setup.make_batch_sim(cfg, 4, seed=0, scenes=train_scenes(cfg))
     multi.reset(np.arange(4), seeds=[11, 12, 13, 14])
-    solo = make_sim(rl.scene_cfg(cfg, "corridor", train_scenes(cfg)), batch_size=2, seed=99)
+    solo = make_sim(rl_setup.scene_cfg(cfg, "corridor", train_scenes(cfg)), batch_size=2, seed=99)
     solo.reset(np.arange(2), seeds=[13, 14])
     np.testing.assert_array_equal(multi.sims[1].q, solo.q)
 
@@ -68,4 +68,4 @@ def test_training_scenes_come_from_the_stage(tmp_path):
     from idc.errors import IdcError
 
     with pytest.raises(IdcError, match="idc.stages.sections.train_scenes"):  # algos compose nothing
-        rl.make_batch_sim(_cfg(tmp_path, "env.train_scenes=[eth,corridor]"), 4)
+        rl_setup.make_batch_sim(_cfg(tmp_path, "env.train_scenes=[eth,corridor]"), 4)

@@ -8,12 +8,13 @@ import dataclasses
 import numpy as np
 import pytest
 
-from idc.algos import ciirl, rl
+from idc.algos import ciirl
 from idc.config import RewardConfig, load_config
 from idc.envs import rewards
 from idc.envs.nav_core import TERMS
 from idc.errors import ConfigError
 from idc.params import make_sim
+from idc.stages import rl_setup
 
 
 def _progress(b: rewards.StepBatch) -> np.ndarray:
@@ -52,7 +53,7 @@ def _steps(env, n=3):
 def test_a_new_term_reaches_rl_training_and_the_irl_forward_rl(tmp_path, progress_term):
     cfg = _with_entry(_cfg(tmp_path), c_prog=0.5)
     # RL training's env (the one the trainer's collector steps)
-    env = rl.make_train_env(cfg, seed=0)
+    env = rl_setup.make_train_env(cfg, seed=0)
     names = env.sim.term_names
     assert names == (*TERMS, "progress")
     assert env.observation_spec["terms"].shape[-1] == len(names)
