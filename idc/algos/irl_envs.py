@@ -166,30 +166,31 @@ def build_irl_env(cfg, name: str, social_fn, goed=None) -> TaskNavEnv:
     raise ValueError(f"unknown IRL env {name!r}")
 
 
-def worker_setup(cfg, names, goed=None, learner=None):
+def worker_setup(cfg, names, goed=None):
     """What the env worker process builds (:class:`idc.algos.irl_workers.EnvWorker`): a reward net of
-    ``cfg.irl`` (its weights are sent every round), the learner's actor of ``learner``
-    (:class:`idc.algos.actor_critic.LearnerParams`; its weights are sent every round too), the envs ``names``
-    and the episode sampler (:func:`idc.algos.irl_sampling.sample_episodes`)."""
-    from idc.algos.forward_rl import make_forward_rl
+    ``cfg.irl`` (its weights are sent every round), the learner's actor (``irl.policy_hidden``; the weights
+    of the main process's actor are sent with every request, these initial ones are the same as
+    :func:`idc.algos.forward_rl.make_forward_rl` draws with seed ``seed + 1``), the envs ``names`` and the
+    episode sampler (:func:`idc.algos.irl_sampling.sample_episodes`)."""
     from idc.algos.irl_sampling import sample_episodes
     from idc.envs.observation import SOCIAL_LAYOUT
+    from idc.models.policy import make_actor
     from idc.models.reward_net import RewardNet
 
-    if learner is None:
-        raise ValueError("worker_setup needs the learner's LearnerParams (idc.stages.algo_params.learner_params)")
     net = RewardNet(SOCIAL_LAYOUT.names, SOCIAL_LAYOUT.version, hidden_sizes=cfg.irl.hidden, seed=cfg.seed)
-    actor = make_forward_rl(learner, seed=cfg.seed + 1).actor
+    with torch.random.fork_rng():
+        torch.manual_seed(int(cfg.seed) + 1)
+        actor = make_actor(len(SOCIAL_LAYOUT.names), 2, tuple(int(h) for h in cfg.irl.policy_hidden),
+                           float(cfg.irl.init_log_std))
     envs = {n: build_irl_env(cfg, n, reward_fn(net), goed) for n in names}
     return net, actor, envs, sample_episodes
 
 
-def make_irl_envs(cfg, social_fn, workers: int = 0, goed=None, learner=None) -> IrlEnvs:
+def make_irl_envs(cfg, social_fn, workers: int = 0, goed=None) -> IrlEnvs:
     """All envs of the loop for ``cfg`` (:func:`build_irl_env`; ``goed`` the GOED-replay configs,
     :func:`idc.stages.sections.goed_replay_configs`). ``workers = 1`` starts one
     :class:`idc.algos.irl_workers.EnvWorker` holding the envs of :data:`REMOTE_ENVS` (call
-    :meth:`IrlEnvs.close` when done; ``learner``: the :class:`idc.algos.actor_critic.LearnerParams` of the
-    worker's copy of the actor); 0 keeps every env in this process."""
+    :meth:`IrlEnvs.close` when done); 0 keeps every env in this process."""
     if workers not in (0, 1):
         raise ValueError(f"irl.workers must be 0 or 1, got {workers}")
     names = {"train_goed": [f"train_goed:{j}" for j in range(len(cfg.goed.scenes))], "train_te": "train_te",
@@ -199,7 +200,7 @@ def make_irl_envs(cfg, social_fn, workers: int = 0, goed=None, learner=None) -> 
     if remote:
         from idc.algos.irl_workers import EnvWorker, RemoteEnv
 
-        worker = EnvWorker(cfg, sorted(remote), functools.partial(worker_setup, goed=goed, learner=learner))
+        worker = EnvWorker(cfg, sorted(remote), functools.partial(worker_setup, goed=goed))
 
     def get(n):
         return RemoteEnv(worker, n) if n in remote else build_irl_env(cfg, n, social_fn, goed)

@@ -321,7 +321,7 @@ def _run(cfg: Config, mlrun) -> StageResult:
             raise IdcError(f"{ckpt}: irl.resume=true but there is no checkpoint to resume from")
         rows = _load_checkpoint(ckpt, state, cfg)
     goed = goed_replay_configs(cfg)
-    envs = ciirl.make_irl_envs(cfg, ciirl.reward_fn(net), workers=int(irl.workers), goed=goed, learner=learner)
+    envs = ciirl.make_irl_envs(cfg, ciirl.reward_fn(net), workers=int(irl.workers), goed=goed)
     first_round = state.round
     t_start = time.perf_counter()
     threads = torch.get_num_threads()
