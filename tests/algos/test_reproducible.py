@@ -10,15 +10,16 @@ import torch
 
 from idc.config import load_config
 from idc.stages import rl_setup
+from idc.stages.sections import train_scenes
 
 
 def _train(root, collector: str) -> dict[str, str]:
     """A DAgger warm start and two PPO iterations collected by ``collector``; sha256 of what they write."""
     cfg = load_config([f"paths.root={root}", "tracking.enabled=false", "reward.social=false", "algo=ppo_fast",
                        "profile=quick", f"rl.collector={collector}", "algo.num_envs=4", "algo.frames_per_batch=40",
-                       "algo.eval_episodes=1", "algo.max_iterations=2", "env.t_max=4", "rl.bc_frames=40",
+                       "algo.eval_episodes=2", "algo.max_iterations=2", "env.t_max=4", "rl.bc_frames=40",
                        "rl.bc_rounds=2", "rl.bc_epochs=1", "rl.critic_warmup=1"])
-    tr = rl_setup.make_trainer(cfg)
+    tr = rl_setup.make_trainer(cfg, scenes=train_scenes(cfg))
     try:
         tr.evaluate_warm_start()
         while tr.should_stop() is None:
