@@ -73,29 +73,32 @@ stages:
     deps:
       - data/goed/goed.parquet
       - data/raw/eth_ucy
+      - idc/algos/actor_critic.py
       - idc/algos/ciirl.py
       - idc/algos/conditional.py
       - idc/algos/dagger.py
+      - idc/algos/forward_rl.py
       - idc/algos/irl_bc.py
+      - idc/algos/irl_envs.py
       - idc/algos/irl_eval.py
+      - idc/algos/irl_expert.py
+      - idc/algos/irl_sampling.py
       - idc/algos/irl_workers.py
       - idc/algos/maxent.py
       - idc/algos/reward_loss.py
       - idc/algos/rl.py
+      - idc/algos/rollout.py
       - idc/checkpoint.py
       - idc/config.py
       - idc/data/ethucy.py
       - idc/data/fetch.py
       - idc/data/goed.py
       - idc/data/tracks.py
-      - idc/envs/controllers.py
-      - idc/envs/multi.py
       - idc/envs/nav_core.py
       - idc/envs/nav_env.py
       - idc/envs/observation.py
       - idc/envs/replay.py
       - idc/envs/rewards.py
-      - idc/envs/sf_robot.py
       - idc/envs/task.py
       - idc/eval/conditions.py
       - idc/eval/fairness.py
@@ -112,6 +115,7 @@ stages:
       - idc/sim/motion.py
       - idc/sim/point_mass.py
       - idc/sim/scene.py
+      - idc/stages/algo_params.py
       - idc/stages/fetch.py
       - idc/stages/goed.py
       - idc/stages/irl.py
@@ -170,8 +174,10 @@ stages:
       cmd: python -m idc rl train algo=${item.algo} ${item.args} profile=${profile}
       deps:
         - outputs/irl/eth/reward.pt
+        - idc/algos/actor_critic.py
         - idc/algos/dagger.py
         - idc/algos/rl.py
+        - idc/algos/rollout.py
         - idc/checkpoint.py
         - idc/config.py
         - idc/data/ethucy.py
@@ -202,7 +208,9 @@ stages:
         - idc/sim/motion.py
         - idc/sim/point_mass.py
         - idc/sim/scene.py
+        - idc/stages/algo_params.py
         - idc/stages/rl.py
+        - idc/stages/rl_setup.py
         - idc/stages/sections.py
       params:
         - conf/config.yaml:

@@ -314,6 +314,7 @@ def _run(cfg: Config, mlrun) -> StageResult:
     from idc.algos.rl import setup_runtime
     from idc.envs.observation import SOCIAL_LAYOUT
     from idc.models.reward_net import RewardNet, make_reward_optimizer, save_reward
+    from idc.stages.algo_params import learner_params
     from idc.stages.goed import goed_dir
 
     irl = cfg.irl
@@ -338,8 +339,9 @@ def _run(cfg: Config, mlrun) -> StageResult:
     net = RewardNet(SOCIAL_LAYOUT.names, SOCIAL_LAYOUT.version, hidden_sizes=irl.hidden, seed=cfg.seed)
     with torch.no_grad():
         net.g[-1].bias.fill_(float(irl.reward_init_bias))
+    learner = learner_params(cfg)  # the forward RL's typed parameters (idc.stages.algo_params)
     state = ciirl.IrlState(net=net, opt=make_reward_optimizer(net, irl.lr, irl.weight_decay),
-                           frl=ciirl.make_forward_rl(cfg, seed=cfg.seed + 1), monitor=RewardLossMonitor(),
+                           frl=ciirl.make_forward_rl(learner, seed=cfg.seed + 1), monitor=RewardLossMonitor(),
                            generator=torch.Generator().manual_seed(int(cfg.seed)))
     transitions = None
     if irl.estimator == "conditional":  # one-step GCL: expert transitions and the sampling policy q_phi
