@@ -15,7 +15,8 @@ defaults:
   - tracking: default
   - launcher: local     # local | ray (pip install 'idc[ray]'; docs/RAY.md)
   - sweep: default      # idc rl sweep: seeds trained in parallel on the launcher
-  - profile: default   # quick | default | paper: budgets only; applied last
+  - profile: default   # quick | default | paper: budgets only
+  - experiment: null   # a named recipe (conf/experiment/, docs/RECIPES.md): experiment=paper_a2c; applied last
 
 seed: 0
 rl:                    # idc rl train, run level (budgets live in conf/profile/*.yaml; idc/config.py RlConfig)

@@ -88,3 +88,72 @@ def test_the_cache_key_names_every_environment_variable_the_config_reads():
 
     read = {m for p in config.CONF_DIR.rglob("*.yaml") for m in re.findall(r"\$\{oc\.env:(\w+)", p.read_text())}
     assert read == set(config._ENV_READ)
+
+
+# ------------------------------------------------------------------------------ named recipes (experiment=)
+def _experiment_files():
+    from idc.config import CONF_DIR
+
+    return sorted((CONF_DIR / "experiment").glob("*.yaml"))
+
+
+def test_every_recipe_is_global_and_labelled():
+    files = _experiment_files()
+    assert {"paper_a2c"} <= {p.stem for p in files}
+    for p in files:
+        lines = p.read_text(encoding="utf-8").splitlines()
+        assert lines[0] == "# @package _global_", f"{p.name}: recipes write at the root"
+        assert lines[1].startswith("# ") and len(lines[1]) > 20, f"{p.name}: the second line is its label"
+
+
+def test_paper_a2c_is_the_papers_setting_and_the_command_line_wins():
+    from idc.config import AlgoName, flatten
+
+    cfg = load_config(["experiment=paper_a2c"])
+    assert cfg.algo.name is AlgoName.a2c and cfg.reward.force is True and cfg.profile_name == "paper"
+    assert cfg.algo.frames_per_batch == 3000 and cfg.algo.max_iterations == 2000
+    assert to_dict(cfg) == to_dict(load_config(["algo=a2c", "profile=paper", "reward.force=true"]))
+    quick = load_config(["experiment=paper_a2c", "profile=quick", "algo.lr=5e-4"])
+    assert quick.profile_name == "quick" and quick.algo.max_iterations == 3 and quick.algo.lr == 5e-4
+    changed = {k for k, v in flatten(to_dict(quick)).items() if flatten(to_dict(load_config(
+        ["algo=a2c", "profile=quick", "algo.lr=5e-4"])))[k] != v}
+    assert changed == set()
+
+
+def test_each_shipped_models_command_has_a_recipe_that_composes_to_it():
+    """models/MANIFEST.json's commands and the recipes named after them give the same config, key for key."""
+    import json
+    import shlex
+
+    from idc.config import CONF_DIR
+
+    manifest = json.loads((CONF_DIR.parent / "models" / "MANIFEST.json").read_text(encoding="utf-8"))
+    recipes = {p.stem: to_dict(load_config([f"experiment={p.stem}"])) for p in _experiment_files()}
+    for entry in manifest["entries"]:
+        overrides = [a for a in shlex.split(entry["command"]) if "=" in a]
+        want = to_dict(load_config(overrides))
+        assert any(cfg == want for cfg in recipes.values()), (
+            f"no conf/experiment/ recipe composes to `{entry['command']}` ({entry['path']})")
+
+
+def test_unknown_recipe_is_a_one_line_error():
+    with pytest.raises(ConfigError) as info:
+        load_config(["experiment=a2c_paper"])
+    msg = str(info.value)
+    assert "unknown choice 'a2c_paper' for config group 'experiment' (valid: " in msg and "paper_a2c" in msg
+    assert "\n" not in msg
+
+
+def test_cli_passes_a_recipe_through_and_rejects_an_unknown_one():
+    from typer.testing import CliRunner
+
+    from idc.cli import app
+
+    runner = CliRunner()
+    shown = runner.invoke(app, ["config", "show", "experiment=paper_a2c", "profile=quick"])
+    assert shown.exit_code == 0, shown.output
+    assert "profile_name: quick" in shown.output and "name: a2c" in shown.output
+    bad = runner.invoke(app, ["rl", "train", "experiment=nope"])  # idc.cli.main prints it as one line, exit 2
+    assert isinstance(bad.exception, ConfigError) and bad.exception.exit_code == 2
+    assert "unknown choice 'nope' for config group 'experiment'" in str(bad.exception)
+    assert "\n" not in str(bad.exception)
