@@ -120,20 +120,25 @@ def test_paper_a2c_is_the_papers_setting_and_the_command_line_wins():
     assert changed == set()
 
 
-def test_each_shipped_models_command_has_a_recipe_that_composes_to_it():
-    """models/MANIFEST.json's commands and the recipes named after them give the same config, key for key."""
+def test_each_shipped_models_command_has_a_recipe():
+    """Every models/MANIFEST.json command has a recipe that sets what the command sets; for the policies, whose
+    commands still hold at today's defaults, the recipe composes to the very same config."""
     import json
     import shlex
 
-    from idc.config import CONF_DIR
+    from idc.config import CONF_DIR, flatten
 
     manifest = json.loads((CONF_DIR.parent / "models" / "MANIFEST.json").read_text(encoding="utf-8"))
-    recipes = {p.stem: to_dict(load_config([f"experiment={p.stem}"])) for p in _experiment_files()}
+    recipes = {p.stem: flatten(to_dict(load_config([f"experiment={p.stem}"]))) for p in _experiment_files()}
     for entry in manifest["entries"]:
         overrides = [a for a in shlex.split(entry["command"]) if "=" in a]
-        want = to_dict(load_config(overrides))
-        assert any(cfg == want for cfg in recipes.values()), (
-            f"no conf/experiment/ recipe composes to `{entry['command']}` ({entry['path']})")
+        want = flatten(to_dict(load_config(overrides)))
+        keys = [k for k in want if any(k == o.split("=")[0] or k.startswith(o.split("=")[0] + ".")
+                                       for o in overrides)] + ["algo.name", "robot.kind", "scene.name"]
+        match = [n for n, got in recipes.items() if all(got[k] == want[k] for k in keys)]
+        assert match, f"no conf/experiment/ recipe sets what `{entry['command']}` sets ({entry['path']})"
+        if entry["path"].startswith("rl/"):
+            assert any(recipes[n] == want for n in match), f"{match} differ from `{entry['command']}`"
 
 
 def test_unknown_recipe_is_a_one_line_error():
