@@ -18,7 +18,7 @@ defaults:
   - profile: default   # quick | default | paper: budgets only
   - experiment: null   # a named recipe (conf/experiment/, docs/RECIPES.md): experiment=paper_a2c; applied last
 
-seed: 0
+seed: 0                # seed of every random draw of a command (numpy and torch generators)
 rl:                    # idc rl train, run level (budgets live in conf/profile/*.yaml; idc/config.py RlConfig)
   resume: false        # continue outputs/rl/<run>/ from its checkpoint.pt
   run_name: null       # null: derived from the config (<variant>-<scene>-<crowd>[-ppo][-tag])
@@ -28,7 +28,7 @@ rl:                    # idc rl train, run level (budgets live in conf/profile/*
   init_policy: null    # warm start (curriculum) from this policy.pt
   bc_frames: 0         # decisions per imitation round (with rl.bc_teacher set)
   bc_rounds: 1         # DAgger rounds (1 = plain behaviour cloning)
-  bc_epochs: 20
+  bc_epochs: 20        # passes over the imitation labels per round
   bc_teacher: null     # warm start by imitating: null (no warm start) | goal_pd | social_force
   bc_teacher_params: {}  # social_force teacher: idc/envs/sf_robot.py SFRobotParams overrides, e.g. {B: 0.3}
   bc_launch_time: 0.0  # DAgger: the states of each episode's first bc_launch_time s (the launch from rest) ...
@@ -41,13 +41,13 @@ rl:                    # idc rl train, run level (budgets live in conf/profile/*
   eval_seed: 4242      # base seed of the TAR evaluation episodes
 paths:
   root: .              # outputs, data and the MLflow store live under this directory
-  data: ${paths.root}/data
-  outputs: ${paths.root}/outputs
+  data: ${paths.root}/data # fetched data and the GOED
+  outputs: ${paths.root}/outputs # stage outputs
   models: ${paths.root}/models  # shipped trained reward and policies, used when outputs/ lacks them
 sim:
   controller: goal_pd  # goal_pd (torque PD for the FMWR, velocity P for the point mass) | random | zero
-  episodes: 2
-  batch_size: 2
+  episodes: 2          # idc sim: episodes
+  batch_size: 2        # idc sim: episodes stepped together
   kp: 2.0              # goal_pd: desired speed gain [1/s] toward the goal, capped at v_pref
   kv: 2.0              # goal_pd: velocity-error gain
-  v_pref: 1.2
+  v_pref: 1.2          # goal_pd and the social-force robot: cruise speed [m/s]

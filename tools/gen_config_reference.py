@@ -316,8 +316,11 @@ def generate() -> str:
     # Comments of the default composition: root file, then each group's default option (and its parents).
     comments: dict[str, str] = dict(root.comments)
     for g, opt in default_choice.items():
-        if g != "profile":
+        if g != "profile" and opt != "null":  # `experiment: null`: no recipe unless one is picked
             comments.update(_file_comments(g, opt, docs))
+    if "profile" in default_choice:  # keys only the profile sets (profile_name)
+        for k, v in _file_comments("profile", default_choice["profile"], docs).items():
+            comments.setdefault(k, v)
 
     def describe(key: str, own: dict[str, str] | None = None) -> str:
         if own and key in own:
@@ -373,7 +376,7 @@ def generate() -> str:
     for g, (opt, note) in defaults.items():
         if g in groups:
             opts = ", ".join(f"`{o}`" for o in C.group_choices(g))
-            anchor = "profiles" if g == "profile" else g
+            anchor = {"profile": "profiles", "experiment": "recipes"}.get(g, g)
             w(f"| [`{g}`](#{anchor}) | `{opt}` | {opts} | {cell(note)} |")
     w("")
     w("| option file | what it is |")
@@ -392,7 +395,8 @@ def generate() -> str:
                    if len({fmt(no_profile.get(k))} | {fmt(prof_rows[p].get(k)) for p in profiles}) > 1]
         w("## Profiles")
         w("")
-        w("`profile=...` is applied last (`# @package _global_`), so it sets budgets across sections. It changes "
+        w("`profile=...` is applied after the other group files (`# @package _global_`), so it sets budgets "
+          "across sections; only a recipe (`experiment=...`) and the command line come after it. It changes "
           "only the keys below (the other keys a profile file names keep their value); \"without profile\" is "
           "the value the group files give.")
         w("")
@@ -401,6 +405,28 @@ def generate() -> str:
         for k in changed:
             w(f"| `{k}` | {code(no_profile.get(k))} | " + " | ".join(code(prof_rows[p].get(k)) for p in profiles)
               + " |")
+        w("")
+
+    # --- recipes
+    if "experiment" in groups:
+        w("## Recipes")
+        w("")
+        w("`experiment=NAME` applies `conf/experiment/NAME.yaml` (`# @package _global_`) last of the defaults "
+          "list, after the profile; the command line still wins (`experiment=paper_a2c profile=quick`). "
+          "[RECIPES.md](RECIPES.md) says what each is for. What each changes from a plain command:")
+        for opt in C.group_choices("experiment"):
+            alt = option_rows[("experiment", opt)]
+            own = _file_comments("experiment", opt, docs)
+            diff = [k for k in alt if fmt(alt.get(k)) != fmt(base.get(k))] + [k for k in base if k not in alt]
+            w("")
+            w(f"`experiment={opt}`: {cell(docs[CONF / 'experiment' / f'{opt}.yaml'].header)}")
+            w("")
+            w("| key | default | with this recipe | description |")
+            w("|---|---|---|---|")
+            for k in diff:
+                was = code(base[k]) if k in base else "(absent)"
+                now = code(alt[k]) if k in alt else "(absent)"
+                w(f"| `{k}` | {was} | {now} | {cell(describe(k, own))} |")
         w("")
 
     # --- sections
@@ -450,7 +476,7 @@ def generate() -> str:
                     was = code(base[k]) if k in base else "(absent)"
                     now = code(alt[k]) if k in alt else "(absent)"
                     w(f"| `{k}` | {was} | {now} | {cell(describe(k, own))} |")
-    others = [g for g in groups if g not in sections and g != "profile"]
+    others = [g for g in groups if g not in sections and g not in ("profile", "experiment")]
     if others:
         w("")
         w("## Groups without a section of their own")
@@ -480,19 +506,41 @@ def _yaml_tree(path: Path) -> dict[str, Any]:
     return tree
 
 
+def allowed(key: str, info: FieldInfo | None) -> str:
+    """The values a key accepts: its rule in ``idc.config.RULES`` (checked at load), an enum's values, a bool."""
+    if info is None:
+        return ""
+    rule = C.RULES.get(key)
+    if rule is None and "." in key:  # an entry of a dict-typed leaf (data.dt.eth): the dict's rule
+        rule = C.RULES.get(key.rsplit(".", 1)[0])
+    optional = info.type.startswith("optional[")
+    if rule is not None:
+        text = rule.describe()
+        if info.type.startswith(("list[", "dict[", "optional[list[", "optional[dict[")):
+            text = "each " + text
+        return text + (", or null" if optional else "")
+    if info.type.startswith("one of "):
+        return info.type[len("one of "):].replace(", ", " \\| ")
+    if info.type in ("bool", "optional[bool]"):
+        return "true \\| false" + (" \\| null" if optional else "")
+    return ""
+
+
 def _key_table(w, keys, base, describe, profile_keys, no_profile, in_files) -> None:
-    w("| key | type | default | description |")
-    w("|---|---|---|---|")
+    w("| key | type | default | allowed (checked at load) | description |")
+    w("|---|---|---|---|---|")
     for k in keys:
         info = schema_info(k)
         typ = info.type if info else ""
+        if typ.startswith("one of "):  # the values are in the "allowed" column
+            typ = "enum"
         value = code(base[k])
         if k in profile_keys and fmt(no_profile.get(k)) != fmt(base[k]):
             value += f" (profile; group file: {code(no_profile.get(k))})"
         text = describe(k)
         if k not in in_files:
             text = _join(text, f"(Not in the selected conf files: override as `+{k}=...`.)")
-        w(f"| `{k}` | {cell(typ)} | {value} | {cell(text)} |")
+        w(f"| `{k}` | {cell(typ)} | {value} | {allowed(k, info)} | {cell(text)} |")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -28,16 +28,16 @@ goed_contact: true        # [P] false: the learner passes through the replayed p
                           # to it); walls still count. docs/DEVIATIONS.md
 rl_lr: 3.0e-4             # [P] deviation from 1e-4: at 1e-4 the learner had not moved after 25 rounds; at 1e-3
                           # its mean saturated (tanh -> +-1) within 5 rounds and it rushed into collisions
-rl_weight_decay: 1.0e-4
+rl_weight_decay: 1.0e-4 # learner Adam weight decay
 rl_gamma: 0.9             # [P] per 0.4 s decision (4 s horizon): the discounted cost of living, at most
                           # 1/(1 - gamma) = 10 with R in [-1, 0], never exceeds the -10 of a collision, so crashing
                           # is never the better way out (with 0.99 the learner learned to crash within rounds, with
                           # 0.95 once the learned R drifted below -0.5, around round 45)
-rl_lmbda: 0.95
+rl_lmbda: 0.95         # learner GAE lambda
 entropy_coef: 1.0e-3      # small entropy bonus (soft-optimal policy) [P]
 rl_minibatches: 6         # minibatch steps per update (MODEL.md §14: one full-batch step is too slow)
-rl_grad_clip: 0.5
-policy_hidden: [128, 128, 128]
+rl_grad_clip: 0.5      # learner gradient norm clip
+policy_hidden: [128, 128, 128] # learner MLP hidden layers
 init_log_std: -1.2039728043259361   # log 0.3
 rl_algo: ppo              # learner loss [P]: ppo (torchrl ClipPPOLoss) | a2c (torchrl A2CLoss, §8.7); equal reward
                           # loss at 40 rounds (0.51 vs 0.52), 4x the gradient steps per round at ~the same cost
@@ -79,7 +79,7 @@ env_every: 20             # conditional: rounds between env phases (the learner'
 cond_samples: 32          # conditional: sampling-policy draws per expert transition (K; 16 measured: same val AUC)
 sampler_init_std: 1.0     # conditional: the sampling policy q_phi starts at mean 0 with this std [m/s] per axis
 sampler_min_std: 0.3      # ... and keeps its std in [min, max] [m/s]
-sampler_max_std: 1.0
+sampler_max_std: 1.0   # conditional: upper bound of the sampling policy std [m/s]
 sampler_lr: 1.0e-3        # ... Adam lr of its importance-weighted maximum-likelihood step
 sampler_broad: 0.0        # ... fraction of the draws from the initial sampling policy (defensive mixture; 0.5 measured: no gain)
 replay: 1                 # rounds of learner states pooled into B_pi: 1 = this round's (§8.7) | n | 0 = every round so far (GCL)

@@ -1,6 +1,6 @@
 # @package _global_
 # The small default profile: the whole pipeline end to end in minutes on a laptop.
-profile_name: default
+profile_name: default  # the profile's name (run records, MLflow params)
 algo:                  # RL (idc rl train): a few minutes per variant
   max_iterations: 60
 rl:                    # warm start of algo=ppo_fast / adm_fast: 4 DAgger rounds of 15k decisions (paper: 8 x 40k)

@@ -1,6 +1,6 @@
 # @package _global_
 # The paper's budgets.
-profile_name: paper
+profile_name: paper    # the profile's name (run records, MLflow params)
 algo:                  # RL (idc rl train): the paper's budgets (MODEL.md §9: 3000 frames/update, cap 2000)
   frames_per_batch: 3000
   max_iterations: 2000

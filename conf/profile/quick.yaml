@@ -1,6 +1,6 @@
 # @package _global_
 # Tiny budgets for tests and the demo.
-profile_name: quick
+profile_name: quick    # the profile's name (run records, MLflow params)
 sim:
   episodes: 1
 algo:                  # RL (idc rl train): each variant trains in a few seconds
