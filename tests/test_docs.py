@@ -166,7 +166,7 @@ def _anchors(markdown: str) -> set[str]:
             for h in re.findall(r"^#+ (.+)$", markdown, flags=re.MULTILINE)}
 
 
-@pytest.mark.parametrize("doc", [README, CONFIG_MD, TROUBLE], ids=lambda p: p.name)
+@pytest.mark.parametrize("doc", [README, *sorted((REPO / "docs").glob("*.md"))], ids=lambda p: p.name)
 def test_relative_links_resolve(doc):
     text = doc.read_text(encoding="utf-8")
     broken = []
@@ -195,3 +195,49 @@ def test_troubleshooting_quotes_current_config_errors(overrides):
     with pytest.raises(ConfigError) as exc:
         load_config(overrides)
     assert f"error: {exc.value}" in TROUBLE.read_text(encoding="utf-8")
+
+
+# ------------------------------------------------------------------------------------------ DEVIATIONS
+
+DEVIATIONS = REPO / "docs" / "DEVIATIONS.md"
+
+
+def _deviation_rows() -> list[list[str]]:
+    """The rows of docs/DEVIATIONS.md's tables, as cells (escaped pipes kept inside their cell)."""
+    rows = []
+    for line in DEVIATIONS.read_text(encoding="utf-8").splitlines():
+        if line.startswith("|") and not line.startswith("|---") and not line.startswith("| what |"):
+            rows.append([c.strip() for c in re.split(r"(?<!\\)\|", line.strip())[1:-1]])
+    return rows
+
+
+def test_deviations_is_tables_of_what_why_evidence_command():
+    text = DEVIATIONS.read_text(encoding="utf-8")
+    headers = re.findall(r"^\| what \|.*$", text, flags=re.MULTILINE)
+    assert headers and set(headers) == {"| what | why | evidence | command |"}
+    rows = _deviation_rows()
+    assert len(rows) >= 40
+    bad = [r[0][:60] for r in rows if len(r) != 4 or not r[0] or not r[1]]
+    assert not bad, f"rows without 4 cells, or without what / why: {bad}"
+    # one heading per area, each followed by its table (no prose notebooks between the tables)
+    for block in text.split("\n## ")[1:]:
+        body = block.split("\n", 1)[1]
+        assert "| what | why | evidence | command |" in body, block.splitlines()[0]
+
+
+def test_deviations_commands_exist():
+    """Every command cell names what exists: `idc ...` commands compose, scripts and test paths exist."""
+    for row in _deviation_rows():
+        for cmd in re.findall(r"`([^`]+)`", row[3]):
+            words = shlex.split(cmd)
+            if words[0] == "idc":
+                overrides = [w for w in words[1:] if "=" in w and not w.startswith("-")]
+                if overrides:
+                    load_config(overrides)
+            elif words[0] == "python":
+                assert (REPO / words[1]).is_file(), cmd
+            elif words[0] == "pytest":
+                for path in words[1:]:
+                    assert (REPO / path.split("::")[0]).exists(), cmd
+            elif words[0] == "make":
+                assert re.search(rf"^{words[1]}:", (REPO / "Makefile").read_text(), flags=re.MULTILINE), cmd
