@@ -35,7 +35,7 @@ task: fixed            # fixed: the scene's start and goal (MODEL.md §10.3) | r
 workers: 0             # worker processes; 0 = all available cores
 batch_size: 25         # episodes stepped together in one simulator (one work unit; fixes the results)
 timing_period: 0.2     # time a single-robot decision (state assembly + policy forward) every 0.2 s; 0 = off
-timing_episodes: 10    # ... in the first 10 episodes of each (condition, scene, policy) (the timing costs ~15 %)
+timing_episodes: 10    # ... in the first 10 episodes of each (condition, scene, policy) (timing costs ~15 %: bench/bench_eval.py)
 dt_log: 0.4            # common acceleration sampling period [s] (A38); the native step is reported too
 n_boot: 2000           # bootstrap resamples for the 95% CIs of means
 figures: true          # write the per-cell figures

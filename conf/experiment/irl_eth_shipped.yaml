@@ -7,7 +7,7 @@ defaults:
   - override /profile: paper
 irl:
   estimator: maxent      # the sample-based MaxEnt loop (§8.4), not today's conditional estimator
-  env_every: 1           # the learner's env phase every round (maxent uses its visitation)
+  env_every: 1           # the learner's env phase every round (what maxent does anyway)
   lr: 5.0e-5             # reward net Adam, the paper's [Q]
   lr_schedule: constant
   weight_decay: 1.0e-4   # the paper's [Q]

@@ -1,14 +1,12 @@
 # MEDIRL / CIIRL (MODEL.md §8): reward net, forward-RL learner, sampling, monitor.
 rounds: 480               # outer IRL rounds (A23)
 lr: 3.0e-4                # reward net Adam [P] (paper: 5e-5 [Q], with the maxent surrogate); docs/DEVIATIONS.md
-lr_schedule: cosine       # reward-net lr over the rounds [P]: cosine (lr/2 (1 + cos(pi k/rounds))) | constant (§8.7). Cosine
-                          # held the held-out AUC at 0.83-0.84 from round 80 to 480 (0.838 at 480); constant fell from 0.85
-                          # to 0.79 after round 300. docs/DEVIATIONS.md
+lr_schedule: cosine       # reward-net lr over the rounds [P]: cosine (lr/2 (1 + cos(pi k/rounds))) | constant (§8.7);
+                          # docs/DEVIATIONS.md
 weight_decay: 1.0e-3      # L2 inside Adam (A29) [P] (paper 1e-4 [Q]); docs/DEVIATIONS.md
 hidden: [128, 128, 128]   # g_theta hidden layers (A28)
-reward_steps: 3           # reward updates per round [P] (§8.7: 10): 480 x 3 = 1,440 steps of the conditional estimator; with more
-                          # (lr 5e-4, 2,400 steps; lr 1e-3, 1,200) its val AUC peaked and then fell (docs/DEVIATIONS.md). The
-                          # maxent estimator was measured at 40 (irl.reward_steps=40 irl.batch=512 irl.lr=5e-5 irl.weight_decay=1e-4)
+reward_steps: 3           # reward updates per round [P] (§8.7: 10): 480 x 3 = 1,440 steps of the conditional estimator; with
+                          # more, its val AUC peaks and then falls (docs/DEVIATIONS.md)
 batch: 256                # expert states (conditional: transitions) and policy states per reward update
 reward_init_bias: 1.0     # initial output bias of g_theta [P]: R starts at 0.5(tanh(1)-1) = -0.12, so that an
                           # expert-length walk to the goal costs less than the -10 of a collision
@@ -22,25 +20,23 @@ rl_steps: 50              # decisions per env per update
 goed_envs: 21             # GOED-replay envs per goed.scenes entry: 2 x 21 x 50 = 2100 decisions (70 %)
 te_envs: 18               # TE envs (scene/crowd groups): 18 x 50 = 900 decisions (30 %)
 collision_penalty: 10.0   # -10 on collision; the goal is absorbing with zero reward
-learner_radius: 0.0       # m [P]: contact at env.r_ped = 0.25 m centre distance, which 0.23 % of GOED steps are closer
-                          # than (at 0.15 m, i.e. 0.40 m, 2.1 %; with the robot's 0.36 m, 24 % would be "collisions")
+learner_radius: 0.0       # m [P]: contact at env.r_ped = 0.25 m centre distance (real pedestrians walk in pairs closer
+                          # than the robot's 0.36 m + r_ped; docs/DEVIATIONS.md)
 goed_contact: true        # [P] false: the learner passes through the replayed pedestrians of GOED-replay (they do not react
                           # to it); walls still count. docs/DEVIATIONS.md
-rl_lr: 3.0e-4             # [P] deviation from 1e-4: at 1e-4 the learner had not moved after 25 rounds; at 1e-3
-                          # its mean saturated (tanh -> +-1) within 5 rounds and it rushed into collisions
+rl_lr: 3.0e-4             # [P] deviation from 1e-4, too slow for the round budget (docs/DEVIATIONS.md)
 rl_weight_decay: 1.0e-4 # learner Adam weight decay
 rl_gamma: 0.9             # [P] per 0.4 s decision (4 s horizon): the discounted cost of living, at most
                           # 1/(1 - gamma) = 10 with R in [-1, 0], never exceeds the -10 of a collision, so crashing
-                          # is never the better way out (with 0.99 the learner learned to crash within rounds, with
-                          # 0.95 once the learned R drifted below -0.5, around round 45)
+                          # is never the better way out
 rl_lmbda: 0.95         # learner GAE lambda
 entropy_coef: 1.0e-3      # small entropy bonus (soft-optimal policy) [P]
 rl_minibatches: 6         # minibatch steps per update (MODEL.md §14: one full-batch step is too slow)
 rl_grad_clip: 0.5      # learner gradient norm clip
 policy_hidden: [128, 128, 128] # learner MLP hidden layers
 init_log_std: -1.2039728043259361   # log 0.3
-rl_algo: ppo              # learner loss [P]: ppo (torchrl ClipPPOLoss) | a2c (torchrl A2CLoss, §8.7); equal reward
-                          # loss at 40 rounds (0.51 vs 0.52), 4x the gradient steps per round at ~the same cost
+rl_algo: ppo              # learner loss [P]: ppo (torchrl ClipPPOLoss) | a2c (torchrl A2CLoss, §8.7); ppo: 4x the gradient
+                          # steps per round at about the same cost
 rl_epochs: 4              # passes over each collected batch (ppo only; GAE recomputed before each)
 rl_clip_epsilon: 0.2      # ppo clip range
 # step 2, sampling for B_pi and the reward-loss monitor
@@ -58,29 +54,25 @@ reward_path: null         # idc irl score: reward checkpoint (null: outputs/irl/
 score_dt: null            # idc irl score: seconds per frame step (null: data.dt of the scene named in the file path)
 # warm start of the learner by imitation [P]: DAgger of a tracking controller on the replaced GOED experts' recorded
 # tracks (GOED-replay, train split), after round 0's measurement (the untrained baseline) and before round 1;
-# idc.algos.irl_bc, docs/DEVIATIONS.md. 60 rounds at profile=paper with 100 reward steps: GOED loss 0.38 right after
-# it (round 1; without: 0.96), 0.32 at round 60 (without, 10 reward steps: 0.41); held-out AUC 0.86 (0.77)
+# idc.algos.irl_bc, docs/DEVIATIONS.md
 bc_rounds: 4              # DAgger rounds (0 = off): round 0 rolls out the teacher, later the student
 bc_frames: 6000           # decisions per DAgger round (2 scenes x irl.goed_envs envs)
-bc_epochs: 30             # passes over all labels so far after each DAgger round (3 rounds x 10: action MSE 0.09; 4 x 30: 0.07)
+bc_epochs: 30             # passes over all labels so far after each DAgger round
 bc_lr: 1.0e-3             # Adam lr of the warm start
 bc_log_std: -2.302585092994046  # actor log sigma after the warm start, log 0.1 (null: keep init_log_std): the learner's
-                          # velocity noise is 0.15 m/s per axis instead of 0.45 (GOED loss 0.28 vs 0.36 at rounds 20-39)
-                          # With these defaults, 480 rounds at profile=paper: GOED loss 0.235 (min 0.132), TE 0.498,
-                          # held-out AUC 0.789 (previous defaults, the shipped reward: 0.262 / 0.779)
-bc_hold_rounds: 0         # rounds 1 ... bc_hold_rounds update the critic only (30 measured: GOED loss 0.40 while held,
-                          # 0.45 at round 60, AUC 0.65 vs 0.75 without holding, at 10 reward steps)
+                          # velocity noise is 0.15 m/s per axis instead of 0.45
+bc_hold_rounds: 0         # rounds 1 ... bc_hold_rounds update the critic only
 # step 3, the reward update's estimator and its learner sample B_pi (docs/DEVIATIONS.md)
 estimator: conditional    # [P] conditional: one-step MaxEnt with GCL's importance-sampled partition function and a learned
                           # sampling policy (idc.algos.conditional) | maxent: the linear surrogate of MODEL.md §8.4 |
                           # logistic: its discriminator form (idc.algos.maxent). docs/DEVIATIONS.md
 env_every: 20             # conditional: rounds between env phases (the learner's forward RL on R_theta, sampling, the GOED-loss
                           # monitor); round 0 and the last round always have one. maxent/logistic: every round
-cond_samples: 32          # conditional: sampling-policy draws per expert transition (K; 16 measured: same val AUC)
+cond_samples: 32          # conditional: sampling-policy draws per expert transition (K)
 sampler_init_std: 1.0     # conditional: the sampling policy q_phi starts at mean 0 with this std [m/s] per axis
 sampler_min_std: 0.3      # ... and keeps its std in [min, max] [m/s]
 sampler_max_std: 1.0   # conditional: upper bound of the sampling policy std [m/s]
 sampler_lr: 1.0e-3        # ... Adam lr of its importance-weighted maximum-likelihood step
-sampler_broad: 0.0        # ... fraction of the draws from the initial sampling policy (defensive mixture; 0.5 measured: no gain)
+sampler_broad: 0.0        # ... fraction of the draws from the initial sampling policy (a defensive mixture)
 replay: 1                 # rounds of learner states pooled into B_pi: 1 = this round's (§8.7) | n | 0 = every round so far (GCL)
 replay_states: 0          # learner states kept per round in that pool (0 = all)

@@ -6,7 +6,7 @@ algo:                  # RL (idc rl train): the paper's budgets (MODEL.md §9: 3
   max_iterations: 2000
 irl:                   # IRL (idc irl train): 480 rounds (MODEL.md §8.7, A23) of 2 learner updates of 3000 decisions
   rounds: 480          # (labelled deviation: §8.7 proposes 5 updates per round; 2 keep 480 rounds near an hour
-  rl_iterations: 2     #  on 2 cores; irl.rl_iterations=5 is the §8.7 setting at ~2.3x the forward-RL time)
+  rl_iterations: 2     #  on 2 cores; irl.rl_iterations=5 is the §8.7 setting)
   rl_steps: 50
   goed_envs: 21
   te_envs: 18
