@@ -1,5 +1,6 @@
 # idc: the two commands a fresh clone needs.
-#   make demo   the whole pipeline end to end (fetch, GOED, IRL, 3 RL variants, eval) on a small profile
+#   make demo   the whole pipeline end to end (fetch, GOED, IRL, 3 RL variants, eval) on a small profile,
+#               then `make shipped`: the shipped models' results table (about a minute)
 #   make test   the test suite (what CI runs)
 # Both create the virtual environment .venv on first use.
 # PROFILE=quick (~2 min) | default (tens of minutes) | paper (the paper's budgets, hours). By default the
@@ -16,7 +17,7 @@ LOCK_PROFILE := $(shell sed -n 's/^profile: *//p' params.yaml)
 PROFILE ?= $(LOCK_PROFILE)
 IDC    := $(BIN)/idc
 
-.PHONY: demo pipeline test venv lint bench clean
+.PHONY: demo pipeline shipped test venv lint bench clean
 
 venv: $(VENV)/.installed
 
@@ -37,9 +38,27 @@ demo: pipeline
 # changed since the lock was committed); the note below says so and `dvc status` lists what.
 pipeline: venv
 	$(IDC) pipeline profile=$(PROFILE)
+	@echo; echo "=== Policies trained by this run (profile=$(PROFILE), outputs/eval/table.md)."
+	@echo "=== At profile=quick the learned ones train for seconds: expect ~0 % completion from them."
 	@echo; cat outputs/eval/table.md
 	@if [ "$(PROFILE)" = "$(LOCK_PROFILE)" ] && [ -x $(BIN)/dvc ]; then \
 	  $(BIN)/dvc commit < /dev/null || echo "note: the outputs differ from dvc.lock; \`dvc status\` lists them"; fi
+	$(shipped_table)
+
+# The shipped models (models/MANIFEST.json) on SHIPPED_REPEATS paired episodes per policy and scene. Its own
+# output folder, outside DVC's outputs: paths.outputs=outputs/shipped holds no trained policy, so `idc eval`
+# falls back to the shipped copies in models/ (idc/shipped.py, one notice line each).
+SHIPPED_REPEATS ?= 10
+define shipped_table
+	$(IDC) eval paths.outputs=outputs/shipped --repeats $(SHIPPED_REPEATS) --policies idc_sran,idc,adm_rl \
+	  --workers 0 eval.figures=false eval.gif=false
+	@echo; echo "=== Shipped models (models/MANIFEST.json, trained at profile=paper; outputs/shipped/eval/table.md)."
+	@echo "=== $(SHIPPED_REPEATS) episodes per policy and scene; README.md has the 100-episode table."
+	@echo; cat outputs/shipped/eval/table.md
+endef
+
+shipped: venv
+	$(shipped_table)
 
 # pytest-xdist: one worker per core (at most 4), a test file's tests on one worker (module fixtures run once)
 test: venv
