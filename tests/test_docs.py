@@ -74,6 +74,24 @@ def test_reference_names_every_key_and_option(fresh):
     assert [o for o in options if o not in fresh["text"]] == []
 
 
+def test_reference_states_each_keys_rule_and_description(fresh):
+    """Every numeric key's row gives its rule from idc.config.RULES; every key row has a description."""
+    from idc.config import RULES
+
+    text = fresh["text"]
+    keys_part = text[text.index("\n## Keys"):]
+    rows = {}
+    for line in keys_part.splitlines():  # the key tables (5 columns), not the option diffs (4)
+        cells = [c.strip() for c in re.split(r"(?<!\\)\|", line)[1:-1]]
+        if line.startswith("| `") and len(cells) == 5:
+            rows.setdefault(cells[0].strip("`"), cells)
+    assert len(rows) > 200
+    for key, rule in RULES.items():
+        if key in rows:
+            assert rule.describe() in rows[key][3], (key, rows[key][3])
+    assert [k for k, c in rows.items() if not c[4]] == [], "key rows without a description"
+
+
 def test_comment_parser(tmp_path):
     gen = _tool()
     p = tmp_path / "x.yaml"
