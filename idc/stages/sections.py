@@ -10,17 +10,33 @@ from __future__ import annotations
 import dataclasses
 
 from idc.config import Config, CrowdConfig, SceneConfig, compose_section, load_config
+from idc.errors import ConfigError
 
 __all__ = ["eval_scene_config", "goed_replay_config", "goed_replay_configs", "train_scenes"]
 
 
 def train_scenes(cfg: Config) -> dict[str, SceneConfig] | None:
     """{name: scene section} of ``env.train_scenes`` other than ``cfg``'s own scene (None when unset); an
-    unknown scene is a one-line :class:`idc.errors.ConfigError`."""
+    unknown scene is a one-line :class:`idc.errors.ConfigError`.
+
+    An entry ``<scene>@<n>`` (labelled deviation: a crowd-density mix for training) is ``conf/scene/<scene>``
+    with ``n_pedestrians = n``, e.g. ``env.train_scenes=[eth,corridor,eth@4,corridor@3]`` trains a quarter of
+    the envs in each; a plain name keeps today's meaning."""
     names = cfg.env.train_scenes
     if not names:
         return None
-    return {n: compose_section("scene", n, SceneConfig) for n in dict.fromkeys(names) if n != cfg.scene.name}
+    return {n: scene_section(n) for n in dict.fromkeys(names) if n != cfg.scene.name}
+
+
+def scene_section(entry: str) -> SceneConfig:
+    """The scene section of one ``env.train_scenes`` entry: ``<scene>`` or ``<scene>@<n pedestrians>``."""
+    name, sep, count = entry.partition("@")
+    section = compose_section("scene", name, SceneConfig)
+    if not sep:
+        return section
+    if not count.isdigit():
+        raise ConfigError(f"env.train_scenes: '{entry}': the pedestrian count after '@' must be an integer >= 0")
+    return dataclasses.replace(section, n_pedestrians=int(count))
 
 
 def eval_scene_config(cfg: Config, scene: str, condition: str = "reactive") -> Config:
