@@ -7,8 +7,9 @@
 #    > 0.95; 99 % at 45k frames without R_s): the torques ramp at the full increment every decision, the robot
 #    crashes in ~1.5 s, and the vanishing tanh gradient keeps it there. A pre-tanh mean penalty (0.01 x
 #    mean(MLP(s)^2); idc/algos/a2c_extra.py, not wired into the update yet) kept it out of saturation (mean |a|
-#    0.14, none > 0.95 at 30k frames) but had not learned to complete by 45k frames. lr 1e-4 (1 or 2 epochs)
-#    does not saturate but does not move the mean in 150k frames either;
+#    0.14 / 0.51 / 0.12 and none > 0.95 at 30k / 60k / 120k frames) but had not learned to complete by 120k
+#    frames. lr 1e-4 (1 or 2 epochs) does not saturate but barely moves the mean (|a| 0.002-0.024) in
+#    100-150k frames either;
 #  * the random initial policy crashes in 4-6 s (mean ~ 0 or not, std 0.05-0.3, with or without pedestrians):
 #    the torque-increment action integrates exploration noise into a torque random walk; a robot that holds
 #    zero torque is never hit by the reactive crowd in 30 s (and is hit in 70-90 % of blind-crowd episodes);
