@@ -291,6 +291,8 @@ class IrlConfig:
     sampler_broad: float = 0.0  # conditional: fraction of the draws from the initial (broad) sampling policy
     replay: int = 1  # rounds of learner states pooled into B_pi: 1 = this round's only (§8.7), 0 = every round so far
     replay_states: int = 0  # learner states kept per round in the replay (0 = all of them)
+    memory: bool = True  # the reward reads the own velocity one step earlier (social-26-mem-v2); false: social-24-v1
+    anchor: float = 1.0  # conditional: weight of the penalty pinning the mean expert logit at irl.reward_init_bias
 
 
 @dataclass
@@ -497,7 +499,7 @@ RULES: dict[str, Rule] = {
     # irl: the conditional estimator and its sampler
     "irl.cond_samples": COUNT, "irl.env_every": COUNT, "irl.replay": COUNT0, "irl.replay_states": COUNT0,
     "irl.sampler_broad": FRACTION, "irl.sampler_init_std": POS, "irl.sampler_lr": POS, "irl.sampler_max_std": POS,
-    "irl.sampler_min_std": POS,
+    "irl.sampler_min_std": POS, "irl.anchor": NONNEG,
     # irl
     "irl.rounds": COUNT, "irl.lr": POS, "irl.weight_decay": NONNEG, "irl.hidden": COUNT,
     "irl.reward_steps": COUNT, "irl.batch": COUNT, "irl.rl_iterations": COUNT, "irl.rl_steps": COUNT,

@@ -84,3 +84,8 @@ sampler_lr: 1.0e-3        # ... Adam lr of its importance-weighted maximum-likel
 sampler_broad: 0.0        # ... fraction of the draws from the initial sampling policy (defensive mixture; 0.5 measured: no gain)
 replay: 1                 # rounds of learner states pooled into B_pi: 1 = this round's (§8.7) | n | 0 = every round so far (GCL)
 replay_states: 0          # learner states kept per round in that pool (0 = all)
+# issue 22: the reward's inputs and level (docs/DEVIATIONS.md)
+memory: true              # [P] the reward reads sigma_{t+1} and the own velocity one expert step (0.4 s) earlier (layout
+                          # social-26-mem-v2; the env's social term appends v - 0.4 s * dv/dt); false: the 24-column sigma
+anchor: 1.0               # conditional: weight of anchor * (mean expert logit g - reward_init_bias)^2, which fixes the constant
+                          # the one-step MaxEnt likelihood leaves free (R of an average expert step stays near -0.12)

@@ -148,6 +148,7 @@ def reward_fn(net: nn.Module) -> Callable[[np.ndarray], np.ndarray]:
             x = torch.as_tensor(np.asarray(feats), dtype=torch.float32)
             return net(x).double().numpy()
 
+    fn.memory = int(getattr(net, "in_dim", 24)) == 26  # the env's social term appends the memory columns
     return fn
 
 
@@ -326,6 +327,13 @@ class Sample:
     episode: np.ndarray
     outcomes: np.ndarray
     lengths: np.ndarray
+    prev: np.ndarray | None = None  # (M, 2) normalised own velocity Δt_E earlier (memory columns)
+
+    def inputs(self, width: int = 24) -> np.ndarray:
+        """RewardNet inputs: ``features`` (width 24) or with the memory columns appended (width 26)."""
+        if width == self.features.shape[1] or self.prev is None:
+            return self.features
+        return np.concatenate([self.features, self.prev], axis=1)
 
     @property
     def success_rate(self) -> float:
@@ -341,6 +349,16 @@ def social_from_td(td) -> torch.Tensor:
     obs = td["observation"]
     vel = unpack(td["log"])["velocity"][..., :2] / VEL_SCALE
     return torch.cat([obs[..., 2:24], vel], dim=-1)
+
+
+def prev_velocity_from_td(td) -> torch.Tensor:
+    """Normalised own velocity one expert step earlier (..., 2), the memory columns of
+    :data:`idc.envs.observation.SOCIAL_MEMORY_LAYOUT`: v − Δt_E · (logged acceleration), as the env's social
+    term computes it (:func:`idc.envs.rewards._social`)."""
+    from idc.envs.rewards import EXPERT_DT
+
+    log = unpack(td["log"])
+    return (log["velocity"][..., :2] - EXPERT_DT * log["acceleration"][..., :2]) / VEL_SCALE
 
 
 def psi_from_td(td) -> np.ndarray:
@@ -393,7 +411,7 @@ def sample_episodes(env: TaskNavEnv, actor, seed: int, chunk: int = 25, max_step
     flat = roll[valid]
     ep = torch.arange(B)[:, None].expand_as(valid)[valid].numpy()
     return Sample(features=social_from_td(flat).double().numpy(), psi=psi_from_td(flat), episode=ep,
-                  outcomes=outcomes, lengths=valid.sum(1).numpy())
+                  outcomes=outcomes, lengths=valid.sum(1).numpy(), prev=prev_velocity_from_td(flat).double().numpy())
 
 
 def merge(samples: Sequence[Sample]) -> Sample:
@@ -402,9 +420,10 @@ def merge(samples: Sequence[Sample]) -> Sample:
     for s in samples:
         eps.append(s.episode + off)
         off += s.outcomes.size
+    prev = None if any(s.prev is None for s in samples) else np.concatenate([s.prev for s in samples])
     return Sample(np.concatenate([s.features for s in samples]), np.concatenate([s.psi for s in samples]),
                   np.concatenate(eps), np.concatenate([s.outcomes for s in samples]),
-                  np.concatenate([s.lengths for s in samples]))
+                  np.concatenate([s.lengths for s in samples]), prev)
 
 
 def sample_stats(sample: Sample, expert_hist: np.ndarray, net: nn.Module,
@@ -436,7 +455,7 @@ def sample_stats(sample: Sample, expert_hist: np.ndarray, net: nn.Module,
     plug = reward_loss.squared_error(expert_hist, reward_loss.visitation_histogram(cells))
     unb = reward_loss.squared_error_unbiased(expert_hist, cells, grp) if np.unique(grp).size > 1 else plug
     with torch.no_grad():
-        r = float(net(torch.as_tensor(sample.features, dtype=torch.float32)).mean())
+        r = float(net(torch.as_tensor(sample.inputs(int(getattr(net, "in_dim", 24))), dtype=torch.float32)).mean())
     return {"l_sq": max(unb, 0.0) if estimator == "unbiased" else plug, "l_sq_plugin": plug, "l_sq_u": unb,
             "reward": r, "success_rate": sample.success_rate, "collision_rate": sample.collision_rate,
             "episode_steps": float(np.mean(sample.lengths)), "monitor_states": int(psi.shape[0])}
@@ -565,10 +584,11 @@ def worker_setup(cfg, names, goed=None):
     """What the env worker process builds (:class:`idc.algos.irl_workers.EnvWorker`): a reward net of
     ``cfg.irl`` (its weights are sent every round), the learner's actor, the envs ``names`` and the episode
     sampler (:func:`sample_episodes`)."""
-    from idc.envs.observation import SOCIAL_LAYOUT
+    from idc.envs.observation import reward_input_layout
     from idc.models.reward_net import RewardNet
 
-    net = RewardNet(SOCIAL_LAYOUT.names, SOCIAL_LAYOUT.version, hidden_sizes=cfg.irl.hidden, seed=cfg.seed)
+    lay = reward_input_layout(bool(cfg.irl.memory))
+    net = RewardNet(lay.names, lay.version, hidden_sizes=cfg.irl.hidden, seed=cfg.seed)
     actor = make_forward_rl(cfg, seed=cfg.seed + 1).actor
     envs = {n: build_irl_env(cfg, n, reward_fn(net), goed) for n in names}
     return net, actor, envs, sample_episodes
@@ -674,6 +694,11 @@ def check_estimator_config(irl) -> None:
         raise ConfigError(f"irl.replay must be >= 0 (0 = every round), got {irl.replay}")
     if int(irl.replay_states) < 0:
         raise ConfigError(f"irl.replay_states must be >= 0 (0 = all), got {irl.replay_states}")
+    if bool(irl.memory) and irl.estimator != "conditional":
+        raise ConfigError(f"irl.memory=true needs irl.estimator=conditional (the {irl.estimator} estimator "
+                          "scores single states, which carry no previous velocity); set irl.memory=false")
+    if float(irl.anchor) < 0:
+        raise ConfigError(f"irl.anchor must be >= 0, got {irl.anchor}")
 
 
 def replay_policy_states(state: IrlState, fresh: torch.Tensor, irl) -> torch.Tensor:
@@ -744,8 +769,10 @@ def irl_round(state: IrlState, envs: IrlEnvs, expert_feats: torch.Tensor, expert
         out = conditional_update(state.net, state.opt, state.sampler, state.sampler_opt, transitions,
                                  generator=state.generator, steps=irl.reward_steps, batch=irl.batch,
                                  samples=int(irl.cond_samples), broad=float(irl.sampler_broad),
-                                 broad_std=float(irl.sampler_init_std))
+                                 broad_std=float(irl.sampler_init_std), anchor=float(irl.anchor),
+                                 level=float(irl.reward_init_bias))
         row["maxent_loss"] = out["loss"]
+        row["g_expert"] = out["g_expert"]
         row["sampler_ess"], row["sampler_std"] = out["ess"], out["q_std"]
     else:
         contrast = replay_policy_states(state, policy, irl)
@@ -806,4 +833,5 @@ def _env_phase(state: IrlState, envs: IrlEnvs, expert_hist: np.ndarray, irl, see
                 "collision_goed": sg["collision_rate"], "collision_te": st["collision_rate"],
                 "steps_goed": sg["episode_steps"], "steps_te": st["episode_steps"],
                 "monitor_states_goed": sg["monitor_states"], "monitor_states_te": st["monitor_states"]})
-    return torch.as_tensor(np.concatenate([goed.features, te.features]), dtype=torch.float32)
+    width = int(getattr(state.net, "in_dim", 24))
+    return torch.as_tensor(np.concatenate([goed.inputs(width), te.inputs(width)]), dtype=torch.float32)

@@ -27,6 +27,17 @@ The successor σ'(s_t, a) of taking velocity a instead of the expert's a_t is th
 Δ = (a − a_t)·Δt, with own velocity a (:func:`idc.algos.irl_eval.shift_next_features`, exact in a box scene
 with at most 4 neighbours; the neighbours are where they are at t+1 whatever the walker does). Training sees
 only the draws of q_φ, never the rotated or re-speeded steps the held-out AUC scores.
+
+**Memory** (``memory=True``, :data:`idc.envs.observation.SOCIAL_MEMORY_LAYOUT`, issue 22): g_θ reads σ_{t+1}
+and the walker's previous velocity v_t (the own velocity of σ_t), the same for the expert's successor and
+every drawn one — one step of the walker's own past, which the issue allows. Without it g_θ cannot tell a
+smooth step from a sudden turn of the same speed and heading to the goal.
+
+**Anchor** (``anchor`` > 0): ℓ(θ) is invariant to adding a constant to g_θ (the softmax), so the reward's level
+is free and drifts (it did: the IRL loop's learner saw R_θ fall towards −1 and stopped reaching goals).
+The loss gets ``anchor · (mean_batch g_θ(σ^E_{t+1}) − level)²``, which pins the batch mean of the expert
+logits at ``level`` (R = ½(tanh level − 1) on an average expert step) and leaves the differences, which is
+all the likelihood identifies, to ℓ(θ). Not part of MaxEnt: a normalisation of its free constant.
 """
 
 from __future__ import annotations
@@ -39,7 +50,7 @@ import pandas as pd
 import torch
 from torch import nn
 
-from idc.envs.observation import normalise_social
+from idc.envs.observation import SOCIAL_LAYOUT, SOCIAL_MEMORY_LAYOUT, normalise_reward_input, normalise_social
 
 __all__ = ["SamplingPolicy", "Transitions", "conditional_update", "expert_transitions"]
 
@@ -55,6 +66,17 @@ class Transitions:
     next: np.ndarray
     action: np.ndarray
     dt: np.ndarray
+    memory: bool = False
+
+    @property
+    def layout(self):
+        """The reward's input layout: :data:`SOCIAL_MEMORY_LAYOUT` with ``memory``, else :data:`SOCIAL_LAYOUT`."""
+        return SOCIAL_MEMORY_LAYOUT if self.memory else SOCIAL_LAYOUT
+
+    def next_input(self, idx) -> np.ndarray:
+        """Raw reward inputs of the expert's successors σ_{t+1} at ``idx`` (n, 24 or 26: v_t appended)."""
+        nxt = self.next[idx]
+        return np.concatenate([nxt, self.now[idx, 22:24]], axis=1) if self.memory else nxt
 
     @property
     def state(self) -> np.ndarray:
@@ -64,9 +86,9 @@ class Transitions:
         return int(self.now.shape[0])
 
 
-def expert_transitions(df: pd.DataFrame, dt) -> Transitions:
+def expert_transitions(df: pd.DataFrame, dt, memory: bool = False) -> Transitions:
     """Every GOED row t of ``df`` whose successor row t+1 (same episode) exists. ``dt``: one float or a
-    mapping scene → seconds."""
+    mapping scene → seconds; ``memory``: the reward reads v_t beside σ_{t+1} (module docstring)."""
     df = df.sort_values(["episode", "step"], kind="stable")
     ep, st = df["episode"].to_numpy(), df["step"].to_numpy()
     rows = np.flatnonzero(np.r_[(ep[1:] == ep[:-1]) & (st[1:] == st[:-1] + 1), False])
@@ -76,7 +98,7 @@ def expert_transitions(df: pd.DataFrame, dt) -> Transitions:
         dts = np.full(len(df), float(dt))
     else:
         dts = df["scene"].map(lambda s: float(dt[s])).to_numpy(np.float64)
-    return Transitions(feats[rows], feats[rows + 1], act[rows], dts[rows])
+    return Transitions(feats[rows], feats[rows + 1], act[rows], dts[rows], memory=bool(memory))
 
 
 class SamplingPolicy(nn.Module):
@@ -111,26 +133,28 @@ class SamplingPolicy(nn.Module):
 
 
 def _successors(tr: Transitions, idx: np.ndarray, actions: np.ndarray) -> np.ndarray:
-    """Normalised σ' (n, K, 24) of taking ``actions`` (n, K, 2) at the states ``idx`` of ``tr``."""
+    """Normalised σ' (n, K, D) of taking ``actions`` (n, K, 2) at the states ``idx`` of ``tr`` (D = 24, or
+    26 with ``tr.memory``: the previous velocity v_t is the same for every action)."""
     from idc.algos.irl_eval import shift_next_features
 
     delta = (actions - tr.action[idx, None, :]) * tr.dt[idx, None, None]
-    raw = shift_next_features(tr.next[idx], delta, actions)
-    n, k = raw.shape[:2]
-    return normalise_social(raw.reshape(n * k, 24)).reshape(n, k, 24)
+    raw = shift_next_features(tr.next_input(idx), delta, actions)
+    n, k, d = raw.shape
+    return normalise_reward_input(raw.reshape(n * k, d), tr.layout).reshape(n, k, d)
 
 
 def conditional_update(net: nn.Module, opt: torch.optim.Optimizer, policy: SamplingPolicy,
                        policy_opt: torch.optim.Optimizer, tr: Transitions, *, generator: torch.Generator,
                        steps: int, batch: int, samples: int, broad: float = 0.0,
-                       broad_std: float = 1.0) -> dict[str, float]:
+                       broad_std: float = 1.0, anchor: float = 0.0, level: float = 1.0) -> dict[str, float]:
     """``steps`` reward steps on ℓ(θ) (module docstring), each on ``batch`` expert transitions of ``tr``
     (drawn with ``generator``) with ``samples`` draws per transition, each followed by one
     importance-weighted maximum-likelihood step of ``policy``. A fraction ``broad`` of the draws comes from
     the initial sampling policy (mean 0, std ``broad_std`` [m/s], state-independent) and the weights use the
     mixture's density (defensive importance sampling), so states far from the experts' steps stay in the
-    background after ``policy`` has narrowed onto them. Returns the mean loss, the mean effective
-    sample size of the weights (1 … K + 1) and the policy's mean std [m/s].
+    background after ``policy`` has narrowed onto them. Returns the mean loss ℓ(θ) (without the anchor), the mean effective
+    sample size of the weights (1 … K + 1), the policy's mean std [m/s] and the mean expert logit
+    ``g_expert`` (``anchor`` > 0 adds ``anchor · (mean g_expert − level)²`` to the loss, module docstring).
 
     Raises :class:`idc.algos.maxent.NonFiniteError` on a NaN/inf loss or gradient (parameters restored)."""
     import copy
@@ -141,7 +165,8 @@ def conditional_update(net: nn.Module, opt: torch.optim.Optimizer, policy: Sampl
               copy.deepcopy(policy.state_dict()), copy.deepcopy(policy_opt.state_dict()))
     logits = getattr(net, "logits", net)
     state_all = torch.as_tensor(tr.state, dtype=torch.float32)
-    sums = {"loss": 0.0, "ess": 0.0, "q_std": 0.0}
+    sums = {"loss": 0.0, "ess": 0.0, "q_std": 0.0, "g_expert": 0.0}
+    width = tr.layout.dim
     for step in range(steps):
         idx = torch.randint(0, len(tr), (batch,), generator=generator).numpy()
         s = state_all[idx]
@@ -160,9 +185,11 @@ def conditional_update(net: nn.Module, opt: torch.optim.Optimizer, policy: Sampl
                          - 0.5 * math.log(2 * math.pi)).sum(-1)
                 frac = n_broad / samples
                 log_q = torch.logaddexp(log_q + math.log1p(-frac), log_b + math.log(frac)) if frac < 1 else log_b
-        g = logits(succ.reshape(-1, 24)).reshape(batch, samples + 1)
+        g = logits(succ.reshape(-1, width)).reshape(batch, samples + 1)
         scores = g - log_q
-        loss = (-scores[:, 0] + torch.logsumexp(scores, dim=1)).mean()
+        ce = (-scores[:, 0] + torch.logsumexp(scores, dim=1)).mean()
+        g_expert = g[:, 0].mean()
+        loss = ce + anchor * (g_expert - level).pow(2) if anchor > 0 else ce
         opt.zero_grad(set_to_none=True)
         loss.backward()
         params = [p for p in net.parameters() if p.grad is not None]
@@ -178,7 +205,8 @@ def conditional_update(net: nn.Module, opt: torch.optim.Optimizer, policy: Sampl
         policy_opt.zero_grad(set_to_none=True)
         q_loss.backward()
         policy_opt.step()
-        sums["loss"] += float(loss.detach())
+        sums["loss"] += float(ce.detach())
         sums["ess"] += float((1.0 / torch.softmax(scores.detach(), 1).pow(2).sum(1)).mean())
         sums["q_std"] += float(log_std.exp().mean())
+        sums["g_expert"] += float(g_expert.detach())
     return {k: v / steps for k, v in sums.items()}

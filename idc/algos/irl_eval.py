@@ -13,6 +13,8 @@ moving at a'. Its next features σ' (:func:`shift_next_features`) are σ_{t+1} w
   distance, padding slots kept last. This is the one approximation: a pedestrian outside the 4 nearest of
   p_{t+1} cannot enter the 4 nearest of p' (the slots carry only the 4 nearest);
 * own velocity a' (σ's velocity is the backward difference, which at t+1 is the action taken at t).
+* with a reward of the memory layout (:data:`idc.envs.observation.SOCIAL_MEMORY_LAYOUT`, 26 columns) both
+  σ_{t+1} and σ' carry the same previous velocity v_t (the real one at t: the walker's past is not perturbed).
 
 The ranking accuracy is the paired AUC (:func:`paired_auc`): the fraction of (state, perturbation) pairs
 with R_θ(σ_{t+1}) > R_θ(σ'), ties counting ½, overall, per perturbation, per kind (rotation / speed) and
@@ -33,10 +35,17 @@ import numpy as np
 import pandas as pd
 import torch
 
-from idc.envs.observation import N_NEIGHBOURS, PAD_REL_POS, normalise_social
+from idc.envs.observation import (
+    N_NEIGHBOURS,
+    PAD_REL_POS,
+    SOCIAL_LAYOUT,
+    SOCIAL_MEMORY_LAYOUT,
+    FeatureLayout,
+    normalise_reward_input,
+)
 
 __all__ = ["HEURISTICS", "PERTURBATIONS", "WALKING_SPEED", "compare_aucs", "heldout_auc", "heuristic_scores", "kind_aucs", "next_step_pairs", "paired_auc", "perturbation_kind",
-           "perturbed_actions", "shift_next_features"]
+           "perturbed_actions", "reward_layout", "score_raw", "shift_next_features"]
 
 #: name -> (rotation [deg], speed factor)
 PERTURBATIONS: dict[str, tuple[float, float]] = {
@@ -84,10 +93,11 @@ def shift_next_features(raw_next, delta, new_vel) -> np.ndarray:
     """σ' of a displaced next state (module docstring), raw units.
 
     Args:
-        raw_next: (N, 24) raw σ_{t+1} (SOCIAL_LAYOUT order, metres and m/s).
+        raw_next: (N, D) raw σ_{t+1} (SOCIAL_LAYOUT order, metres and m/s; D = 24, or 26 with the memory
+            columns of SOCIAL_MEMORY_LAYOUT, which are copied unchanged).
         delta: (N, K, 2) displacement Δ = p' − p_{t+1} [m]; new_vel: (N, K, 2) own velocity at p' [m/s].
     Returns:
-        (N, K, 24) raw σ'.
+        (N, K, D) raw σ'.
     """
     x = np.asarray(raw_next, dtype=np.float64)
     d = np.asarray(delta, dtype=np.float64)
@@ -111,12 +121,28 @@ def shift_next_features(raw_next, delta, new_vel) -> np.ndarray:
     return out
 
 
+def reward_layout(net) -> FeatureLayout:
+    """The input layout of a reward net: :data:`SOCIAL_MEMORY_LAYOUT` for 26 inputs, else :data:`SOCIAL_LAYOUT`."""
+    return SOCIAL_MEMORY_LAYOUT if int(getattr(net, "in_dim", SOCIAL_LAYOUT.dim)) == SOCIAL_MEMORY_LAYOUT.dim \
+        else SOCIAL_LAYOUT
+
+
+def score_raw(net: torch.nn.Module, raw) -> np.ndarray:
+    """R_θ of raw reward inputs (..., D) (D = the net's layout width), normalised by that layout; no grad."""
+    raw = np.asarray(raw, dtype=np.float64)
+    lay = reward_layout(net)
+    with torch.no_grad():
+        x = normalise_reward_input(raw.reshape(-1, raw.shape[-1]), lay)
+        return net(torch.as_tensor(x, dtype=torch.float32)).double().numpy().reshape(raw.shape[:-1])
+
+
 def next_step_pairs(df: pd.DataFrame, dt: float | Mapping[str, float], min_speed: float = 0.2,
-                    names=tuple(PERTURBATIONS)) -> tuple[np.ndarray, np.ndarray]:
+                    names=tuple(PERTURBATIONS), memory: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Real and perturbed next raw features of the GOED rows ``df`` (normally one split).
 
     ``dt``: the sampling interval [s], one float or per ``scene``. Returns ``real`` (N, 24) and
     ``perturbed`` (N, K, 24) raw σ, one row per step t with a successor row and ‖a_t‖ ≥ ``min_speed``.
+    ``memory``: 26 columns (:data:`SOCIAL_MEMORY_LAYOUT`), the real previous velocity v_t appended to both.
     """
     df = df.sort_values(["episode", "step"], kind="stable")
     ep, st = df["episode"].to_numpy(), df["step"].to_numpy()
@@ -130,6 +156,8 @@ def next_step_pairs(df: pd.DataFrame, dt: float | Mapping[str, float], min_speed
     else:
         dts = np.full(len(df), float(dt))
     real = feats[rows + 1]
+    if memory:
+        real = np.concatenate([real, feats[rows, 22:24]], axis=1)
     act = a[rows]
     new_a = perturbed_actions(act, names)
     delta = (new_a - act[:, None, :]) * dts[rows, None, None]
@@ -143,7 +171,7 @@ def heldout_auc(net: torch.nn.Module, df: pd.DataFrame, dt: float | Mapping[str,
     ``max_rows`` > 0 evaluates a seeded subset of that many steps (``np.random.default_rng(seed)``).
     """
     names = tuple(PERTURBATIONS)
-    real, pert = next_step_pairs(df, dt, min_speed, names)
+    real, pert = next_step_pairs(df, dt, min_speed, names, memory=reward_layout(net) is SOCIAL_MEMORY_LAYOUT)
     if max_rows and real.shape[0] > max_rows:
         idx = np.sort(np.random.default_rng(seed).choice(real.shape[0], max_rows, replace=False))
         real, pert = real[idx], pert[idx]
@@ -151,10 +179,7 @@ def heldout_auc(net: torch.nn.Module, df: pd.DataFrame, dt: float | Mapping[str,
     if n == 0:
         return {"auc": float("nan"), **{f"auc/{m}": float("nan") for m in names},
                 **{f"auc/{kd}": float("nan") for kd in ("rotation", "speed", "balanced")}, "pairs": 0}
-    with torch.no_grad():
-        r = net(torch.as_tensor(normalise_social(real), dtype=torch.float32)).double().numpy()
-        p = net(torch.as_tensor(normalise_social(pert.reshape(n * k, 24)), dtype=torch.float32))
-        p = p.double().numpy().reshape(n, k)
+    r, p = score_raw(net, real), score_raw(net, pert)
     out = {"auc": paired_auc(r, p)}
     out.update({f"auc/{m}": paired_auc(r, p[:, j]) for j, m in enumerate(names)})
     out.update(kind_aucs(r, p, names))
@@ -225,10 +250,11 @@ def compare_aucs(net: torch.nn.Module | None, real, perturbed, names=tuple(PERTU
         return out
     scored = {h: (heuristic_scores(real, h), heuristic_scores(pert, h)) for h in HEURISTICS}
     if net is not None:
-        with torch.no_grad():
-            r = net(torch.as_tensor(normalise_social(real), dtype=torch.float32)).double().numpy()
-            p = net(torch.as_tensor(normalise_social(pert.reshape(n * k, 24)), dtype=torch.float32))
-        scored = {"reward": (r, p.double().numpy().reshape(n, k)), **scored}
+        width = reward_layout(net).dim
+        if real.shape[-1] != width:
+            raise ValueError(f"compare_aucs: the reward reads {width} columns, the pairs have {real.shape[-1]} "
+                             "(next_step_pairs(memory=...) must match the reward's layout)")
+        scored = {"reward": (score_raw(net, real), score_raw(net, pert)), **scored}
     res = {name: _aucs(r, p, names) for name, (r, p) in scored.items()}
     for name, d in res.items():
         out.update({f"{name}/{key}": v for key, v in d.items()})

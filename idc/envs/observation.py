@@ -126,6 +126,13 @@ def _layout(version: str, cols: list[tuple[str, float, float, float]]) -> Featur
 
 #: σ of §5.3 (24 columns): goal vector, 4 boundary distances, 4 × (Δx, Δy, vx, vy), own velocity.
 SOCIAL_LAYOUT = _layout("social-24-v1", _GOAL + _BOUNDARY + _neighbour_columns() + _OWN_VEL)
+#: σ with one step of memory (26 columns, issue 22): :data:`SOCIAL_LAYOUT` + the own velocity one expert step
+#: (Δt_E = 0.4 s) earlier, v_prev = v − Δt_E · dv/dt (:func:`social_memory_features`). The input of the learned
+#: reward since layout v2; :data:`SOCIAL_LAYOUT` stays loadable (older rewards read 24 columns).
+SOCIAL_MEMORY_LAYOUT = _layout("social-26-mem-v2", _GOAL + _BOUNDARY + _neighbour_columns() + _OWN_VEL
+                               + [("prev_vx", VEL_SCALE, -np.inf, np.inf), ("prev_vy", VEL_SCALE, -np.inf, np.inf)])
+#: the reward-net input layouts by version (a saved reward names one of them)
+REWARD_LAYOUTS = {lay.version: lay for lay in (SOCIAL_LAYOUT, SOCIAL_MEMORY_LAYOUT)}
 #: IDC-SRAN state of §5.1 (30 columns).
 IDC_LAYOUT = _layout("idc-30-v1", _POS + _GOAL + _BOUNDARY + _neighbour_columns() + _TORQUE + _OWN_VEL)
 #: ADM-RL state of §5.2: the first 24 columns of IDC_LAYOUT.
@@ -259,6 +266,34 @@ def normalise_social(features) -> np.ndarray:
     """Normalise raw σ (M, 24) by :data:`SOCIAL_LAYOUT` (§5.1 scalings, see the module table)."""
     f = _arr("features", features, (SOCIAL_LAYOUT.dim,))
     return _normalise(f, SOCIAL_LAYOUT)
+
+
+def social_memory_features(social, prev_vel) -> np.ndarray:
+    """Raw σ with memory (M, 26), :data:`SOCIAL_MEMORY_LAYOUT`: raw σ (M, 24) and the own velocity one
+    expert step earlier ``prev_vel`` (M, 2) [m/s]. A GOED transition t → t+1 has v_prev = v_t exactly; a
+    simulator stepping at Δt ≠ Δt_E passes v − Δt_E · (Δv/Δt) (its last acceleration held for 0.4 s)."""
+    f = _arr("social", social, (SOCIAL_LAYOUT.dim,))
+    return np.concatenate([f, _arr("prev_vel", prev_vel, (2,), f.shape[0])], axis=1)
+
+
+def reward_input_layout(memory: bool) -> FeatureLayout:
+    """The reward net's input layout: :data:`SOCIAL_MEMORY_LAYOUT` with ``memory``, else :data:`SOCIAL_LAYOUT`."""
+    return SOCIAL_MEMORY_LAYOUT if memory else SOCIAL_LAYOUT
+
+
+def reward_layout_named(version: str, names) -> FeatureLayout:
+    """The :data:`REWARD_LAYOUTS` entry a saved reward names; ``ValueError`` (one line) for any other."""
+    lay = REWARD_LAYOUTS.get(str(version))
+    if lay is None or list(lay.names) != [str(n) for n in names]:
+        raise ValueError(f"feature layout {version!r} is none of {', '.join(sorted(REWARD_LAYOUTS))}")
+    return lay
+
+
+def normalise_reward_input(features, layout: FeatureLayout) -> np.ndarray:
+    """Normalise raw reward inputs (M, layout.dim) by ``layout`` (:data:`SOCIAL_LAYOUT` or
+    :data:`SOCIAL_MEMORY_LAYOUT`, the same §5.1 scalings)."""
+    f = _arr("features", features, (layout.dim,))
+    return _normalise(f, layout)
 
 
 # ------------------------------------------------------------------------------------------ robot state

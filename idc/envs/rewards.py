@@ -638,6 +638,11 @@ def _comfort(b: StepBatch) -> np.ndarray:
 def _social(b: StepBatch) -> np.ndarray:
     from idc.envs import observation
 
-    feats = observation.normalise_social(observation.social_features(
-        b.pos, b.vel, b.target, b.boundary, b.ped_pos, b.ped_vel, b.ped_mask, neighbours=b.near_idx))
+    raw = observation.social_features(
+        b.pos, b.vel, b.target, b.boundary, b.ped_pos, b.ped_vel, b.ped_mask, neighbours=b.near_idx)
+    if getattr(b.social_fn, "memory", False):  # a reward of SOCIAL_MEMORY_LAYOUT: + velocity Δt_E earlier
+        raw = observation.social_memory_features(raw, b.vel - EXPERT_DT * b.accel)
+        feats = observation.normalise_reward_input(raw, observation.SOCIAL_MEMORY_LAYOUT)
+    else:
+        feats = observation.normalise_social(raw)
     return np.asarray(b.social_fn(feats), dtype=np.float64)

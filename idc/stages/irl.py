@@ -276,7 +276,7 @@ def _run(cfg: Config, mlrun) -> StageResult:
     from idc.algos import ciirl, irl_eval
     from idc.algos.reward_loss import RewardLossMonitor
     from idc.algos.rl import setup_runtime
-    from idc.envs.observation import SOCIAL_LAYOUT
+    from idc.envs.observation import normalise_reward_input, reward_input_layout
     from idc.models.reward_net import RewardNet, make_reward_optimizer, save_reward
     from idc.stages.goed import goed_dir
 
@@ -296,10 +296,16 @@ def _run(cfg: Config, mlrun) -> StageResult:
     mlrun.log_dataset("goed", goed_dir(cfg) / "goed.parquet", "training", df=goed)
     train, val = goed[goed["split"] == "train"], goed[goed["split"] == "val"]
     expert_np, expert_hist = ciirl.expert_arrays(train, max_steps=irl.sample_max_steps)
+    layout = reward_input_layout(bool(irl.memory))
+    if irl.memory:  # B_E as the reward reads it: every expert successor σ_{t+1} with its v_t (conditional only)
+        from idc.algos.conditional import expert_transitions
+
+        tr_all = expert_transitions(train, cfg.data.dt, memory=True)
+        expert_np = normalise_reward_input(tr_all.next_input(np.arange(len(tr_all))), layout)
     expert_feats = torch.as_tensor(expert_np, dtype=torch.float32)
 
     torch.manual_seed(cfg.seed)  # the collectors' action sampling draws from the global torch RNG
-    net = RewardNet(SOCIAL_LAYOUT.names, SOCIAL_LAYOUT.version, hidden_sizes=irl.hidden, seed=cfg.seed)
+    net = RewardNet(layout.names, layout.version, hidden_sizes=irl.hidden, seed=cfg.seed)
     with torch.no_grad():
         net.g[-1].bias.fill_(float(irl.reward_init_bias))
     state = ciirl.IrlState(net=net, opt=make_reward_optimizer(net, irl.lr, irl.weight_decay),
@@ -309,7 +315,7 @@ def _run(cfg: Config, mlrun) -> StageResult:
     if irl.estimator == "conditional":  # one-step GCL: expert transitions and the sampling policy q_phi
         from idc.algos.conditional import SamplingPolicy, expert_transitions
 
-        transitions = expert_transitions(train, cfg.data.dt)
+        transitions = expert_transitions(train, cfg.data.dt, memory=bool(irl.memory))
         state.sampler = SamplingPolicy(init_std=irl.sampler_init_std, min_std=irl.sampler_min_std,
                                        max_std=irl.sampler_max_std, seed=cfg.seed + 3)
         state.sampler_opt = torch.optim.Adam(state.sampler.parameters(), lr=irl.sampler_lr)
@@ -346,7 +352,7 @@ def _run(cfg: Config, mlrun) -> StageResult:
     # one unit: the resume checkpoint (updated in place) and `idc irl score`'s scores/ carry over
     unit = io.stage_output(dest, "irl", keep=("checkpoint.pt", "scores"))
     save_reward(unit.path / "reward.pt", net, config=reward_config(cfg), extra={
-        "layout": SOCIAL_LAYOUT.to_dict(), "rounds": metrics["rounds"], "stage": "irl"})
+        "layout": layout.to_dict(), "rounds": metrics["rounds"], "stage": "irl"})
     _write_curves(unit.path, rows)
     io.write_json(unit.path / "metrics.json", content)
     io.write_json(unit.path / "headline.json",
@@ -358,7 +364,7 @@ def _run(cfg: Config, mlrun) -> StageResult:
                               timings=timings)
     fig = dest / "fig_reward_loss.png"
     mlrun.log_metrics({f"summary/irl/{k}": v for k, v in _finite(metrics).items()})
-    mlrun.log_model(net, "reward", np.zeros((2, len(SOCIAL_LAYOUT.names)), np.float32))
+    mlrun.log_model(net, "reward", np.zeros((2, layout.dim), np.float32))
     mlrun.log_artifacts(dest)
     per_scene = "; ".join(
         f"{sc} {metrics[f'val_{sc}_reward_auc']:.3f} (heuristics {metrics[f'val_{sc}_goal_auc']:.3f} / "
@@ -422,7 +428,7 @@ def val_comparison(net, val, dt) -> dict[str, float]:
     scenes = sorted(val["scene"].unique())
     for scene in [*scenes, "all"]:
         rows = val if scene == "all" else val[val["scene"] == scene]
-        real, pert = irl_eval.next_step_pairs(rows, dt)
+        real, pert = irl_eval.next_step_pairs(rows, dt, memory=irl_eval.reward_layout(net).dim > 24)
         cmp = irl_eval.compare_aucs(net, real, pert)
         out.update({f"val_{scene}_{k.replace('/', '_')}": v for k, v in cmp.items()})
     return out
@@ -440,6 +446,20 @@ def read_tracks(path: Path, dt: float):
         raise IdcError(msg if msg.startswith((str(path), path.name)) else f"{path}: {msg}") from None
 
 
+def load_social_reward(path: Path):
+    """A reward checkpoint of either input layout (:data:`idc.envs.observation.REWARD_LAYOUTS`: the 24-column
+    σ or σ with memory); another layout is a one-line CheckpointError."""
+    from idc.envs.observation import reward_layout_named
+    from idc.models.reward_net import CheckpointError, load_reward
+
+    net = load_reward(path)
+    try:
+        reward_layout_named(net.layout_version, net.feature_names)
+    except ValueError as exc:
+        raise CheckpointError(f"{path}: {exc}") from None
+    return net
+
+
 def score(cfg: Config, path: str | Path) -> StageResult:
     """Score an ETH/UCY trajectory file with a saved reward: the paired AUC of :mod:`idc.algos.irl_eval`.
 
@@ -451,16 +471,13 @@ def score(cfg: Config, path: str | Path) -> StageResult:
     comparison) and ``<file stem>.csv`` (per pedestrian: steps, mean/min/max R_θ). Without
     ``irl.reward_path`` the reward is ``outputs/irl/<scene>/reward.pt``, or the shipped one under ``models/``.
     """
-    import torch
     from rich.console import Console
     from rich.markup import escape
 
     from idc import shipped
     from idc.algos import irl_eval
     from idc.data.goed import FEATURE_COLUMNS, build_goed, fit_walkable_box
-    from idc.envs.observation import SOCIAL_LAYOUT, normalise_social
     from idc.envs.scene import make_box_scene
-    from idc.models.reward_net import load_reward
 
     path = Path(path)
     if not path.is_file():
@@ -471,8 +488,7 @@ def score(cfg: Config, path: str | Path) -> StageResult:
         reward_path = Path(cfg.irl.reward_path)
     else:
         reward_path = shipped.fallback(cfg, irl_dir(cfg) / "reward.pt", "reward")
-    net = load_reward(reward_path, expected_feature_names=SOCIAL_LAYOUT.names,
-                      expected_layout_version=SOCIAL_LAYOUT.version)
+    net = load_social_reward(reward_path)
     box = fit_walkable_box(tracks, cfg.goed.box_pad)
     scene = make_box_scene(*box, name=path.stem)
     try:
@@ -482,14 +498,21 @@ def score(cfg: Config, path: str | Path) -> StageResult:
         raise IdcError(f"{path}: {exc}") from None
     if df.empty:
         raise IdcError(f"{path}: no pedestrian with at least two rows to score")
-    real, pert = irl_eval.next_step_pairs(df, dt)
+    memory = irl_eval.reward_layout(net).dim > 24
+    real, pert = irl_eval.next_step_pairs(df, dt, memory=memory)
     if real.shape[0] == 0:
         raise IdcError(f"{path}: no step with a successor and a speed of at least 0.2 m/s to pair")
     cmp = irl_eval.compare_aucs(net, real, pert)
-    with torch.no_grad():
-        feats = normalise_social(df[list(FEATURE_COLUMNS)].to_numpy(np.float64))
-        r = net(torch.as_tensor(feats, dtype=torch.float32)).double().numpy()
-    per = (df.assign(reward=r).groupby("ped")["reward"]
+    raw = df.sort_values(["episode", "step"], kind="stable")
+    feats = raw[list(FEATURE_COLUMNS)].to_numpy(np.float64)
+    if memory:  # each row's previous velocity: the row before's own velocity (the first row: its own)
+        ep = raw["episode"].to_numpy()
+        prev = np.r_[feats[:1, 22:24], feats[:-1, 22:24]]
+        first = np.r_[True, ep[1:] != ep[:-1]]
+        prev[first] = feats[first, 22:24]
+        feats = np.concatenate([feats, prev], axis=1)
+    r = irl_eval.score_raw(net, feats)
+    per = (raw.assign(reward=r).groupby("ped")["reward"]
            .agg(steps="size", mean_reward="mean", min_reward="min", max_reward="max").reset_index())
     scores_dir = irl_dir(cfg) / "scores"
     out_csv, out_json = scores_dir / f"{path.stem}.csv", scores_dir / f"{path.stem}.json"
