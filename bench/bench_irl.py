@@ -62,7 +62,7 @@ def bench_rounds(root: Path, rounds: int) -> None:
     res = {}
     for est in ("maxent", "conditional"):
         extra = [f"irl.estimator={est}", *(["irl.reward_steps=40", "irl.batch=512", "irl.lr=5e-5",
-                                            "irl.weight_decay=1e-4"] if est == "maxent" else [])]
+                                            "irl.weight_decay=1e-4", "irl.memory=false"] if est == "maxent" else [])]
         n = rounds if est == "conditional" else max(2, rounds // 5)  # the old round is ~5x the cost
         with tempfile.TemporaryDirectory() as tmp:
             (Path(tmp) / "data").symlink_to(root.resolve() / "data", target_is_directory=True)

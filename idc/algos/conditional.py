@@ -140,7 +140,7 @@ def _successors(tr: Transitions, idx: np.ndarray, actions: np.ndarray) -> np.nda
     delta = (actions - tr.action[idx, None, :]) * tr.dt[idx, None, None]
     raw = shift_next_features(tr.next_input(idx), delta, actions)
     n, k, d = raw.shape
-    return normalise_reward_input(raw.reshape(n * k, d), tr.layout).reshape(n, k, d)
+    return normalise_reward_input(raw.reshape(n * k, d), tr.layout).reshape(n, k, -1)
 
 
 def conditional_update(net: nn.Module, opt: torch.optim.Optimizer, policy: SamplingPolicy,

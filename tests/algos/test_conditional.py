@@ -104,3 +104,52 @@ def test_env_rounds_and_estimator_config_checks():
                        ({"replay": -1}, "irl.replay")):
         with pytest.raises(ConfigError, match=match):
             check_estimator_config(IrlConfig(**bad))
+
+
+def test_memory_transitions_give_every_successor_the_real_previous_velocity():
+    df = _walks()
+    tr = C.expert_transitions(df, 0.4, memory=True)
+    assert tr.layout.dim == 26 and tr.layout.names[:24] == C.SOCIAL_LAYOUT.names
+    idx = np.array([0, 3, 9])
+    nxt = tr.next_input(idx)
+    np.testing.assert_allclose(nxt[:, :24], tr.next[idx])
+    np.testing.assert_allclose(nxt[:, 24:], tr.now[idx, 22:24])  # v_t, the own velocity of sigma_t
+    acts = np.stack([tr.action[idx], tr.action[idx] * 0.5, -tr.action[idx]], axis=1)
+    succ = C._successors(tr, idx, acts)
+    assert succ.shape == (3, 3, 26)
+    prev = np.repeat((tr.now[idx, 22:24] / 1.5)[:, None, :], 3, axis=1)
+    np.testing.assert_allclose(succ[..., 24:], prev)  # the walker's past is the same for every action
+    np.testing.assert_allclose(succ[..., 22:24], acts / 1.5)
+    np.testing.assert_allclose(succ[:, 0, :24], C.normalise_social(tr.next[idx]))  # j = 0: the expert's
+
+
+def test_anchor_pins_the_mean_expert_logit_and_memory_nets_train():
+    df = _walks()
+    tr = C.expert_transitions(df, 0.4, memory=True)
+    full = torch.as_tensor(C.normalise_reward_input(tr.next_input(np.arange(len(tr))), tr.layout), dtype=torch.float32)
+    real, pert = irl_eval.next_step_pairs(df, 0.4, memory=True)
+    g = {}
+    for anchor in (0.0, 1.0):
+        lay = C.SOCIAL_MEMORY_LAYOUT
+        net = RewardNet(lay.names, lay.version, hidden_sizes=(32, 32), seed=0)
+        with torch.no_grad():
+            net.g[-1].bias.fill_(1.0)  # the level, as irl.reward_init_bias
+        opt = make_reward_optimizer(net, 3e-3, 0.0)
+        q = C.SamplingPolicy(seed=1)
+        q_opt = torch.optim.Adam(q.parameters(), lr=1e-3)
+        out = C.conditional_update(net, opt, q, q_opt, tr, generator=torch.Generator().manual_seed(0),
+                                   steps=60, batch=32, samples=8, anchor=anchor, level=1.0)
+        with torch.no_grad():
+            g[anchor] = float(net.logits(full).mean())
+        assert out["loss"] >= 0.0 and math.isfinite(out["g_expert"])
+        assert irl_eval.compare_aucs(net, real, pert)["reward/auc"] > 0.9  # never trained on the perturbations
+    # measured: 1.04 with the anchor, 2.27 without (the likelihood leaves the constant free)
+    assert abs(g[1.0] - 1.0) < 0.2 < abs(g[0.0] - 1.0), g
+
+
+def test_memory_needs_the_conditional_estimator_and_a_non_negative_anchor():
+    with pytest.raises(ConfigError, match="irl.memory"):
+        check_estimator_config(IrlConfig(estimator="maxent"))
+    check_estimator_config(IrlConfig(estimator="maxent", memory=False))
+    with pytest.raises(ConfigError, match="irl.anchor"):
+        check_estimator_config(IrlConfig(anchor=-1.0))

@@ -159,3 +159,24 @@ def test_compare_aucs_scores_reward_and_heuristics_on_the_same_pairs():
     no_net = irl_eval.compare_aucs(None, real, pert)
     assert "reward/auc" not in no_net and not any(k.startswith("margin/") for k in no_net)
     assert no_net["goal_walk/auc"] == cmp["goal_walk/auc"]
+
+
+def test_memory_pairs_carry_the_real_previous_velocity_and_match_the_reward_width():
+    df = _straight_walk(n_steps=5, speed=1.1)
+    df.loc[2:, "f22"] = 1.3  # the walker speeds up: v_t differs from v_{t+1} at step 1
+    real, pert = irl_eval.next_step_pairs(df, dt=0.4, memory=True)
+    assert real.shape == (4, 26) and pert.shape == (4, len(irl_eval.PERTURBATIONS), 26)
+    np.testing.assert_allclose(real[:, 24], df["f22"].to_numpy()[:4])  # v_t of row t beside sigma_{t+1}
+    np.testing.assert_allclose(pert[..., 24:], np.repeat(real[:, None, 24:], pert.shape[1], axis=1))
+    plain = irl_eval.next_step_pairs(df, dt=0.4)
+    np.testing.assert_allclose(real[:, :24], plain[0])
+    np.testing.assert_allclose(pert[..., :24], plain[1])
+    from idc.envs.observation import SOCIAL_LAYOUT, SOCIAL_MEMORY_LAYOUT
+    from idc.models.reward_net import RewardNet
+
+    net26 = RewardNet(SOCIAL_MEMORY_LAYOUT.names, SOCIAL_MEMORY_LAYOUT.version, hidden_sizes=(4,), seed=0)
+    assert irl_eval.reward_layout(net26) is SOCIAL_MEMORY_LAYOUT
+    assert irl_eval.reward_layout(RewardNet(SOCIAL_LAYOUT.names, "v", hidden_sizes=(4,))) is SOCIAL_LAYOUT
+    assert irl_eval.heldout_auc(net26, df, dt=0.4)["pairs"] == 4 * len(irl_eval.PERTURBATIONS)
+    with pytest.raises(ValueError, match="26 columns"):
+        irl_eval.compare_aucs(net26, *plain)
