@@ -48,7 +48,7 @@ def _rollout(env, act_fn, seed: int, gamma: float, penalty: float, max_steps: in
     d0 = np.where(m0, np.hypot(ped0[..., 0] - sim.q[:, None, 0], ped0[..., 1] - sim.q[:, None, 1]), np.inf)
     partner0 = sim.crowd.recorded_ids()[np.arange(B), d0.argmin(1)]
     ret, disc, rsum, n = np.zeros(B), np.ones(B), np.zeros(B), np.zeros(B)
-    psi, feats, ep = [], [], []
+    psi, feats, prevs, ep = [], [], [], []
     coll = {"wall": 0, "walked_into": 0, "partner": 0, "n": 0}
     with torch.no_grad():
         for _ in range(max_steps):
@@ -58,6 +58,7 @@ def _rollout(env, act_fn, seed: int, gamma: float, penalty: float, max_steps: in
             td = act_fn(td)
             psi.append(ciirl.psi_from_td(td)[run])
             feats.append(ciirl.social_from_td(td)[run].double().numpy())
+            prevs.append(ciirl.prev_velocity_from_td(td)[run].double().numpy())
             ep.append(np.flatnonzero(run))
             td = env.step(td)
             nxt = td["next"]
@@ -84,7 +85,7 @@ def _rollout(env, act_fn, seed: int, gamma: float, penalty: float, max_steps: in
                     coll["partner"] += int(rid[b, k] == partner0[b])
             td = nxt
     sample = ciirl.Sample(features=np.concatenate(feats), psi=np.concatenate(psi), episode=np.concatenate(ep),
-                          outcomes=sim.outcome.copy(), lengths=n.astype(np.int64))
+                          outcomes=sim.outcome.copy(), lengths=n.astype(np.int64), prev=np.concatenate(prevs))
     return {"ret": ret, "r_mean": rsum / np.maximum(n, 1), "sample": sample, "coll": coll}
 
 
@@ -109,7 +110,7 @@ def main(argv: list[str] | None = None) -> int:
     from idc.algos.irl_bc import tracking_action
     from idc.algos.reward_loss import RewardLossMonitor
     from idc.config import load_config
-    from idc.envs.observation import SOCIAL_LAYOUT
+    from idc.envs.observation import reward_input_layout
     from idc.errors import IdcError
     from idc.models.reward_net import RewardNet, make_reward_optimizer
     from idc.stages import irl as irl_stage
@@ -123,7 +124,8 @@ def main(argv: list[str] | None = None) -> int:
         ckpt = args.checkpoint or irl_stage.irl_dir(cfg) / "checkpoint.pt"
         if not Path(ckpt).is_file():
             raise IdcError(f"{ckpt}: no IRL checkpoint there")
-        net = RewardNet(SOCIAL_LAYOUT.names, SOCIAL_LAYOUT.version, hidden_sizes=irl.hidden, seed=cfg.seed)
+        lay = reward_input_layout(bool(irl.memory))
+        net = RewardNet(lay.names, lay.version, hidden_sizes=irl.hidden, seed=cfg.seed)
         state = ciirl.IrlState(net=net, opt=make_reward_optimizer(net, irl.lr, irl.weight_decay),
                                frl=ciirl.make_forward_rl(cfg, seed=cfg.seed + 1), monitor=RewardLossMonitor(),
                                generator=torch.Generator().manual_seed(int(cfg.seed)))

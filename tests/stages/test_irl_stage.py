@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from idc.config import load_config
-from idc.envs.observation import SOCIAL_LAYOUT, FeatureLayout
+from idc.envs.observation import SOCIAL_MEMORY_LAYOUT, FeatureLayout
 from idc.errors import IdcError
 from idc.models.reward_net import CheckpointError, RewardNet, read_reward_checkpoint, save_reward
 from idc.stages.sections import goed_replay_configs
@@ -90,26 +90,27 @@ def test_quick_stage_outputs(trained):
 
 def test_reward_round_trip_and_layout_error(trained, tmp_path):
     cfg, res = trained
-    ck = read_reward_checkpoint(res.outputs["reward"], expected_feature_names=SOCIAL_LAYOUT.names,
-                                expected_layout_version=SOCIAL_LAYOUT.version)
-    assert FeatureLayout.from_dict(ck.extra["layout"]) == SOCIAL_LAYOUT
+    lay = SOCIAL_MEMORY_LAYOUT  # irl.memory=true: sigma + the previous velocity (issue 22)
+    ck = read_reward_checkpoint(res.outputs["reward"], expected_feature_names=lay.names,
+                                expected_layout_version=lay.version)
+    assert FeatureLayout.from_dict(ck.extra["layout"]) == lay
     assert ck.config["irl"]["rounds"] == 3 and ck.extra["rounds"] == 3
     # the saved weights are the trained ones: same rewards as the net in the resume checkpoint
     state = torch.load(res.outputs["checkpoint"], weights_only=True)["state"]
-    net = RewardNet(SOCIAL_LAYOUT.names, SOCIAL_LAYOUT.version)
+    net = RewardNet(lay.names, lay.version)
     net.load_state_dict(state["net"])
-    x = torch.rand(16, 24)
+    x = torch.rand(16, 26)
     torch.testing.assert_close(ck.net(x), net(x))
 
     with pytest.raises(CheckpointError, match="feature layout mismatch"):
-        read_reward_checkpoint(res.outputs["reward"], expected_feature_names=list(SOCIAL_LAYOUT.names)[::-1])
+        read_reward_checkpoint(res.outputs["reward"], expected_feature_names=list(lay.names)[::-1])
     # a reward trained on another feature layout is refused by `idc irl score`, with a clear message
     from idc.stages import irl
 
     other = tmp_path / "other.pt"
     save_reward(other, RewardNet([f"x{i}" for i in range(24)], "other-v0", seed=0))
     track = cfg.paths.data + "/raw/eth_ucy/zara01/crowds_zara01.txt"
-    with pytest.raises(CheckpointError, match=r"other\.pt: feature layout mismatch"):
+    with pytest.raises(CheckpointError, match=r"other\.pt: feature layout 'other-v0' is none of"):
         irl.score(load_config([f"paths.root={cfg.paths.root}", "tracking.enabled=false",
                                f"irl.reward_path={other}"]), track)
 
