@@ -71,7 +71,7 @@ def bench_rounds(root: Path, rounds: int) -> None:
             t0 = time.perf_counter()
             out = irl.run(cfg)
             wall = time.perf_counter() - t0
-            curves = pd.read_csv(out.outputs["curves"]).iloc[1:]
+            curves = pd.read_csv(Path(out.outputs["curves"]).with_name("timings.csv")).iloc[1:]  # the time_* sidecar
         t = curves[["time_rl", "time_sample", "time_reward"]].mean()
         res[est] = t
         print(f"irl round estimator={est:11s} ({n} rounds): {t.sum():6.2f} s per round (forward RL "
