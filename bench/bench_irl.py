@@ -62,7 +62,7 @@ def bench_rounds(root: Path, rounds: int) -> None:
     res = {}
     for est in ("maxent", "conditional"):
         extra = [f"irl.estimator={est}", *(["irl.reward_steps=40", "irl.batch=512", "irl.lr=5e-5",
-                                            "irl.weight_decay=1e-4"] if est == "maxent" else [])]
+                                            "irl.weight_decay=1e-4", "irl.memory=false"] if est == "maxent" else [])]
         n = rounds if est == "conditional" else max(2, rounds // 5)  # the old round is ~5x the cost
         with tempfile.TemporaryDirectory() as tmp:
             (Path(tmp) / "data").symlink_to(root.resolve() / "data", target_is_directory=True)
@@ -71,7 +71,7 @@ def bench_rounds(root: Path, rounds: int) -> None:
             t0 = time.perf_counter()
             out = irl.run(cfg)
             wall = time.perf_counter() - t0
-            curves = pd.read_csv(out.outputs["curves"]).iloc[1:]
+            curves = pd.read_csv(Path(out.outputs["curves"]).with_name("timings.csv")).iloc[1:]  # the time_* sidecar
         t = curves[["time_rl", "time_sample", "time_reward"]].mean()
         res[est] = t
         print(f"irl round estimator={est:11s} ({n} rounds): {t.sum():6.2f} s per round (forward RL "

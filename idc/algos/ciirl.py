@@ -173,6 +173,11 @@ def check_estimator_config(irl) -> None:
         raise ConfigError(f"irl.replay must be >= 0 (0 = every round), got {irl.replay}")
     if int(irl.replay_states) < 0:
         raise ConfigError(f"irl.replay_states must be >= 0 (0 = all), got {irl.replay_states}")
+    if bool(irl.memory) and irl.estimator != "conditional":
+        raise ConfigError(f"irl.memory=true needs irl.estimator=conditional (the {irl.estimator} estimator "
+                          "scores single states, which carry no previous velocity); set irl.memory=false")
+    if float(irl.anchor) < 0:
+        raise ConfigError(f"irl.anchor must be >= 0, got {irl.anchor}")
 
 
 def replay_policy_states(state: IrlState, fresh: torch.Tensor, irl) -> torch.Tensor:
@@ -243,8 +248,10 @@ def irl_round(state: IrlState, envs: IrlEnvs, expert_feats: torch.Tensor, expert
         out = conditional_update(state.net, state.opt, state.sampler, state.sampler_opt, transitions,
                                  generator=state.generator, steps=irl.reward_steps, batch=irl.batch,
                                  samples=int(irl.cond_samples), broad=float(irl.sampler_broad),
-                                 broad_std=float(irl.sampler_init_std))
+                                 broad_std=float(irl.sampler_init_std), anchor=float(irl.anchor),
+                                 level=float(irl.reward_init_bias))
         row["maxent_loss"] = out["loss"]
+        row["g_expert"] = out["g_expert"]
         row["sampler_ess"], row["sampler_std"] = out["ess"], out["q_std"]
     else:
         contrast = replay_policy_states(state, policy, irl)
@@ -305,4 +312,5 @@ def _env_phase(state: IrlState, envs: IrlEnvs, expert_hist: np.ndarray, irl, see
                 "collision_goed": sg["collision_rate"], "collision_te": st["collision_rate"],
                 "steps_goed": sg["episode_steps"], "steps_te": st["episode_steps"],
                 "monitor_states_goed": sg["monitor_states"], "monitor_states_te": st["monitor_states"]})
-    return torch.as_tensor(np.concatenate([goed.features, te.features]), dtype=torch.float32)
+    width = int(getattr(state.net, "in_dim", 24))
+    return torch.as_tensor(np.concatenate([goed.inputs(width), te.inputs(width)]), dtype=torch.float32)

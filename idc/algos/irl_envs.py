@@ -85,6 +85,7 @@ def reward_fn(net: nn.Module) -> Callable[[np.ndarray], np.ndarray]:
             x = torch.as_tensor(np.asarray(feats), dtype=torch.float32)
             return net(x).double().numpy()
 
+    fn.memory = int(getattr(net, "in_dim", 24)) == 26  # the env's social term appends the memory columns
     return fn
 
 
@@ -173,11 +174,12 @@ def worker_setup(cfg, names, goed=None):
     :func:`idc.algos.forward_rl.make_forward_rl` draws with seed ``seed + 1``), the envs ``names`` and the
     episode sampler (:func:`idc.algos.irl_sampling.sample_episodes`)."""
     from idc.algos.irl_sampling import sample_episodes
-    from idc.envs.observation import SOCIAL_LAYOUT
+    from idc.envs.observation import SOCIAL_LAYOUT, reward_input_layout
     from idc.models.policy import make_actor
     from idc.models.reward_net import RewardNet
 
-    net = RewardNet(SOCIAL_LAYOUT.names, SOCIAL_LAYOUT.version, hidden_sizes=cfg.irl.hidden, seed=cfg.seed)
+    lay = reward_input_layout(bool(cfg.irl.memory))
+    net = RewardNet(lay.names, lay.version, hidden_sizes=cfg.irl.hidden, seed=cfg.seed)
     with torch.random.fork_rng():
         torch.manual_seed(int(cfg.seed) + 1)
         actor = make_actor(len(SOCIAL_LAYOUT.names), 2, tuple(int(h) for h in cfg.irl.policy_hidden),

@@ -41,6 +41,13 @@ class Sample:
     episode: np.ndarray
     outcomes: np.ndarray
     lengths: np.ndarray
+    prev: np.ndarray | None = None  # (M, 2) normalised own velocity Δt_E earlier (memory columns)
+
+    def inputs(self, width: int = 24) -> np.ndarray:
+        """RewardNet inputs: ``features`` (width 24) or with the memory columns appended (width 26)."""
+        if width == self.features.shape[1] or self.prev is None:
+            return self.features
+        return np.concatenate([self.features, self.prev], axis=1)
 
     @property
     def success_rate(self) -> float:
@@ -56,6 +63,16 @@ def social_from_td(td) -> torch.Tensor:
     obs = td["observation"]
     vel = unpack(td["log"])["velocity"][..., :2] / VEL_SCALE
     return torch.cat([obs[..., 2:24], vel], dim=-1)
+
+
+def prev_velocity_from_td(td) -> torch.Tensor:
+    """Normalised own velocity one expert step earlier (..., 2), the memory columns of
+    :data:`idc.envs.observation.SOCIAL_MEMORY_LAYOUT`: v − Δt_E · (logged acceleration), as the env's social
+    term computes it (:func:`idc.envs.rewards._social`)."""
+    from idc.envs.rewards import EXPERT_DT
+
+    log = unpack(td["log"])
+    return (log["velocity"][..., :2] - EXPERT_DT * log["acceleration"][..., :2]) / VEL_SCALE
 
 
 def psi_from_td(td) -> np.ndarray:
@@ -90,7 +107,8 @@ def sample_episodes(env, actor, seed: int, chunk: int = 25, max_steps: int | Non
     flat = roll[valid]
     ep = torch.arange(B)[:, None].expand_as(valid)[valid].numpy()
     return Sample(features=social_from_td(flat).double().numpy(), psi=psi_from_td(flat), episode=ep,
-                  outcomes=outcomes, lengths=valid.sum(1).numpy())
+                  outcomes=outcomes, lengths=valid.sum(1).numpy(),
+                  prev=prev_velocity_from_td(flat).double().numpy())
 
 
 def merge(samples: Sequence[Sample]) -> Sample:
@@ -99,9 +117,10 @@ def merge(samples: Sequence[Sample]) -> Sample:
     for s in samples:
         eps.append(s.episode + off)
         off += s.outcomes.size
+    prev = None if any(s.prev is None for s in samples) else np.concatenate([s.prev for s in samples])
     return Sample(np.concatenate([s.features for s in samples]), np.concatenate([s.psi for s in samples]),
                   np.concatenate(eps), np.concatenate([s.outcomes for s in samples]),
-                  np.concatenate([s.lengths for s in samples]))
+                  np.concatenate([s.lengths for s in samples]), prev)
 
 
 def sample_stats(sample: Sample, expert_hist: np.ndarray, net: nn.Module,
@@ -133,7 +152,7 @@ def sample_stats(sample: Sample, expert_hist: np.ndarray, net: nn.Module,
     plug = reward_loss.squared_error(expert_hist, reward_loss.visitation_histogram(cells))
     unb = reward_loss.squared_error_unbiased(expert_hist, cells, grp) if np.unique(grp).size > 1 else plug
     with torch.no_grad():
-        r = float(net(torch.as_tensor(sample.features, dtype=torch.float32)).mean())
+        r = float(net(torch.as_tensor(sample.inputs(int(getattr(net, "in_dim", 24))), dtype=torch.float32)).mean())
     return {"l_sq": max(unb, 0.0) if estimator == "unbiased" else plug, "l_sq_plugin": plug, "l_sq_u": unb,
             "reward": r, "success_rate": sample.success_rate, "collision_rate": sample.collision_rate,
             "episode_steps": float(np.mean(sample.lengths)), "monitor_states": int(psi.shape[0])}
