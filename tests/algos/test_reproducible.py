@@ -8,6 +8,7 @@ import io
 import pytest
 import torch
 
+from idc import checkpoint
 from idc.config import load_config
 from idc.stages import rl_setup
 from idc.stages.sections import train_scenes
@@ -28,9 +29,10 @@ def _train(root, collector: str) -> dict[str, str]:
         tr.close()
     tr.save_policy(root / "policy.pt", which="last")
     tr.checkpoint(root / "checkpoint.pt")
-    ck = torch.load(root / "checkpoint.pt", weights_only=True)
+    ck = checkpoint.load(root / "checkpoint.pt", "trainer")
     # checkpoint.pt also records the curves, whose wall-clock columns (fps, wall_s) differ from run to run
-    state = {k: ck[k] for k in ("actor", "critic", "optimizer", "torch_rng", "env", "iteration", "frames")}
+    state = {"tensors": ck.tensors,
+             **{k: ck.state[k] for k in ("optimizer", "torch_rng", "env", "iteration", "frames")}}
     return {"policy.pt": hashlib.sha256((root / "policy.pt").read_bytes()).hexdigest(),
             "threads": str(torch.get_num_threads()),
             "state": hashlib.sha256(_bytes(state)).hexdigest()}
