@@ -78,9 +78,6 @@ replay: 1                 # rounds of learner states pooled into B_pi: 1 = this 
 replay_states: 0          # learner states kept per round in that pool (0 = all)
 # issue 22: the reward's inputs and level (docs/DEVIATIONS.md)
 memory: true              # [P] the reward reads sigma_{t+1} and the own velocity one expert step (0.4 s) earlier (layout
-                          # social-26-mem-v2; the env's social term appends v - 0.4 s * dv/dt); false: the 24-column sigma.
-                          # profile=paper irl.rounds=160 irl.env_every=160 irl.bc_rounds=0: val AUC zara01 0.992, zara02 0.984,
-                          # eth (idc irl score, dt 0.667) 0.972 vs 0.944 for goal+walk; without memory (last session, 480
-                          # rounds) 0.959 / 0.928 / 0.910. docs/DEVIATIONS.md
+                          # social-26-mem-v2; the env's social term appends v - 0.4 s * dv/dt); false: the 24-column sigma (docs/DEVIATIONS.md)
 anchor: 1.0               # conditional: weight of anchor * (mean expert logit g - reward_init_bias)^2, which fixes the constant
                           # the one-step MaxEnt likelihood leaves free (R of an average expert step stays near -0.12)

@@ -8,7 +8,7 @@ from idc.stages.sections import train_scenes
 
 
 def test_a2c_scratch_is_a2c_without_any_warm_start(tmp_path):
-    cfg = load_config([f"paths.root={tmp_path}", "tracking.enabled=false", "+experiment=a2c_scratch"])
+    cfg = load_config([f"paths.root={tmp_path}", "tracking.enabled=false", "experiment=a2c_scratch"])
     assert cfg.algo.name.value == "a2c" and cfg.algo.epochs * cfg.algo.minibatches > 1
     assert not rl.imitates(cfg) and cfg.rl.bc_teacher is None and cfg.rl.init_policy is None
     assert cfg.rl.critic_warmup == 0
