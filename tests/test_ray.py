@@ -9,6 +9,7 @@ import pandas as pd
 import pytest
 import torch
 
+from idc import checkpoint
 from idc.config import load_config
 from idc.stages import evaluate, sweep
 from idc.stages import rl as rl_stage
@@ -68,7 +69,7 @@ def test_eval_on_ray_gives_the_local_rows(tmp_path, local_ray):
 def _run_files(root, run):
     d = root / "outputs" / "rl" / run
     curves = pd.read_csv(d / "curves.csv")
-    pol = torch.load(d / "policy.pt", map_location="cpu", weights_only=False)
+    pol = checkpoint.load(d / "policy.pt", "policy").tensors
     return curves, pol
 
 

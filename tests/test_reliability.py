@@ -363,10 +363,10 @@ def test_preflight_reports_free_space_and_stops_a_stage_before_any_work(tmp_path
         raise PermissionError(errno.EACCES, "Permission denied", str(folder))
 
     monkeypatch.setattr(io, "_probe", refuse)  # an injected fault in the writer's probe
-    from idc.algos import rl
+    from idc.stages import rl_setup
 
     built = []
-    monkeypatch.setattr(rl, "make_trainer", lambda *a, **k: built.append(1))
+    monkeypatch.setattr(rl_setup, "make_trainer", lambda *a, **k: built.append(1))
     code, _, err = invoke_main("rl", "train", "profile=quick", "reward.social=false", f"paths.root={tmp_path}",
                                "tracking.enabled=false")
     assert code == 1 and not built  # nothing trained

@@ -85,14 +85,15 @@ from idc.algos.irl_envs import (
     worker_setup,
 )
 from idc.algos.irl_expert import expert_arrays, expert_reference_l_sq
-from idc.algos.irl_sampling import Sample, merge, psi_from_td, sample_episodes, sample_stats, social_from_td
+from idc.algos.irl_sampling import (Sample, merge, prev_velocity_from_td, psi_from_td, sample_episodes, sample_stats,
+                                    social_from_td)
 
 #: the loop's public names; the ones defined in the modules of its steps are re-exported from here
 __all__ = [
     "MONITOR_KEYS", "REMOTE_ENVS", "ForwardRL", "IrlEnvs", "IrlState", "LearnerParams", "Sample", "TaskNavEnv",
     "build_irl_env", "check_estimator_config", "env_round", "expert_arrays", "expert_reference_l_sq",
     "forward_rl", "goed_config", "goed_contact", "irl_round", "learner_config", "make_forward_rl",
-    "make_irl_envs", "make_task_env", "merge", "psi_from_td", "replay_policy_states", "reward_fn", "reward_lr",
+    "make_irl_envs", "make_task_env", "merge", "prev_velocity_from_td", "psi_from_td", "replay_policy_states", "reward_fn", "reward_lr",
     "sample_episodes", "sample_stats", "social_from_td", "worker_setup",
 ]
 

@@ -66,6 +66,7 @@ class EnvView:
         sl = slice(i, i + 1)
         self.B = 1
         self.s, self.scene, self.robot, self.pm = sim.s, sim.scene, sim.robot, sim.pm
+        self.body = sim.body  # the robot kind's pieces (idc.envs.nav_core.ROBOTS)
         self.layout, self.obs_dim, self.act_dim, self.scene_size = sim.layout, sim.obs_dim, sim.act_dim, \
             sim.scene_size
         self.q, self.qd, self.tau = sim.q[sl], sim.qd[sl], sim.tau[sl]

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from idc.algos import rl
+from idc.stages import rl_setup
 from idc.config import load_config
 from idc.errors import ConfigError
 from idc.stages.sections import train_scenes
@@ -23,7 +23,7 @@ def test_density_entries_set_the_pedestrian_count_and_keep_the_scene(tmp_path):
     assert scenes["eth@3"].name == "eth" and scenes["eth@3"].n_pedestrians == 3
     assert scenes["eth@3"].polygon == cfg.scene.polygon
     assert scenes["corridor@0"].name == "corridor" and scenes["corridor@0"].n_pedestrians == 0
-    multi = rl.make_batch_sim(cfg, 8, seed=1, scenes=scenes)
+    multi = rl_setup.make_batch_sim(cfg, 8, seed=1, scenes=scenes)
     assert [s.scene.name for s in multi.sims] == ["eth", "corridor", "eth", "corridor"]
     assert [s.crowd.pos.shape[1] for s in multi.sims] == [15, 10, 3, 0]
 
