@@ -85,7 +85,10 @@ def reward_fn(net: nn.Module) -> Callable[[np.ndarray], np.ndarray]:
             x = torch.as_tensor(np.asarray(feats), dtype=torch.float32)
             return net(x).double().numpy()
 
-    fn.memory = int(getattr(net, "in_dim", 24)) == 26  # the env's social term appends the memory columns
+    from idc.envs.observation import SOCIAL_MEMORY_LAYOUT
+
+    # the env's social term appends the memory columns for a net of the memory layout (as rl_setup decides it)
+    fn.memory = getattr(net, "layout_version", None) == SOCIAL_MEMORY_LAYOUT.version
     return fn
 
 
