@@ -120,6 +120,7 @@ stages:
       - idc/stages/goed.py
       - idc/stages/irl.py
       - idc/stages/sections.py
+      - idc/stages/social_reward.py
     # The learner's reward, robot and A2C settings come from irl.* (idc/algos/ciirl.py: learner_config,
     # learner_algo_config), so conf/reward and conf/algo are not params: a reward weight never reruns IRL.
     params:
@@ -212,6 +213,7 @@ stages:
         - idc/stages/rl.py
         - idc/stages/rl_setup.py
         - idc/stages/sections.py
+        - idc/stages/social_reward.py
       params:
         - conf/config.yaml:
             - seed

@@ -484,20 +484,6 @@ def read_tracks(path: Path, dt: float):
         raise IdcError(msg if msg.startswith((str(path), path.name)) else f"{path}: {msg}") from None
 
 
-def load_social_reward(path: Path):
-    """A reward checkpoint of either input layout (:data:`idc.envs.observation.REWARD_LAYOUTS`: the 24-column
-    σ or σ with memory); another layout is a one-line CheckpointError."""
-    from idc.envs.observation import reward_layout_named
-    from idc.models.reward_net import CheckpointError, load_reward
-
-    net = load_reward(path)
-    try:
-        reward_layout_named(net.layout_version, net.feature_names)
-    except ValueError as exc:
-        raise CheckpointError(f"{path}: {exc}") from None
-    return net
-
-
 def score(cfg: Config, path: str | Path) -> StageResult:
     """Score an ETH/UCY trajectory file with a saved reward: the paired AUC of :mod:`idc.algos.irl_eval`.
 
@@ -526,7 +512,9 @@ def score(cfg: Config, path: str | Path) -> StageResult:
         reward_path = Path(cfg.irl.reward_path)
     else:
         reward_path = shipped.fallback(cfg, irl_dir(cfg) / "reward.pt", "reward")
-    net = load_social_reward(reward_path)
+    from idc.stages.social_reward import load_social_reward
+
+    net, _ = load_social_reward(reward_path)
     box = fit_walkable_box(tracks, cfg.goed.box_pad)
     scene = make_box_scene(*box, name=path.stem)
     try:

@@ -55,8 +55,8 @@ def make_social_fn(cfg):
         if not -1.0 <= value <= 0.0:
             raise IdcError(f"rl.constant_social must lie in [-1, 0] like R_theta, got {value}")
         return lambda feats: np.full(len(feats), value)
-    from idc.envs.observation import SOCIAL_MEMORY_LAYOUT, reward_layout_named
-    from idc.models.reward_net import CheckpointError, load_reward
+    from idc.envs.observation import SOCIAL_MEMORY_LAYOUT
+    from idc.stages.social_reward import load_social_reward
 
     path = social_path(cfg)
     if not path.is_file():
@@ -66,11 +66,8 @@ def make_social_fn(cfg):
     from idc import io
 
     io.verify_unit(path.parent, need=[path.name])  # not a reward beside another run's files
-    net = load_reward(path)
-    try:  # σ (24 columns) or σ with memory (26; the env's social term then appends the previous velocity)
-        layout = reward_layout_named(net.layout_version, net.feature_names)
-    except ValueError as exc:
-        raise CheckpointError(f"{path}: {exc}") from None
+    # σ (24 columns) or σ with memory (26; the env's social term then appends the previous velocity)
+    net, layout = load_social_reward(path)
     net.eval()
 
     def social_fn(feats: np.ndarray) -> np.ndarray:
