@@ -121,8 +121,7 @@ def test_paper_a2c_is_the_papers_setting_and_the_command_line_wins():
 
 
 def test_each_shipped_models_command_has_a_recipe():
-    """Every models/MANIFEST.json command has a recipe that sets what the command sets; for the policies, whose
-    commands still hold at today's defaults, the recipe composes to the very same config."""
+    """Every models/MANIFEST.json command has a recipe that composes to the very same config, key for key."""
     import json
     import shlex
 
@@ -137,8 +136,7 @@ def test_each_shipped_models_command_has_a_recipe():
                                        for o in overrides)] + ["algo.name", "robot.kind", "scene.name"]
         match = [n for n, got in recipes.items() if all(got[k] == want[k] for k in keys)]
         assert match, f"no conf/experiment/ recipe sets what `{entry['command']}` sets ({entry['path']})"
-        if entry["path"].startswith("rl/"):
-            assert any(recipes[n] == want for n in match), f"{match} differ from `{entry['command']}`"
+        assert any(recipes[n] == want for n in match), f"{match} differ from `{entry['command']}`"
 
 
 def test_unknown_recipe_is_a_one_line_error():

@@ -35,11 +35,13 @@ def test_shipped_file_matches_its_checksum(entry):
     assert shipped.sha256(f) == entry["sha256"], f"{f} changed; rerun tools/ship_models.py"
 
 
-def test_shipped_reward_loads_with_the_social_layout():
-    from idc.envs.observation import SOCIAL_LAYOUT
+def test_shipped_reward_loads_with_the_memory_layout():
+    from idc.envs.observation import SOCIAL_MEMORY_LAYOUT
     from idc.models.reward_net import load_reward
 
-    load_reward(MODELS / "irl/eth/reward.pt", expected_feature_names=SOCIAL_LAYOUT.names)
+    net = load_reward(MODELS / "irl/eth/reward.pt", expected_feature_names=SOCIAL_MEMORY_LAYOUT.names,
+                      expected_layout_version=SOCIAL_MEMORY_LAYOUT.version)
+    assert net.in_dim == SOCIAL_MEMORY_LAYOUT.dim
 
 
 @pytest.mark.parametrize("scene", ["eth", "corridor"])
@@ -106,13 +108,14 @@ def test_reexport_keeps_every_action_and_changes_only_the_hashes(tmp_path, capsy
         res = {}
         for p in pts:
             if p.name == "reward.pt":
-                res[p] = load_reward(p)(torch.as_tensor(rng_obs[24], dtype=torch.float32)).detach().numpy()
+                net = load_reward(p)
+                res[p] = net(torch.as_tensor(rng_obs[net.in_dim], dtype=torch.float32)).detach().numpy()
             else:
                 loaded = Learned(p.parent.name, str(p)).loaded
                 res[p] = loaded.act(rng_obs[loaded.obs_dim])
         return res
 
-    rng_obs = {d: rng.uniform(-1.5, 1.5, (64, d)) for d in (24, 30)}
+    rng_obs = {d: rng.uniform(-1.5, 1.5, (64, d)) for d in (24, 26, 30)}
     before = outputs()
     assert {checkpoint.load(p, ("policy", "reward")).version for p in pts} == {1}
     old_manifest = json.loads((models / "MANIFEST.json").read_text())

@@ -1,9 +1,11 @@
+# idc unit 16befc1dfd61f2695f240006a5a09f838085306b89e03b92708e76f80722edc5
 seed: 0
 profile_name: paper
 paths:
-  root: /tmp/irl_final
-  data: /tmp/irl_final/data
-  outputs: /tmp/irl_final/outputs
+  root: .
+  data: ./data
+  outputs: ./outputs
+  models: ./models
 sim:
   controller: goal_pd
   episodes: 2
@@ -76,11 +78,13 @@ env:
   batch_size: 8
   control_dt: 0.02
   decision_steps: 1
+  increment_scale: null
   adm_decision_dt: 0.4
   ped_dt: 0.05
   rk4_substeps: 4
   yaw_mode: project
   guidance: goal
+  train_scenes: null
   goal_eps: 0.3
   r_ped: 0.25
   task: random
@@ -99,6 +103,8 @@ reward:
   c_coll: 10.0
   c_com: 10.0
   c_disc: 0.0
+  c_acc: 0.0
+  a_comfort: 0.3
   F_eps: 1.0
   v_pref: 1.3
   d_act: 3.0
@@ -130,14 +136,15 @@ algo:
   checkpoint_every: 10
 irl:
   rounds: 480
-  lr: 5.0e-05
-  weight_decay: 0.0001
+  lr: 0.0003
+  lr_schedule: cosine
+  weight_decay: 0.001
   hidden:
   - 128
   - 128
   - 128
-  reward_steps: 10
-  batch: 512
+  reward_steps: 3
+  batch: 256
   rl_iterations: 2
   rl_steps: 50
   goed_envs: 21
@@ -146,7 +153,8 @@ irl:
   sample_te: 8
   te_t_max: 40.0
   collision_penalty: 10.0
-  learner_radius: 0.15
+  learner_radius: 0.0
+  goed_contact: true
   sample_max_steps: 150
   rl_lr: 0.0003
   rl_weight_decay: 0.0001
@@ -169,8 +177,27 @@ irl:
   auc_max_rows: 0
   reward_init_bias: 1.0
   torch_threads: 1
+  workers: 1
+  bc_rounds: 4
+  bc_frames: 6000
+  bc_epochs: 30
+  bc_lr: 0.001
+  bc_log_std: -2.302585092994046
+  bc_hold_rounds: 0
   reward_path: null
   score_dt: null
+  estimator: conditional
+  env_every: 20
+  cond_samples: 32
+  sampler_min_std: 0.3
+  sampler_max_std: 1.0
+  sampler_init_std: 1.0
+  sampler_lr: 0.001
+  sampler_broad: 0.0
+  replay: 1
+  replay_states: 0
+  memory: true
+  anchor: 1.0
 eval:
   repeats: 100
   scenes:
@@ -183,15 +210,37 @@ eval:
   - adm_rl
   - goal_pd
   - social_force
+  - orca
+  - orca_pm
   policy_paths:
-    idc_sran: /tmp/irl_final/outputs/rl/idc_sran-eth-random_walk/policy.pt
-    idc: /tmp/irl_final/outputs/rl/idc-eth-random_walk/policy.pt
-    adm_rl: /tmp/irl_final/outputs/rl/adm_rl-eth-random_walk/policy.pt
-  crowd: social_force
+    idc_sran: ./outputs/rl/idc_sran-eth-social_force-ppo-fast/policy.pt
+    idc: ./outputs/rl/idc-eth-social_force-ppo-fast/policy.pt
+    adm_rl: ./outputs/rl/adm_rl-eth-social_force-ppo-fast/policy.pt
+    idc_sran_paper: ./outputs/rl/idc_sran-eth-random_walk/policy.pt
+    idc_paper: ./outputs/rl/idc-eth-random_walk/policy.pt
+    adm_rl_paper: ./outputs/rl/adm_rl-eth-random_walk/policy.pt
+  conditions:
+  - reactive
+  replay_scenes:
+  - zara01
+  - zara02
+  replay_file: null
+  replay_dt: null
+  replay_min_length: 6.0
+  replay_speed: 0.6
+  fair_margin: 0.2
+  fair_horizon: 1.0
+  fair_attempts: 50
+  density: []
+  density_scene: eth
+  oracle: true
+  oracle_params: {}
+  orca: {}
   task: fixed
   workers: 0
   batch_size: 25
   timing_period: 0.2
+  timing_episodes: 10
   dt_log: 0.4
   n_boot: 2000
   figures: true
@@ -211,7 +260,7 @@ goed:
   val_fraction: 0.2
   seed: 0
 data:
-  source: https://raw.githubusercontent.com/StanfordASL/Trajectron-plus-plus/1031c7bd1a444273af378c1ec1dcca907ba59830/experiments/pedestrians/raw/raw
+  source: /work/shared/data/eth_ucy
   dt:
     zara01: 0.4
     zara02: 0.4
@@ -230,8 +279,10 @@ rl:
   bc_frames: 0
   bc_epochs: 20
   bc_rounds: 1
-  bc_teacher: goal_pd
+  bc_teacher: null
   bc_teacher_params: {}
+  bc_launch_time: 0.0
+  bc_launch_weight: 1.0
   critic_warmup: 0
   keep_best: false
   init_policy: null

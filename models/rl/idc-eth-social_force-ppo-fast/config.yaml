@@ -1,10 +1,11 @@
+# idc unit ee22c898305608db3f351d13b24d0b57bd5ebabe6bab5c6c5058feffe15fb09d
 seed: 0
 profile_name: paper
 paths:
-  root: /tmp/s6/h2
-  data: /tmp/s6/h2/data
-  outputs: /tmp/s6/h2/outputs
-  models: /work/main/models
+  root: .
+  data: ./data
+  outputs: ./outputs
+  models: ./models
 sim:
   controller: goal_pd
   episodes: 2
@@ -137,14 +138,15 @@ algo:
   checkpoint_every: 10
 irl:
   rounds: 480
-  lr: 5.0e-05
-  weight_decay: 0.0001
+  lr: 0.0003
+  lr_schedule: cosine
+  weight_decay: 0.001
   hidden:
   - 128
   - 128
   - 128
-  reward_steps: 10
-  batch: 512
+  reward_steps: 3
+  batch: 256
   rl_iterations: 2
   rl_steps: 50
   goed_envs: 21
@@ -153,7 +155,8 @@ irl:
   sample_te: 8
   te_t_max: 40.0
   collision_penalty: 10.0
-  learner_radius: 0.15
+  learner_radius: 0.0
+  goed_contact: true
   sample_max_steps: 150
   rl_lr: 0.0003
   rl_weight_decay: 0.0001
@@ -176,14 +179,27 @@ irl:
   auc_max_rows: 0
   reward_init_bias: 1.0
   torch_threads: 1
-  bc_rounds: 0
+  workers: 1
+  bc_rounds: 4
   bc_frames: 6000
   bc_epochs: 30
   bc_lr: 0.001
-  bc_log_std: null
+  bc_log_std: -2.302585092994046
   bc_hold_rounds: 0
   reward_path: null
   score_dt: null
+  estimator: conditional
+  env_every: 20
+  cond_samples: 32
+  sampler_min_std: 0.3
+  sampler_max_std: 1.0
+  sampler_init_std: 1.0
+  sampler_lr: 0.001
+  sampler_broad: 0.0
+  replay: 1
+  replay_states: 0
+  memory: true
+  anchor: 1.0
 eval:
   repeats: 100
   scenes:
@@ -196,18 +212,37 @@ eval:
   - adm_rl
   - goal_pd
   - social_force
+  - orca
+  - orca_pm
   policy_paths:
-    idc_sran: /tmp/s6/h2/outputs/rl/idc_sran-eth-social_force-ppo-fast/policy.pt
-    idc: /tmp/s6/h2/outputs/rl/idc-eth-social_force-ppo-fast/policy.pt
-    adm_rl: /tmp/s6/h2/outputs/rl/adm_rl-eth-social_force-ppo-fast/policy.pt
-    idc_sran_paper: /tmp/s6/h2/outputs/rl/idc_sran-eth-random_walk/policy.pt
-    idc_paper: /tmp/s6/h2/outputs/rl/idc-eth-random_walk/policy.pt
-    adm_rl_paper: /tmp/s6/h2/outputs/rl/adm_rl-eth-random_walk/policy.pt
-  crowd: social_force
+    idc_sran: ./outputs/rl/idc_sran-eth-social_force-ppo-fast/policy.pt
+    idc: ./outputs/rl/idc-eth-social_force-ppo-fast/policy.pt
+    adm_rl: ./outputs/rl/adm_rl-eth-social_force-ppo-fast/policy.pt
+    idc_sran_paper: ./outputs/rl/idc_sran-eth-random_walk/policy.pt
+    idc_paper: ./outputs/rl/idc-eth-random_walk/policy.pt
+    adm_rl_paper: ./outputs/rl/adm_rl-eth-random_walk/policy.pt
+  conditions:
+  - reactive
+  replay_scenes:
+  - zara01
+  - zara02
+  replay_file: null
+  replay_dt: null
+  replay_min_length: 6.0
+  replay_speed: 0.6
+  fair_margin: 0.2
+  fair_horizon: 1.0
+  fair_attempts: 50
+  density: []
+  density_scene: eth
+  oracle: true
+  oracle_params: {}
+  orca: {}
   task: fixed
   workers: 0
   batch_size: 25
   timing_period: 0.2
+  timing_episodes: 10
   dt_log: 0.4
   n_boot: 2000
   figures: true
@@ -233,7 +268,7 @@ data:
     zara02: 0.4
     eth: 0.6666666666666666
 tracking:
-  enabled: false
+  enabled: true
   experiment: idc
   uri: null
 rl:
