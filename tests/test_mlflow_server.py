@@ -76,8 +76,15 @@ def _stage_env(uri: str) -> dict:
 
 
 def _fetch(tmp_path: Path, data_source: Path) -> None:
-    proc = run_cli("data", "fetch", f"paths.root={tmp_path}", f"data.source={data_source}")
-    assert proc.returncode == 0, proc.stderr
+    """The fetched data the goed stage reads: set-up, so in process (the real CLI entry point; fetch logs no
+    run), not a second interpreter start-up per test."""
+    from typer.testing import CliRunner
+
+    from idc import cli
+
+    res = CliRunner().invoke(cli.app, ["data", "fetch", f"paths.root={tmp_path}", f"data.source={data_source}"])
+    assert res.exit_code == 0, res.output
+    assert (tmp_path / "data/raw/eth_ucy/README.md").is_file()
 
 
 def test_a_stage_logs_to_a_real_tracking_server(server, tmp_path, data_source):
