@@ -119,29 +119,116 @@ def _run_pipeline(root: Path, data_source: Path) -> dict:
             "stdout": proc.stdout, "stderr": proc.stderr}
 
 
-@pytest.fixture(scope="session")
-def pipeline_run(tmp_path_factory, data_source, worker_id) -> PipelineRun:
-    """One end-to-end ``idc pipeline profile=quick`` (what ``make demo`` runs) on the smallest budgets, in a
-    committed copy of the repo, with MLflow on (the copy's mlflow.db). tests/test_tracking_pipeline.py reads
-    its MLflow store, tests/test_dvc_pipeline.py runs DVC on a copy of it: one pipeline run for both, also
-    when pytest-xdist puts them on two workers (the first to ask runs it, under a file lock; the other waits
-    and reads its record). Read only: a test that changes the project works on a copy."""
+# The pipeline run starts in the background as soon as the session has collected a test that needs it (the
+# first xdist worker to finish collecting starts it, under the file lock), so that the workers run other
+# tests meanwhile instead of one of them running it and the other waiting idle when both reach the two files
+# that use it. It is the same run as before: the same copy, the same `idc pipeline` command, one process.
+_PIPELINE_TIMEOUT = 1800.0  # s; the run itself takes ~2 min idle
+
+
+def _shared_dir(config) -> Path:
+    """The session's folder, shared by its xdist workers (a worker's basetemp is a folder in it)."""
+    base = config._tmp_path_factory.getbasetemp()
+    return base.parent if hasattr(config, "workerinput") else base
+
+
+def _pipeline_files(shared: Path) -> dict[str, Path]:
+    return {name: shared / f"pipeline_run.{name}" for name in ("lock", "running", "started", "json", "log")}
+
+
+def pipeline_main(shared: str, data_source: str) -> None:
+    """The background run (``python -c``): holds the ``running`` lock for its whole life, so that a waiter
+    learns it ended (its lock is released when the process exits, however it ends), then runs the pipeline in
+    a fresh copy and writes the record."""
     import json
 
     from filelock import FileLock
 
-    shared = tmp_path_factory.getbasetemp()
-    if worker_id != "master":
-        shared = shared.parent  # the session's folder, shared by its workers
-    record = shared / "pipeline_run.json"
-    with FileLock(str(shared / "pipeline_run.lock")):
-        if record.is_file():
-            info = json.loads(record.read_text())
-        else:
-            root = shared / "pipeline_project"
-            root.mkdir()
-            info = _run_pipeline(copy_project(root), data_source)
-            record.write_text(json.dumps(info))
+    files = _pipeline_files(Path(shared))
+    with FileLock(str(files["running"])):
+        files["started"].write_text(str(os.getpid()))
+        root = Path(shared) / "pipeline_project"
+        root.mkdir()
+        info = _run_pipeline(copy_project(root), Path(data_source))
+        tmp = files["json"].with_suffix(".tmp")
+        tmp.write_text(json.dumps(info))
+        tmp.replace(files["json"])
+
+
+def _start_pipeline(shared: Path) -> subprocess.Popen | None:
+    """Start :func:`pipeline_main` unless a run was started in this session already (the caller holds the
+    ``lock``); returns once the run holds its ``running`` lock."""
+    files = _pipeline_files(shared)
+    if files["started"].exists() or files["json"].exists():
+        return None
+    log = open(files["log"], "w")  # noqa: SIM115 - the child holds it; closed here once it is started
+    main = "import sys; from tests.conftest import pipeline_main; pipeline_main(*sys.argv[1:])"
+    proc = subprocess.Popen([sys.executable, "-c", main, str(shared), str(DATA_SOURCE)], cwd=REPO, stdout=log,
+                            stderr=subprocess.STDOUT)
+    log.close()
+    while not files["started"].exists():
+        if proc.poll() is not None:
+            raise RuntimeError(f"the pipeline run did not start:\n{files['log'].read_text()[-3000:]}")
+        time.sleep(0.1)
+    return proc
+
+
+def pytest_collection_finish(session):
+    """Start the pipeline run in the background if a collected test uses :func:`pipeline_run`."""
+    if session.config.option.collectonly or not any(
+            "pipeline_run" in getattr(item, "fixturenames", ()) for item in session.items):
+        return
+    if not (DATA_SOURCE / "README.md").exists():
+        return  # the data_source fixture fails those tests with its message
+    from filelock import FileLock
+
+    shared = _shared_dir(session.config)
+    with FileLock(str(_pipeline_files(shared)["lock"])):
+        session.config._idc_pipeline = _start_pipeline(shared)
+
+
+def pytest_sessionfinish(session, exitstatus):
+    """The process that started the run waits for it (a test of another worker may still need it), unless
+    the session was interrupted."""
+    proc = getattr(session.config, "_idc_pipeline", None)
+    if proc is None or proc.poll() is not None:
+        return
+    if exitstatus == pytest.ExitCode.INTERRUPTED:
+        proc.kill()
+    try:
+        proc.wait(timeout=_PIPELINE_TIMEOUT)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+
+
+@pytest.fixture(scope="session")
+def pipeline_run(pytestconfig, data_source) -> PipelineRun:
+    """One end-to-end ``idc pipeline profile=quick`` (what ``make demo`` runs) on the smallest budgets, in a
+    committed copy of the repo, with MLflow on (the copy's mlflow.db). tests/test_tracking_pipeline.py reads
+    its MLflow store, tests/test_dvc_pipeline.py runs DVC on a copy of it: one pipeline run for both, also
+    when pytest-xdist puts them on two workers. It runs in the background from the end of collection
+    (:func:`pytest_collection_finish`); this fixture waits for it and reads its record. Read only: a test
+    that changes the project works on a copy."""
+    import json
+
+    from filelock import FileLock, Timeout
+
+    shared = _shared_dir(pytestconfig)
+    files = _pipeline_files(shared)
+    with FileLock(str(files["lock"])):
+        proc = _start_pipeline(shared)  # not started at collection (e.g. the data was missing then)
+        if proc is not None:
+            pytestconfig._idc_pipeline = proc
+    running = FileLock(str(files["running"]))  # free once the run's process has exited
+    try:
+        running.acquire(timeout=_PIPELINE_TIMEOUT)
+    except Timeout:
+        pytest.fail(f"idc pipeline did not finish in {_PIPELINE_TIMEOUT:.0f} s (log: {files['log']})")
+    running.release()
+    if not files["json"].is_file():
+        pytest.fail(f"the pipeline run ended without a record:\n{files['log'].read_text()[-3000:]}")
+    info = json.loads(files["json"].read_text())
     assert info["returncode"] == 0, f"idc pipeline failed:\n{info['stdout'][-3000:]}\n{info['stderr'][-3000:]}"
     proc = subprocess.CompletedProcess(["idc", "pipeline"], info["returncode"], info["stdout"], info["stderr"])
     return PipelineRun(Path(info["root"]), project_env(data_source), proc, info["seconds"])
