@@ -16,8 +16,10 @@ from idc.stages import rl as rl_stage
 
 ray = pytest.importorskip("ray")
 
+#: episodes time out after 4 s: the rows are as seed-dependent as after 10 s, and each one-episode Ray task
+#: steps 200 decisions instead of 500 (~1.5 s less per episode, on Ray and in the local run alike)
 EVAL = ["profile=quick", "tracking.enabled=false", "eval.policies=[goal_pd,social_force]", "eval.repeats=2",
-        "eval.batch_size=1", "eval.figures=false", "eval.gif=false", "eval.timing_period=0", "env.t_max=10"]
+        "eval.batch_size=1", "eval.figures=false", "eval.gif=false", "eval.timing_period=0", "env.t_max=4"]
 RL = ["profile=quick", "tracking.enabled=false", "reward.social=false", "env.t_max=4",
       "algo.frames_per_batch=120", "algo.eval_episodes=1", "algo.max_iterations=2", "sweep.seeds=[0,1]"]
 
