@@ -94,9 +94,17 @@ def test_files_sent_back_by_a_ray_task_land_once(tmp_path):
     assert sweep._land(res) == 1 and (dest / "curves.csv").read_bytes() == b"iteration\n1\n"
 
 
-def test_cli_sweep_seeds_sugar(cli):
-    r = cli("rl", "sweep", "seeds=[]")
-    assert r.returncode == 2 and "sweep.seeds is empty" in r.stderr
+def test_cli_sweep_seeds_sugar(cli, tmp_path):
+    """``seeds=`` and ``--seeds`` reach sweep.seeds: the first through the CLI's commands in process (the
+    error is the config's, exit code 2), the second through the real entry point (one line on stderr)."""
+    from typer.testing import CliRunner
+
+    from idc import cli as idc_cli
+
+    res = CliRunner().invoke(idc_cli.app, ["rl", "sweep", "seeds=[]", f"paths.root={tmp_path}",
+                                           "tracking.enabled=false"])
+    assert isinstance(res.exception, ConfigError) and res.exception.exit_code == 2, res.output
+    assert "sweep.seeds is empty" in str(res.exception) and "\n" not in str(res.exception)
     r = cli("rl", "sweep", "--seeds", "2,2")
     assert r.returncode == 2 and "twice" in r.stderr
 
