@@ -50,12 +50,24 @@ def test_bad_overrides_are_one_line_config_errors(override, fragment):
 
 
 def test_every_group_choice_composes():
-    from idc.config import config_groups
+    """Each choice that is not its group's default alone; the defaults named explicitly, all in one compose
+    (each is a no-op, so together they must give the default config: a default that failed alone fails it)."""
+    import yaml
 
+    from idc.config import CONF_DIR, config_groups
+
+    selected = {}
+    for item in yaml.safe_load((CONF_DIR / "config.yaml").read_text())["defaults"]:
+        if isinstance(item, dict):
+            selected.update(item)
+    defaults = [f"{g}={c}" for g in config_groups() for c in group_choices(g) if selected.get(g) == c]
+    assert len(defaults) == sum(1 for c in selected.values() if c is not None)  # every default is a file
+    assert to_dict(load_config(defaults)) == to_dict(load_config([])) and to_dict(load_config([]))["seed"] == 0
     for group in config_groups():
         for choice in group_choices(group):
-            cfg = load_config([f"{group}={choice}"])
-            assert to_dict(cfg)["seed"] == 0
+            if selected.get(group) != choice:
+                cfg = load_config([f"{group}={choice}"])
+                assert to_dict(cfg)["seed"] == 0
 
 
 def test_loaded_configs_are_cached_per_caller_copies(monkeypatch):
