@@ -291,13 +291,14 @@ def test_torque_ramps_over_a_multi_step_decision():
 @pytest.mark.parametrize("avoid", [True, False])
 def test_random_walk_respawns_keep_clear_of_the_moving_robot(avoid):
     """MODEL.md §10.1: a respawned walker appears at least 1.5 m from the robot (the training crowd). The
-    robot drives away from its start, so only its current position can explain the clearance."""
+    robot drives away from its start, so only its current position can explain the clearance. 32 envs x 750
+    steps: the 24,000 env steps (and ~1000 respawns) of 8 x 3000, in a quarter of the Python step calls."""
     sim = make_sim(cfg("crowd=random_walk", "scene=corridor", "scene.n_pedestrians=12",
-                       f"crowd.respawn_avoid_robot={str(avoid).lower()}"), batch_size=8)
+                       f"crowd.respawn_avoid_robot={str(avoid).lower()}"), batch_size=32)
     assert sim.s.respawn_avoid_robot is avoid
     sim.reset()
     near = far = 0
-    for _ in range(3000):
+    for _ in range(750):
         before = sim.crowd.respawns.copy()
         sim.step(goal_pd_torque(sim))
         b, j = np.nonzero(sim.crowd.respawns > before)
