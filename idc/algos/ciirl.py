@@ -85,8 +85,15 @@ from idc.algos.irl_envs import (
     worker_setup,
 )
 from idc.algos.irl_expert import expert_arrays, expert_reference_l_sq
-from idc.algos.irl_sampling import (Sample, merge, prev_velocity_from_td, psi_from_td, sample_episodes, sample_stats,
-                                    social_from_td)
+from idc.algos.irl_sampling import (
+    Sample,
+    merge,
+    prev_velocity_from_td,
+    psi_from_td,
+    sample_episodes,
+    sample_stats,
+    social_from_td,
+)
 
 #: the loop's public names; the ones defined in the modules of its steps are re-exported from here
 __all__ = [

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from idc.stages import rl_setup
 from idc.config import load_config
+from idc.stages import rl_setup
 from idc.stages.sections import train_scenes
 
 

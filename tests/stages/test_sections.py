@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import pytest
 
-from idc.stages import rl_setup
 from idc.config import load_config
 from idc.errors import ConfigError
+from idc.stages import rl_setup
 from idc.stages.sections import train_scenes
 
 
