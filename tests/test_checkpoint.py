@@ -244,4 +244,5 @@ def test_the_shipped_models_load_with_weights_only():
             lp = load_policy(path)
             assert lp.act(np.zeros((2, lp.obs_dim))).shape == (2, lp.act_dim)
         else:
-            assert load_reward(path)(torch.zeros(3, 24)).shape == (3,)
+            net = load_reward(path)
+            assert net(torch.zeros(3, net.in_dim)).shape == (3,)
