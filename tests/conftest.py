@@ -244,3 +244,27 @@ def _restore_torch_runtime():
     yield
     torch.set_flush_denormal(False)
     torch.set_num_threads(threads)
+
+
+#: the slowest test files (each > ~40 s on the 2-core machine), in the order they start. `make test` runs
+#: pytest-xdist with --dist loadfile, which hands out whole files in collection order, so a long file collected
+#: last (the top-level tests/test_*.py are) leaves one worker running it while the other has nothing left. The
+#: pipeline_run users come after a few minutes of other work: the shared pipeline run starts in the background
+#: at collection and is usually done by then.
+SLOW_FIRST = ("tests/test_ray.py", "tests/stages/test_irl_stage.py", "tests/test_reliability.py",
+              "tests/stages/test_rl_stage.py", "tests/test_cli.py", "tests/test_dvc_pipeline.py",
+              "tests/test_tracking_pipeline.py", "tests/eval/test_conditions.py", "tests/envs/test_replay.py",
+              "tests/eval/test_runner.py", "tests/test_docs.py", "tests/test_config.py", "tests/algos/test_maxent.py",
+              "tests/algos/test_reproducible.py", "tests/test_mlflow_server.py", "tests/test_tracking.py",
+              "tests/eval/test_stage.py", "tests/envs/test_nav_env.py")
+
+
+def pytest_collection_modifyitems(session, config, items):
+    """Start the slow files first (:data:`SLOW_FIRST`); every other file keeps its place, and a file's tests
+    stay together and in their order (the sort is stable)."""
+    rank = {name: k for k, name in enumerate(SLOW_FIRST)}
+
+    def key(item):
+        return rank.get(Path(str(item.path)).relative_to(REPO).as_posix(), len(rank))
+
+    items.sort(key=key)
