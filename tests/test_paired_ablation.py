@@ -6,7 +6,6 @@ import importlib.util
 
 import numpy as np
 import pandas as pd
-import pytest
 
 from tests.conftest import REPO
 
@@ -36,7 +35,7 @@ def test_the_table_pairs_episodes_and_bounds_the_difference():
     diff = row.split("|")[4]
     assert diff.strip().startswith("+0.30 [+0.30, +0.30]")  # every pair differs by exactly +0.3 m
     comp = next(line for line in text.splitlines() if line.startswith("| completion"))
-    # on reaches the goal in 30 of 40, off in 20; on-only 10 + (ep%4!=0 & odd) ..., exact McNemar on the pairs
+    # on reaches the goal in 30 of 40 episodes, off in 20; the p-value is the exact McNemar test of the pairs
     on, off = df[df.policy == "on"].outcome.eq("goal").to_numpy(), df[df.policy == "off"].outcome.eq("goal").to_numpy()
     p = pa.mcnemar_exact(int((on & ~off).sum()), int((~on & off).sum()))
     assert comp.split("|")[2].strip() == "75%" and comp.split("|")[3].strip() == "50%" and f"p = {p:.3g}" in comp
@@ -56,7 +55,6 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys):
     assert capsys.readouterr().err.strip() == f"error: {tmp_path / 'missing.csv'}: no such file"
 
 
-@pytest.mark.parametrize("n", [1])
-def test_a_single_pair_has_a_degenerate_interval(n):
-    text = pa.table(_episodes(n=n), "on", "off", resamples=100)
+def test_a_single_pair_has_a_degenerate_interval():
+    text = pa.table(_episodes(n=1), "on", "off", resamples=100)
     assert "(1 paired episodes)" in text

@@ -8,7 +8,7 @@ Per cell it prints a markdown table:
 
 * completion of each arm and the exact McNemar p of the paired difference;
 * the mean of each proxemics metric for each arm and the mean paired difference (on - off) with a 95 %
-  bootstrap interval over episodes (scipy.stats.bootstrap, BCa, seeded): the minimum centre distance to a
+  bootstrap interval over episodes (scipy.stats.bootstrap, BCa, or percentile where BCa is undefined; seeded): the minimum centre distance to a
   pedestrian and the minimum clearance (centre distance - r_R - r_P) [m], the fraction of the episode spent
   with a pedestrian inside the intimate zone (clearance < 0.5 m) and inside the personal zone (clearance
   < 1.2 m; Hall's boundaries, Fig. 15). The zones are taken on the clearance, not the centre distance:
@@ -69,17 +69,12 @@ def _ci(on: np.ndarray, off: np.ndarray, resamples: int, seed: int) -> tuple[flo
     d = on - off
     if len(d) < 2 or np.ptp(d) <= 1e-12 * max(1.0, float(np.abs(d).max())):  # no spread: no interval
         return float(d.mean()), float(d.mean()), float(d.mean())
-    res = stats.bootstrap((d,), np.mean, n_resamples=resamples, confidence_level=0.95, method="BCa",
-                          random_state=np.random.default_rng(seed))
-    lo, hi = res.confidence_interval.low, res.confidence_interval.high
-    if not (np.isfinite(lo) and np.isfinite(hi)):  # BCa undefined (e.g. almost all differences equal)
-        lo, hi = np.percentile(d[rng_idx(len(d), resamples, seed)].mean(axis=1), [2.5, 97.5])
-    return float(d.mean()), float(lo), float(hi)
-
-
-def rng_idx(n: int, resamples: int, seed: int) -> np.ndarray:
-    """Paired resampling indices (resamples, n) for the percentile fallback."""
-    return np.random.default_rng(seed).integers(0, n, size=(resamples, n))
+    for method in ("BCa", "percentile"):  # BCa is undefined when almost all differences are equal
+        ci = stats.bootstrap((d,), np.mean, n_resamples=resamples, confidence_level=0.95, method=method,
+                             random_state=np.random.default_rng(seed)).confidence_interval
+        if np.isfinite(ci.low) and np.isfinite(ci.high):
+            break
+    return float(d.mean()), float(ci.low), float(ci.high)
 
 
 def table(df: pd.DataFrame, on: str, off: str, resamples: int = 10_000, seed: int = 0) -> str:
