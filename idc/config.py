@@ -611,21 +611,69 @@ def _unknown_key_message(key: str) -> str:
     return f"unknown config key '{key}'{hint}"
 
 
+#: Hydra compositions of this process, by their group choices and the conf files' stamp (:func:`compose`)
+_COMPOSED: dict[tuple, Any] = {}
+
+
+def _split_overrides(overrides: list[str]):
+    """Hydra's own split of the overrides (hydra/_internal/defaults_list.py, ``Overrides``): the choices of
+    config groups, which select the files composed, and the config overrides, which set values in the
+    composition afterwards (as parsed :class:`hydra.core.override_parser.types.Override`). None for what is
+    left to a plain compose: a parse error (Hydra words it), a sweep, a package (``@``), a nested group or a
+    ``hydra.`` key."""
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    try:
+        parsed = OverridesParser.create().parse_overrides(overrides)
+    except Exception:  # noqa: BLE001 - the plain compose raises Hydra's own error for it
+        return None
+    groups = set(config_groups())
+    choices, values = [], []
+    for text, ov in zip(overrides, parsed):
+        key = ov.key_or_group
+        if ov.is_sweep_override() or ov.package is not None or "/" in key or key.split(".")[0] == "hydra":
+            return None
+        if key in groups and not isinstance(ov.value(), dict):
+            choices.append(text)
+        else:
+            values.append(ov)
+    return choices, values
+
+
 def compose(overrides: list[str] | None = None):
-    """Compose the raw Hydra config (a DictConfig). Errors become :class:`ConfigError`."""
+    """Compose the raw Hydra config (a DictConfig). Errors become :class:`ConfigError`.
+
+    Hydra composes in two phases: the defaults list (the group choices) selects and merges the files, then
+    the config overrides set values in the result (``ConfigLoaderImpl._apply_overrides_to_config``, in struct
+    mode). The first phase costs ~0.4 s and depends only on the group choices, so its result is kept per
+    process (by the choices and the conf files' modification times) and the second phase, Hydra's own
+    function, runs on a copy: the same DictConfig as one ``hydra.compose`` of all the overrides."""
+    import copy
+
     from hydra import compose as hydra_compose
     from hydra import initialize_config_dir
+    from hydra._internal.config_loader_impl import ConfigLoaderImpl
     from hydra.errors import HydraException
     from omegaconf.errors import OmegaConfBaseException
 
     overrides = list(overrides or [])
     for ov in overrides:
-        if "=" not in ov:
+        if "=" not in ov and not ov.startswith("~"):  # ~key deletes a key or a group's choice
             raise ConfigError(f"override '{ov}' is not of the form key=value")
     _check_group_choices(overrides)
     try:
-        with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
-            return hydra_compose(config_name="config", overrides=overrides)
+        split = _split_overrides(overrides)
+        if split is None:
+            with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
+                return hydra_compose(config_name="config", overrides=overrides)
+        choices, values = split
+        key = (tuple(choices), _conf_stamp())
+        if key not in _COMPOSED:
+            with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
+                _COMPOSED[key] = hydra_compose(config_name="config", overrides=choices)
+        cfg = copy.deepcopy(_COMPOSED[key])
+        ConfigLoaderImpl._apply_overrides_to_config(values, cfg)
+        return cfg
     except (HydraException, OmegaConfBaseException) as exc:
         msg = _one_line(exc)
         m = re.search(r"Could not override '([^']+)'", msg)
@@ -672,14 +720,19 @@ def load_config(overrides: list[str] | None = None) -> Config:
     return copy.deepcopy(_LOADED[key])
 
 
+#: the structured schema of :class:`Config`, built once (~0.1 s)
+_SCHEMA: list = []
+
+
 def _load_config(overrides: list[str]) -> Config:
     from omegaconf import OmegaConf
     from omegaconf.errors import ConfigKeyError, OmegaConfBaseException, ValidationError
 
     raw = compose(overrides)
-    schema = OmegaConf.structured(Config)
+    if not _SCHEMA:
+        _SCHEMA.append(OmegaConf.structured(Config))
     try:
-        merged = OmegaConf.merge(schema, raw)
+        merged = OmegaConf.merge(_SCHEMA[0], raw)  # merge copies its inputs
         OmegaConf.resolve(merged)
         cfg = OmegaConf.to_object(merged)
     except ConfigKeyError as exc:

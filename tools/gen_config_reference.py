@@ -24,6 +24,7 @@ import argparse
 import ast
 import dataclasses
 import enum
+import functools
 import io
 import re
 import sys
@@ -185,6 +186,11 @@ class FieldInfo:
     is_dict: bool = False
 
 
+@functools.cache
+def _hints(cls: Any) -> dict[str, Any]:
+    return typing.get_type_hints(cls)
+
+
 def schema_info(dotted: str) -> FieldInfo | None:
     """Type and dataclass comment of a dotted key (``env.yaw_mode``, ``data.dt.zara01``), or None."""
     cls: Any = C.Config
@@ -193,7 +199,7 @@ def schema_info(dotted: str) -> FieldInfo | None:
         fields = {f.name: f for f in dataclasses.fields(cls)}
         if part not in fields:
             return None
-        hint = typing.get_type_hints(cls)[part]
+        hint = _hints(cls)[part]
         if dataclasses.is_dataclass(hint):
             cls = hint
             continue
@@ -216,27 +222,26 @@ def schema_info(dotted: str) -> FieldInfo | None:
 
 
 class Composer:
-    """Hydra compositions merged into the schema, as plain containers with interpolations unresolved."""
+    """Hydra compositions (:func:`idc.config.compose`, which keeps each group selection's composition)
+    merged into the schema, as plain containers with interpolations unresolved."""
 
     def __enter__(self):
-        from hydra import initialize_config_dir
+        from omegaconf import OmegaConf
 
-        self._ctx = initialize_config_dir(config_dir=str(CONF), version_base=None)
-        self._ctx.__enter__()
+        self._schema = OmegaConf.structured(C.Config)  # built once; merge copies it
         return self
 
     def __exit__(self, *exc):
-        self._ctx.__exit__(*exc)
+        return None
 
     def __call__(self, overrides: list[str], schema: bool = True) -> dict[str, Any]:
         """The composition merged into the schema, or with ``schema=False`` only what the conf files set."""
-        from hydra import compose
         from omegaconf import OmegaConf
 
-        raw = compose(config_name="config", overrides=overrides)
+        raw = C.compose(overrides)
         if not schema:
             return OmegaConf.to_container(raw, resolve=False)
-        merged = OmegaConf.merge(OmegaConf.structured(C.Config), raw)
+        merged = OmegaConf.merge(self._schema, raw)
         return OmegaConf.to_container(merged, resolve=False, enum_to_str=True)
 
 
