@@ -260,8 +260,11 @@ def test_an_identical_irl_rerun_gives_the_same_bytes(project):
 @pytest.mark.slow
 def test_one_param_reruns_exactly_its_dependants_and_reverting_it_restores_the_lock(project):
     """conf/algo/adm_fast.yaml is a param of rl@adm_rl only: changing it reruns that stage and eval (its
-    policy changed), nothing else. Changing it back and rerunning gives byte-for-byte the outputs of the
-    first run: dvc.lock is again the committed one. Each `dvc repro` opens one parent run in MLflow."""
+    policy changed), nothing else. Changing it back, `dvc repro` finds the locked state in DVC's run cache
+    and restores the outputs of the first run without running anything: dvc.lock is again the committed
+    one. (That a rerun of a stage gives the same bytes is test_an_identical_irl_rerun_gives_the_same_bytes,
+    and for RL tests/algos/test_reproducible.py.) Each `dvc repro` that runs stages opens one parent run in
+    MLflow."""
     root, env = project
     t_start = int(time.time() * 1000)
     algo = root / "conf/algo/adm_fast.yaml"
@@ -278,9 +281,10 @@ def test_one_param_reruns_exactly_its_dependants_and_reverting_it_restores_the_l
     assert _git(root, env, "diff", "--stat", "dvc.lock") != ""
 
     algo.write_text(text)
-    proc = _dvc(root, env, "repro", "--no-run-cache")  # really run them again, not restored from DVC's cache
-    assert _ran(proc) == ["rl@adm_rl", "eval"]
+    proc = _dvc(root, env, "repro")
+    assert _ran(proc) == [] and proc.stdout.count("Stage '") >= 2, proc.stdout  # restored from the run cache
     assert _git(root, env, "diff", "dvc.lock") == ""  # the same bytes as the idc pipeline run's
+    assert all((root / p).read_bytes() == b for p, b in kept.items()) and _status(root, env) == {}
 
     from mlflow.tracking import MlflowClient
 
@@ -288,8 +292,8 @@ def test_one_param_reruns_exactly_its_dependants_and_reverting_it_restores_the_l
     runs = client.search_runs([client.get_experiment_by_name("idc").experiment_id])
     by_dvc = [r for r in runs if r.data.tags.get("idc.runner") == "dvc" and r.info.start_time >= t_start]
     parents = [r for r in by_dvc if r.data.tags["idc.stage"] == "pipeline"]
-    assert len(parents) == 2 and {r.info.status for r in parents} == {"FINISHED"}  # one per dvc repro
+    assert len(parents) == 1 and parents[0].info.status == "FINISHED"  # the dvc repro that ran stages
     children = [r for r in by_dvc if r.data.tags["idc.stage"] != "pipeline"]
-    assert {r.data.tags["mlflow.parentRunId"] for r in children} == {p.info.run_id for p in parents}
-    assert sorted(r.data.tags["idc.dvc_stage"] for r in children) == ["eval", "eval", "rl@adm_rl", "rl@adm_rl"]
+    assert {r.data.tags["mlflow.parentRunId"] for r in children} == {parents[0].info.run_id}
+    assert sorted(r.data.tags["idc.dvc_stage"] for r in children) == ["eval", "rl@adm_rl"]
     assert {r.data.tags["idc.profile"] for r in by_dvc} == {"quick"}
