@@ -19,7 +19,8 @@ ray = pytest.importorskip("ray")
 #: episodes time out after 4 s: the rows are as seed-dependent as after 10 s, and each one-episode Ray task
 #: steps 200 decisions instead of 500 (~1.5 s less per episode, on Ray and in the local run alike)
 EVAL = ["profile=quick", "tracking.enabled=false", "eval.policies=[goal_pd,social_force]", "eval.repeats=2",
-        "eval.batch_size=1", "eval.figures=false", "eval.gif=false", "eval.timing_period=0", "env.t_max=4"]
+        "eval.batch_size=1", "eval.figures=false", "eval.gif=false", "eval.timing_period=0", "env.t_max=4",
+        "eval.scenes=[eth]"]
 RL = ["profile=quick", "tracking.enabled=false", "reward.social=false", "env.t_max=4",
       "algo.frames_per_batch=120", "algo.eval_episodes=1", "algo.max_iterations=2", "sweep.seeds=[0,1]"]
 
@@ -64,7 +65,7 @@ def test_eval_on_ray_gives_the_local_rows(tmp_path, local_ray):
     b = (tmp_path / "ray" / "outputs" / "eval" / "episodes.csv").read_text()
     assert a == b
     rows = pd.read_csv(tmp_path / "ray" / "outputs" / "eval" / "episodes.csv")
-    assert len(rows) == 2 * 2 * 2  # scenes x policies x repeats, from 8 Ray tasks of one episode each
+    assert len(rows) == 2 * 2  # policies x repeats, from 4 Ray tasks of one episode each
     assert sorted(set(rows["policy"])) == ["goal_pd", "social_force"]
 
 

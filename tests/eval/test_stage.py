@@ -17,8 +17,10 @@ def evaluated(tmp_path_factory):
     from idc.stages import evaluate
 
     root = tmp_path_factory.mktemp("eval")
+    # two episodes per cell, one close-up and GIF frames 3 s apart: every output, at a third of the cost
     cfg = load_config([f"paths.root={root}", "tracking.enabled=false", "profile=quick",
-                       "eval.policies=[goal_pd,social_force]"])
+                       "eval.policies=[goal_pd,social_force]", "eval.repeats=2", "eval.batch_size=2",
+                       "eval.closeups=1", "eval.gif_dt=3.0"])
     return cfg, evaluate.run(cfg), root / "outputs" / "eval"
 
 
