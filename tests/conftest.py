@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import shutil
@@ -173,8 +174,73 @@ def _start_pipeline(shared: Path) -> subprocess.Popen | None:
     return proc
 
 
+#: kernels whose numba cache entries say the cache is warm (the cache directory of idc/sim/__init__.py)
+_WARM_MARKERS = ("motion.control_steps", "social_force.sf_env", "observation._nearest_rows", "rewards._force_rows",
+                 "orca._solve", "oracle._expand")
+
+
+def _kernels_warm() -> bool:
+    import numba
+
+    import idc.sim  # noqa: F401 - sets numba.config.CACHE_DIR
+
+    names = {f.name.split("-")[0] for f in Path(numba.config.CACHE_DIR).rglob("*.nbi")}
+    return all(m in names for m in _WARM_MARKERS)
+
+
+def warm_kernels_main(shared: str, data_source: str) -> None:
+    """The background compile of the numba kernels on a cold cache (``python -c``): one short evaluation of
+    every crowd condition and scripted policy, holding the ``kernels.running`` lock while it runs. Without
+    it every xdist worker and the pipeline run compile the same kernels at once (~30 s each, a fresh
+    clone's first run)."""
+    from filelock import FileLock
+
+    with FileLock(str(Path(shared) / "kernels.running")):
+        (Path(shared) / "kernels.started").write_text(str(os.getpid()))
+        os.environ["IDC_DATA_SOURCE"] = data_source
+        from idc.config import load_config
+        from idc.stages import evaluate, fetch
+
+        base = [f"paths.root={Path(shared) / 'kernels_project'}", "tracking.enabled=false"]
+        fetch.run(load_config(base))
+        evaluate.run(load_config([*base, "profile=quick", "eval.repeats=1", "eval.batch_size=1",
+                                  "eval.figures=false", "eval.gif=false", "env.t_max=2",
+                                  "eval.conditions=[reactive,blind,replay]",
+                                  "eval.policies=[goal_pd,social_force,orca,orca_pm]"]))
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_configure(config):
+    """On a cold numba cache, the process that starts the session compiles the kernels in the background
+    (:func:`warm_kernels_main`) while the workers collect; :func:`pytest_collection_finish` waits for it."""
+    if hasattr(config, "workerinput") or config.option.collectonly or not (DATA_SOURCE / "README.md").exists():
+        return
+    if _kernels_warm():
+        return
+    shared = _shared_dir(config)
+    log = open(shared / "kernels.log", "w")  # noqa: SIM115 - the child holds it
+    main = "import sys; from tests.conftest import warm_kernels_main; warm_kernels_main(*sys.argv[1:])"
+    proc = subprocess.Popen([sys.executable, "-c", main, str(shared), str(DATA_SOURCE)], cwd=REPO, stdout=log,
+                            stderr=subprocess.STDOUT)
+    log.close()
+    while not (shared / "kernels.started").exists() and proc.poll() is None:
+        time.sleep(0.1)
+    config._idc_kernels = proc
+
+
+def _wait_for_kernels(config) -> None:
+    from filelock import FileLock, Timeout
+
+    shared = _shared_dir(config)
+    if (shared / "kernels.started").exists():
+        with contextlib.suppress(Timeout), FileLock(str(shared / "kernels.running"), timeout=600):
+            pass  # compiled (or failed: the tests compile what they need themselves)
+
+
 def pytest_collection_finish(session):
-    """Start the pipeline run in the background if a collected test uses :func:`pipeline_run`."""
+    """Wait for the kernels' compile if one runs (:func:`pytest_configure`), then start the pipeline run in the
+    background if a collected test uses :func:`pipeline_run`."""
+    _wait_for_kernels(session.config)
     if session.config.option.collectonly or not any(
             "pipeline_run" in getattr(item, "fixturenames", ()) for item in session.items):
         return
@@ -190,6 +256,11 @@ def pytest_collection_finish(session):
 def pytest_sessionfinish(session, exitstatus):
     """The process that started the run waits for it (a test of another worker may still need it), unless
     the session was interrupted."""
+    kernels = getattr(session.config, "_idc_kernels", None)
+    if kernels is not None and kernels.poll() is None:
+        if exitstatus == pytest.ExitCode.INTERRUPTED:
+            kernels.kill()
+        kernels.wait()
     proc = getattr(session.config, "_idc_pipeline", None)
     if proc is None or proc.poll() is not None:
         return
