@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import functools
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -720,8 +721,12 @@ def load_config(overrides: list[str] | None = None) -> Config:
     return copy.deepcopy(_LOADED[key])
 
 
-#: the structured schema of :class:`Config`, built once (~0.1 s)
-_SCHEMA: list = []
+@functools.cache
+def _schema():
+    """The structured schema of :class:`Config`, built once per process (~0.1 s); merges copy it."""
+    from omegaconf import OmegaConf
+
+    return OmegaConf.structured(Config)
 
 
 def _load_config(overrides: list[str]) -> Config:
@@ -729,10 +734,8 @@ def _load_config(overrides: list[str]) -> Config:
     from omegaconf.errors import ConfigKeyError, OmegaConfBaseException, ValidationError
 
     raw = compose(overrides)
-    if not _SCHEMA:
-        _SCHEMA.append(OmegaConf.structured(Config))
     try:
-        merged = OmegaConf.merge(_SCHEMA[0], raw)  # merge copies its inputs
+        merged = OmegaConf.merge(_schema(), raw)  # merge copies its inputs
         OmegaConf.resolve(merged)
         cfg = OmegaConf.to_object(merged)
     except ConfigKeyError as exc:

@@ -61,6 +61,44 @@ def cli(tmp_path):
     return _run
 
 
+def invoke_main(*args: str) -> tuple[int, str, str]:
+    """Run ``idc <args>`` through :func:`idc.cli.main` in this process: (exit code, stdout, stderr)."""
+    from typer.testing import CliRunner
+
+    from idc import cli as idc_cli
+
+    argv = sys.argv
+    code = 0
+    with CliRunner().isolation() as streams:
+        sys.argv = ["idc", *args]
+        try:
+            idc_cli.main()
+        except SystemExit as exc:
+            code = exc.code if isinstance(exc.code, int) else 1
+        finally:
+            sys.argv = argv
+        out, err = streams[0].getvalue().decode(), streams[1].getvalue().decode()
+    return code, out, err
+
+
+@pytest.fixture
+def idc(tmp_path, monkeypatch):
+    """The ``cli`` fixture's twin in this process: ``idc(*args, tracking=False, env=None)`` runs
+    :func:`idc.cli.main` (:func:`invoke_main`) with outputs under ``tmp_path`` and returns a CompletedProcess
+    (exit code, stdout, stderr); ``env`` is set for the calling test only. It saves an interpreter's start-up
+    and its imports per call where a real process is not the point."""
+
+    def _run(*args: str, tracking: bool = False, env: dict | None = None):
+        extra = [f"paths.root={tmp_path}"] + ([] if tracking else ["tracking.enabled=false"])
+        for key, value in (env or {}).items():
+            monkeypatch.setenv(key, value)
+        code, out, err = invoke_main(*args, *extra)
+        return subprocess.CompletedProcess(["idc", *args, *extra], code, out, err)
+
+    _run.root = tmp_path
+    return _run
+
+
 #: environment variables of a caller's MLflow or DVC context that a test project must not inherit
 _CONTEXT_VARS = {"MLFLOW_TRACKING_URI", "IDC_PARENT_RUN_ID", "DVC_STAGE", "DVC_ROOT", "IDC_PIPELINE_STAGE",
                  "IDC_PIPELINE_PROFILE", "PYTHONPATH"}
@@ -162,14 +200,21 @@ def _start_pipeline(shared: Path) -> subprocess.Popen | None:
     files = _pipeline_files(shared)
     if files["started"].exists() or files["json"].exists():
         return None
-    log = open(files["log"], "w")  # noqa: SIM115 - the child holds it; closed here once it is started
-    main = "import sys; from tests.conftest import pipeline_main; pipeline_main(*sys.argv[1:])"
-    proc = subprocess.Popen([sys.executable, "-c", main, str(shared), str(DATA_SOURCE)], cwd=REPO, stdout=log,
+    proc = _start_background("pipeline_main", shared, files["log"], files["started"])
+    if not files["started"].exists():
+        raise RuntimeError(f"the pipeline run did not start:\n{files['log'].read_text()[-3000:]}")
+    return proc
+
+
+def _start_background(main: str, shared: Path, log_path: Path, started: Path) -> subprocess.Popen:
+    """Run ``tests.conftest.<main>(shared, DATA_SOURCE)`` in a background interpreter, its output in
+    ``log_path``; returns once it has written ``started`` (it then holds its lock) or has exited."""
+    log = open(log_path, "w")  # noqa: SIM115 - the child holds it; closed here once it is started
+    code = f"import sys; from tests.conftest import {main}; {main}(*sys.argv[1:])"
+    proc = subprocess.Popen([sys.executable, "-c", code, str(shared), str(DATA_SOURCE)], cwd=REPO, stdout=log,
                             stderr=subprocess.STDOUT)
     log.close()
-    while not files["started"].exists():
-        if proc.poll() is not None:
-            raise RuntimeError(f"the pipeline run did not start:\n{files['log'].read_text()[-3000:]}")
+    while not started.exists() and proc.poll() is None:
         time.sleep(0.1)
     return proc
 
@@ -218,14 +263,8 @@ def pytest_configure(config):
     if _kernels_warm():
         return
     shared = _shared_dir(config)
-    log = open(shared / "kernels.log", "w")  # noqa: SIM115 - the child holds it
-    main = "import sys; from tests.conftest import warm_kernels_main; warm_kernels_main(*sys.argv[1:])"
-    proc = subprocess.Popen([sys.executable, "-c", main, str(shared), str(DATA_SOURCE)], cwd=REPO, stdout=log,
-                            stderr=subprocess.STDOUT)
-    log.close()
-    while not (shared / "kernels.started").exists() and proc.poll() is None:
-        time.sleep(0.1)
-    config._idc_kernels = proc
+    config._idc_kernels = _start_background("warm_kernels_main", shared, shared / "kernels.log",
+                                            shared / "kernels.started")
 
 
 def _wait_for_kernels(config) -> None:
@@ -317,7 +356,7 @@ def _restore_torch_runtime():
     torch.set_num_threads(threads)
 
 
-#: the slowest test files (each > ~40 s on the 2-core machine), in the order they start. `make test` runs
+#: the slowest test files (by their junit times on the 2-core machine), in the order they start. `make test` runs
 #: pytest-xdist with --dist loadfile, which hands out whole files in collection order, so a long file collected
 #: last (the top-level tests/test_*.py are) leaves one worker running it while the other has nothing left. The
 #: pipeline_run users come after a few minutes of other work: the shared pipeline run starts in the background

@@ -2,7 +2,7 @@
 
 Each command family (``--help``, ``config``, ``sim``, ``data``, ``goed``) keeps one test of ``python -m idc ...``
 in a fresh interpreter (fixture ``cli``); the rest run the same entry point, :func:`idc.cli.main` (exit codes,
-one-line errors), in this process (fixture ``idc``), which saves the interpreter's start-up and its imports
+one-line errors), in this process (fixture ``idc`` of tests/conftest.py), which saves the interpreter's start-up and its imports
 of torch, pandas, matplotlib and numba per call.
 """
 
@@ -14,27 +14,8 @@ import subprocess
 import sys
 
 import pandas as pd
-import pytest
 
-from tests.conftest import REPO, run_cli
-from tests.test_reliability import invoke_main
-
-
-@pytest.fixture
-def idc(tmp_path, monkeypatch):
-    """The ``cli`` fixture's twin in this process: ``idc(*args, tracking=False, env=None)`` runs
-    :func:`idc.cli.main` with outputs under ``tmp_path`` and returns a CompletedProcess (exit code, stdout,
-    stderr); ``env`` is set for the call's test only."""
-
-    def _run(*args: str, tracking: bool = False, env: dict | None = None):
-        extra = [f"paths.root={tmp_path}"] + ([] if tracking else ["tracking.enabled=false"])
-        for key, value in (env or {}).items():
-            monkeypatch.setenv(key, value)
-        code, out, err = invoke_main(*args, *extra)
-        return subprocess.CompletedProcess(["idc", *args, *extra], code, out, err)
-
-    _run.root = tmp_path
-    return _run
+from tests.conftest import REPO, invoke_main, run_cli
 
 
 def _one_line_error(proc) -> str:

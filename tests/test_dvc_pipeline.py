@@ -194,6 +194,11 @@ def _ran(proc: subprocess.CompletedProcess) -> list[str]:
     return re.findall(r"Running stage '([^']+)'", proc.stdout + proc.stderr)
 
 
+def _restored(proc: subprocess.CompletedProcess) -> list[str]:
+    """The stages ``dvc repro`` checked out from its run cache instead of running them."""
+    return re.findall(r"Stage '([^']+)' is cached - skipping run", proc.stdout + proc.stderr)
+
+
 def _status(root: Path, env: dict) -> dict:
     return json.loads(_dvc(root, env, "status", "--json").stdout or "{}")
 
@@ -282,7 +287,7 @@ def test_one_param_reruns_exactly_its_dependants_and_reverting_it_restores_the_l
 
     algo.write_text(text)
     proc = _dvc(root, env, "repro")
-    assert _ran(proc) == [] and proc.stdout.count("Stage '") >= 2, proc.stdout  # restored from the run cache
+    assert _ran(proc) == [] and _restored(proc) == ["rl@adm_rl", "eval"], proc.stdout
     assert _git(root, env, "diff", "dvc.lock") == ""  # the same bytes as the idc pipeline run's
     assert all((root / p).read_bytes() == b for p, b in kept.items()) and _status(root, env) == {}
 

@@ -25,26 +25,7 @@ from typer.testing import CliRunner
 from idc import io
 from idc.config import RULES, Config, ConfigError, load_config, numeric_leaves, to_dict, validate_values
 from idc.errors import IdcError
-from tests.conftest import DATA_SOURCE, REPO
-
-
-def invoke_main(*args: str) -> tuple[int, str, str]:
-    """Run ``idc <args>`` through :func:`idc.cli.main` in this process: (exit code, stdout, stderr)."""
-    from idc import cli
-
-    runner = CliRunner()
-    argv = sys.argv
-    code = 0
-    with runner.isolation() as streams:
-        sys.argv = ["idc", *args]
-        try:
-            cli.main()
-        except SystemExit as exc:
-            code = exc.code if isinstance(exc.code, int) else 1
-        finally:
-            sys.argv = argv
-        out, err = streams[0].getvalue().decode(), streams[1].getvalue().decode()
-    return code, out, err
+from tests.conftest import DATA_SOURCE, REPO, invoke_main
 
 
 def one_error_line(err: str) -> str:

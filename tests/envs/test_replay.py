@@ -388,30 +388,23 @@ def test_errors(root, tmp_path, data_source):
         crowd.queue([0], [crowd.data.n_episodes])
 
 
-def _cli(root, *args: str) -> tuple[int, str, str]:
-    """``idc <args>`` through the console entry point (idc.cli.main) in this process; `idc sim` in a fresh
-    interpreter is tests/test_cli.py::test_sim_point_mass."""
-    from tests.test_reliability import invoke_main
-
-    return invoke_main(*args, f"paths.root={root}", "tracking.enabled=false")
-
-
-def test_cli_error_is_one_line(tmp_path):
-    code, _, err = _cli(tmp_path, "sim", "crowd=zara_replay")
-    assert code == 2
-    assert err.strip().startswith("error: crowd=zara_replay needs a recorded scene")
-    assert "Traceback" not in err
+def test_cli_error_is_one_line(idc):
+    """In this process (`idc sim` in a fresh interpreter is tests/test_cli.py::test_sim_point_mass)."""
+    res = idc("sim", "crowd=zara_replay")
+    assert res.returncode == 2
+    assert res.stderr.strip().startswith("error: crowd=zara_replay needs a recorded scene")
+    assert "Traceback" not in res.stderr
 
 
 @pytest.mark.slow
-def test_cli_sim_zara01_replay(tmp_path, data_source):
-    assert _cli(tmp_path, "data", "fetch", f"data.source={data_source}")[0] == 0
-    code, _, err = _cli(tmp_path, "sim", "scene=zara01", "crowd=zara_replay", "sim.episodes=2")
-    assert code == 0, err
-    dest = tmp_path / "outputs" / "sim" / "zara01-fmwr-zara_replay-goal_pd"
+def test_cli_sim_zara01_replay(idc, data_source):
+    assert idc("data", "fetch", f"data.source={data_source}").returncode == 0
+    res = idc("sim", "scene=zara01", "crowd=zara_replay", "sim.episodes=2")
+    assert res.returncode == 0, res.stderr
+    dest = idc.root / "outputs" / "sim" / "zara01-fmwr-zara_replay-goal_pd"
     summary = json.loads((dest / "summary.json").read_text())
     assert len(summary["episodes"]) == 2
-    cfg = _cfg(tmp_path, "scene=zara01", "crowd=zara_replay")
+    cfg = _cfg(idc.root, "scene=zara01", "crowd=zara_replay")
     _, crowd = params.make_replay(cfg, 1)
     starts = {tuple(np.round(s, 9)) for s in crowd.data.start}
     for ep in summary["episodes"]:

@@ -137,19 +137,13 @@ def _has_rl_command() -> bool:
 
 @pytest.mark.slow
 @pytest.mark.skipif(not _has_rl_command(), reason="`idc rl` is not registered in idc/cli.py yet")
-def test_cli_train_and_compare(tmp_path):
+def test_cli_train_and_compare(idc):
     """Through the console entry point (idc.cli.main) in this process; `idc rl train` in a fresh interpreter is
     tests/test_reliability.py::test_bad_value_in_a_real_process and ::test_sigkill_of_rl_train_between_writes_*."""
-    from tests.test_reliability import invoke_main
-
-    def cli(*args):
-        return invoke_main(*args, f"paths.root={tmp_path}", "tracking.enabled=false")
-
-    code, out, err = cli("rl", "train", *BASE[:1], *BASE[2:], "algo.max_iterations=1")
-    assert code == 0, err
-    assert "idc_sran-eth-random_walk" in out
-    code, out, err = cli("rl", "compare", "idc_sran-eth-random_walk")
-    assert code == 0, err
-    code, out, err = cli("rl", "train", "profile=quick", "rl.resume=true", "rl.run_name=missing",
-                         "reward.social=false")
-    assert code == 1 and "error:" in err and "no checkpoint" in err and "Traceback" not in err
+    r = idc("rl", "train", *BASE[:1], *BASE[2:], "algo.max_iterations=1")
+    assert r.returncode == 0, r.stderr
+    assert "idc_sran-eth-random_walk" in r.stdout
+    r = idc("rl", "compare", "idc_sran-eth-random_walk")
+    assert r.returncode == 0, r.stderr
+    r = idc("rl", "train", "profile=quick", "rl.resume=true", "rl.run_name=missing", "reward.social=false")
+    assert r.returncode == 1 and "error:" in r.stderr and "no checkpoint" in r.stderr and "Traceback" not in r.stderr
