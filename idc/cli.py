@@ -299,6 +299,13 @@ def main() -> None:
         where = f"{exc.filename}: " if exc.filename else ""
         err.print(f"[red]error:[/red] {escape(where + (exc.strerror or str(exc)))}", highlight=False)
         sys.exit(1)
+    except Exception as exc:
+        # Ctrl-C inside an extension module's import (matplotlib's ft2font on a stage's first figure) comes out
+        # as "ImportError: initialization failed" raised from the KeyboardInterrupt
+        if not _interrupted(exc):
+            raise
+        err.print(_interrupt_line(), markup=False, highlight=False)
+        sys.exit(130)
 
 
 def _discard() -> None:

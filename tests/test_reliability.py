@@ -505,6 +505,23 @@ def test_interrupt_line_says_what_was_kept(tmp_path):
     assert not unit.path.exists()
 
 
+def test_ctrl_c_inside_an_import_is_an_interrupt(tmp_path, monkeypatch):
+    """A SIGINT while a lazily imported extension initialises (pybind11: ImportError raised from the
+    KeyboardInterrupt) is Ctrl-C too: exit 130 and the one line, not a traceback."""
+    from idc.stages import sim
+
+    def interrupted_import(cfg):
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as exc:
+            raise ImportError("initialization failed") from exc
+
+    monkeypatch.setattr(sim, "run", interrupted_import)
+    code, _, err = invoke_main("sim", f"paths.root={tmp_path}", "tracking.enabled=false")
+    assert code == 130 and "Traceback" not in err
+    assert err.strip().splitlines()[-1].startswith("interrupted: "), err
+
+
 def test_ctrl_c_prints_one_line(tmp_path):
     """A real SIGINT during `idc sim`: exit 130, one line, the unfinished unit removed."""
     env = {**os.environ, "MPLBACKEND": "Agg", "IDC_DATA_SOURCE": str(DATA_SOURCE)}
