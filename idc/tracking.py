@@ -437,7 +437,8 @@ def start_run(cfg: Config, stage: str, run_name: str | None = None, tags: dict |
     """Open one MLflow run for a stage call, from the start of this process; log the flattened resolved config
     as params and ``config.yaml`` as an artifact; tag it (git commit, dirty tree, stage, pipeline profile,
     DVC stage, runner); yield a :class:`Run`. ``run_name`` (default: the stage) is made distinct by
-    :func:`run_label`. Nested under ``IDC_PARENT_RUN_ID`` if set, or under the run of its ``dvc repro`` call.
+    :func:`run_label`. Nested under ``IDC_PARENT_RUN_ID`` if set, else under the run active in this process
+    (another stage's), else under the run of its ``dvc repro`` call.
     The run ends FINISHED, or FAILED if the body raises (the exception propagates)."""
     if not cfg.tracking.enabled:
         yield Run()
@@ -462,7 +463,9 @@ def start_run(cfg: Config, stage: str, run_name: str | None = None, tags: dict |
         if uri.startswith("sqlite:///"):
             _check_sqlite(uri)
         _set_uri(mlflow, uri)
-        parent = os.environ.get("IDC_PARENT_RUN_ID")
+        # a stage run by another stage in this process (idc rl sweep's evaluation on Ray) nests under its run
+        enclosing = mlflow.active_run()
+        parent = os.environ.get("IDC_PARENT_RUN_ID") or (enclosing.info.run_id if enclosing else None)
         all_tags = {
             "idc.stage": stage,
             "idc.profile": pipeline_profile(cfg),
@@ -484,7 +487,7 @@ def start_run(cfg: Config, stage: str, run_name: str | None = None, tags: dict |
             created = MlflowClient().create_run(exp_id, start_time=run_start_ms(), tags=all_tags,
                                                 run_name=run_label(cfg, run_name or stage))
         _started.append(created.info.run_id)
-        active = mlflow.start_run(run_id=created.info.run_id)
+        active = mlflow.start_run(run_id=created.info.run_id, nested=enclosing is not None)
         started = True
         run = Run(mlflow, active.info.run_id, exp_id, uri)
         run.log_params(flatten(to_dict(cfg)))

@@ -104,6 +104,24 @@ def test_a_stage_run_nests_under_the_pipeline_parent(cfg_for, monkeypatch):
     assert p.info.experiment_id == child.info.experiment_id == parent.experiment_id
 
 
+def test_a_stage_run_inside_another_in_process_nests_under_it(cfg_for):
+    """idc rl sweep on Ray evaluates inside its own open run: the evaluation's run nests under it, and the
+    sweep's run is the active one again afterwards (it logs its metrics last)."""
+    import mlflow
+
+    cfg = cfg_for()
+    with tracking.start_run(cfg, "sweep", run_name="sweep-x") as outer:
+        with tracking.start_run(cfg, "eval") as inner:
+            assert inner.active and inner.run_id != outer.run_id
+        assert mlflow.active_run().info.run_id == outer.run_id
+        outer.log_metrics({"sweep/after_eval": 1.0})
+    runs = {r.data.tags["idc.stage"]: r for r in _runs(cfg)}
+    assert runs["eval"].data.tags["mlflow.parentRunId"] == outer.run_id
+    assert "mlflow.parentRunId" not in runs["sweep"].data.tags
+    assert runs["sweep"].data.metrics["sweep/after_eval"] == 1.0
+    assert {r.info.status for r in runs.values()} == {"FINISHED"} and mlflow.active_run() is None
+
+
 def test_a_run_leaves_no_tracking_uri_in_the_environment(cfg_for, tmp_path):
     """MLflow 3's set_tracking_uri exports MLFLOW_TRACKING_URI; a later stage of the same process with another
     paths.root (a notebook, a test, a subprocess it starts) must still log to its own store."""

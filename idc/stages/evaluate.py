@@ -64,12 +64,23 @@ def _validate(cfg: Config) -> None:
         raise ConfigError("eval.replay_min_length and eval.replay_speed must be > 0")
 
 
-def run(cfg: Config) -> StageResult:
-    """Evaluate, with one MLflow run open for the whole stage."""
+def check(cfg: Config) -> None:
+    """The checks :func:`run` makes of the config before any episode, short of loading the policies: a
+    caller that evaluates later (``idc rl sweep sweep.eval=true``, after training) fails here first."""
+    from idc.eval import conditions
+    from idc.stages.sections import eval_sections
+
+    _validate(cfg)
+    conditions.check_overrides(cfg, eval_sections(cfg))
+
+
+def run(cfg: Config, folder: Path | None = None) -> StageResult:
+    """Evaluate, with one MLflow run open for the whole stage. ``folder``: the output folder instead of
+    ``<paths.outputs>/eval`` (``idc rl sweep`` puts its evaluation inside its own output unit)."""
     from idc import tracking
 
     with tracking.start_run(cfg, "eval") as run_:
-        return _run(cfg, run_)
+        return _run(cfg, run_, folder)
 
 
 def _timing_columns(df) -> list[str]:
@@ -112,7 +123,7 @@ def headline_metrics(summary, learned: list[str], ratio: dict | None) -> dict:
     return out
 
 
-def _run(cfg: Config, run_) -> StageResult:
+def _run(cfg: Config, run_, folder: Path | None = None) -> StageResult:
     import pandas as pd
 
     from idc import tracking
@@ -128,7 +139,7 @@ def _run(cfg: Config, run_) -> StageResult:
         if spec.path:
             io.verify_unit(Path(spec.path).parent, need=[Path(spec.path).name])
             run_.set_tags(tracking.lineage_tags(f"idc.policy.{spec.name}", spec.path))  # lineage: file, hash, run
-    final = out_dir(cfg)
+    final = out_dir(cfg) if folder is None else Path(folder)
     preflight(final, "eval")
     t_plan = time.perf_counter()
     cells = conditions.plan_cells(cfg, sections)  # fair episodes of every (condition, scene)
