@@ -14,7 +14,7 @@ defaults:
   - eval: default
   - tracking: default
   - launcher: local     # local | ray (pip install 'idc[ray]'; docs/RAY.md)
-  - sweep: default      # idc rl sweep: seeds trained in parallel on the launcher
+  - sweep: default      # idc rl sweep: seeds x arms on the launcher (sweep=rf_ablation: R_f on/off)
   - profile: default   # quick | default | paper: budgets only
   - experiment: null   # a named recipe (conf/experiment/, docs/RECIPES.md): experiment=paper_a2c; applied last
 

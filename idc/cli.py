@@ -167,15 +167,16 @@ def rl_sweep(
     overrides: Optional[List[str]] = OVERRIDES,
     seeds: Optional[str] = typer.Option(None, help="Comma-separated seeds, e.g. 0,1,2,3 (sweep.seeds)."),
 ) -> None:
-    """Train one run per seed (`seeds=[0,1,2,3]`, launcher=local: one after the other; launcher=ray: in
-    parallel on Ray); runs in outputs/rl/<name>-s<seed>/, table in outputs/rl/sweep-<name>/summary.csv."""
+    """Train one run per seed (`seeds=[0,1,2,3]`) and arm (sweep.arms, e.g. sweep=rf_ablation), launcher=local:
+    one after the other, launcher=ray: in parallel; runs in outputs/rl/<name>[-<arm>]-s<seed>/; rliable IQMs,
+    Figs. 8-9 and (sweep.eval=true) a paired evaluation in outputs/rl/sweep-<name>/."""
     ovs = [f"sweep.{o}" if o.startswith("seeds=") else o for o in (overrides or [])]  # seeds= is sugar
     if seeds is not None:
         ovs.append("sweep.seeds=[" + ",".join(v.strip() for v in seeds.split(",") if v.strip()) + "]")
     cfg = _load(ovs)
     from idc.stages import sweep as stage
 
-    _report(stage.run(cfg))
+    _report(stage.run(cfg, ovs))  # the arms' configs are composed from the same overrides
 
 
 @rl_app.command("compare")

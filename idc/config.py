@@ -378,11 +378,24 @@ class LauncherConfig:
 
 
 @dataclass
+class SweepArm:
+    """One arm of an ablation sweep: a name and the overrides composed on top of the command's own."""
+
+    name: str = ""  # a word: the run names and eval policy names carry it
+    overrides: List[str] = field(default_factory=list)
+
+
+@dataclass
 class SweepConfig:
-    """``idc rl sweep`` (idc/stages/sweep.py): one training run per seed, run names ``<name>-s<seed>``."""
+    """``idc rl sweep`` (idc/stages/sweep.py): one training run per (arm, seed), run names ``<name>-s<seed>``
+    (no arms) or ``<name>-<arm>-s<seed>``; rliable aggregates over the seeds of each arm."""
 
     seeds: List[int] = field(default_factory=lambda: [0, 1, 2, 3])
     name: Optional[str] = None  # null: the run name of the config (idc/stages/rl.py: run_name)
+    arms: Optional[List[SweepArm]] = None  # null: one arm, the composed config
+    bootstrap_reps: int = 2000  # stratified bootstrap resamples of the 95% CIs (rliable)
+    bootstrap_seed: int = 0  # seed of those resamples (the numbers are the same run to run)
+    eval: bool = False  # after training: one paired `idc eval` of every (arm, seed) policy, paired.md
 
 
 @dataclass
@@ -523,7 +536,7 @@ RULES: dict[str, Rule] = {
     # data, launcher, sweep
     "data.dt": POS,
     "launcher.ray.num_cpus": COUNT, "launcher.ray.cpus_per_task": POS,
-    "sweep.seeds": SEED,
+    "sweep.seeds": SEED, "sweep.bootstrap_reps": COUNT, "sweep.bootstrap_seed": SEED,
 }
 
 

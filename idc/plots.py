@@ -110,3 +110,28 @@ def curves_figure(path: str | Path, t: np.ndarray, series: dict[str, np.ndarray]
     out = save_figure(fig, path)
     plt.close(fig)
     return out
+
+
+def band_figure(path: str | Path, series: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]],
+                xlabel: str, ylabel: str, title: str = "", ylim: tuple[float, float] | None = None) -> Path:
+    """One line per label with a shaded band, e.g. the IQM over seeds of an evaluation curve and its 95 % CI.
+
+    Args:
+        series: label -> (x, y, lo, hi), four arrays of the same length (points).
+    """
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(7.5, 4.2))
+    for name, (x, y, lo, hi) in series.items():
+        (line,) = ax.plot(x, y, lw=1.6, label=name, marker=curve_marker(len(x)), ms=4)
+        ax.fill_between(x, lo, hi, color=line.get_color(), alpha=0.2, lw=0)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    if ylim is not None:
+        ax.set_ylim(*ylim)
+    ax.set_title(title, fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    out = save_figure(fig, path)
+    plt.close(fig)
+    return out
