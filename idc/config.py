@@ -232,6 +232,7 @@ class AlgoConfig:
     stop_at_convergence: bool = True  # stop at the §9 loss criterion (else run to max_iterations)
     hidden: List[int] = field(default_factory=lambda: [128, 128, 128])
     init_log_std: float = -1.2039728043259361
+    init_head_gain: Optional[float] = None  # actor output layer: orthogonal init x this gain, zero bias (None: torch default)
     checkpoint_every: int = 10
 
 
@@ -506,6 +507,7 @@ RULES: dict[str, Rule] = {
     "algo.max_iterations": COUNT0,  # 0: the warm start only
     "algo.convergence_window": COUNT, "algo.convergence_threshold": NONNEG, "algo.eval_episodes": COUNT,
     "algo.eval_every": COUNT, "algo.hidden": COUNT, "algo.init_log_std": REAL, "algo.checkpoint_every": COUNT,
+    "algo.init_head_gain": POS,
     # eval: conditions, fair episodes, oracle and ORCA
     "eval.density": COUNT, "eval.fair_attempts": COUNT, "eval.fair_horizon": NONNEG, "eval.fair_margin": NONNEG,
     "eval.oracle_params": REAL, "eval.orca": REAL, "eval.replay_dt": POS, "eval.replay_min_length": POS,

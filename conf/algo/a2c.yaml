@@ -20,4 +20,5 @@ eval_every: 1               # evaluate every N iterations (curves.csv has NaN TA
 stop_at_convergence: true   # stop when the §9 loss criterion is met
 hidden: [128, 128, 128] # actor and critic MLP hidden layers
 init_log_std: -1.2039728043259361   # log 0.3
+init_head_gain: null   # actor output layer: orthogonal init x gain, zero bias (null: torch default init)
 checkpoint_every: 10   # iterations between checkpoints (resume)

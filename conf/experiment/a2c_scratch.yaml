@@ -1,20 +1,21 @@
 # @package _global_
-# A2C from a random initialisation (issue 21): a probe recipe, NOT a result; no run of it has completed
-# an evaluation episode yet. Its choices and what the probe found: docs/RECIPES.md#a2c_scratch
+# A2C from a random initialisation (issue 21): a probe recipe, NOT a result. It learns R_f in the empty room
+# but has not learnt to pass a crowd. Its choices and what the probes found: docs/RECIPES.md#a2c_scratch
 defaults:
   - override /algo: a2c
   - override /crowd: social_force
   - _self_
 algo:
-  lr: 3.0e-4
-  epochs: 4
+  lr: 5.0e-5
+  epochs: 1
   minibatches: 6
   normalize_advantage: true
   lmbda: 0.95
   gamma: 0.99
   num_envs: 60
   frames_per_batch: 3000
-  init_log_std: -1.8971199848858813   # log 0.15
+  init_log_std: -2.995732273553991    # log 0.05
+  init_head_gain: 0.01                # the initial mean increment is ~0 in every state
   stop_at_convergence: false          # the §9 loss criterion means nothing with normalised advantages
   eval_every: 5
   eval_episodes: 20
@@ -28,7 +29,7 @@ env:
 reward:
   force_variant: velocity_error
   v_pref: 0.9
-  c_f: 0.01
+  c_f: 0.05                           # the paper's weight (Eq. 18)
   c_s: 0.1
 rl:
   tag: scratch

@@ -90,10 +90,21 @@ class MeanNet(nn.Module):
 
 
 def make_actor(obs_dim: int, act_dim: int, hidden: Sequence[int] = DEFAULT_HIDDEN,
-               init_log_std: float = DEFAULT_INIT_LOG_STD) -> ProbabilisticActor:
+               init_log_std: float = DEFAULT_INIT_LOG_STD, head_gain: float | None = None) -> ProbabilisticActor:
     """The §9 policy head as a ``ProbabilisticActor`` reading ``observation`` and writing ``action`` (and
-    ``action_log_prob``). ``actor.module[0].module[0]`` is the :class:`MeanNet`, ``[1]`` the log-σ module."""
-    net = nn.Sequential(MeanNet(obs_dim, act_dim, hidden),
+    ``action_log_prob``). ``actor.module[0].module[0]`` is the :class:`MeanNet`, ``[1]`` the log-σ module.
+
+    ``head_gain`` (``algo.init_head_gain``): the output layer of the mean gets an orthogonal init scaled by
+    this gain and a zero bias, so the initial mean action is near 0 everywhere (the "small last policy
+    layer" of Andrychowicz et al. 2021). With torque *increments* the default init's mean of 0.1-0.3 per
+    decision, the same sign in every state, saturates the torques within a second and drives a
+    from-scratch policy into the nearest wall; ``None`` keeps torch's default init."""
+    mean = MeanNet(obs_dim, act_dim, hidden)
+    if head_gain is not None:
+        head = mean.body[-1]
+        nn.init.orthogonal_(head.weight, gain=float(head_gain))
+        nn.init.zeros_(head.bias)
+    net = nn.Sequential(mean,
                         AddStateIndependentNormalScale(act_dim, scale_mapping="exp", init_value=init_log_std))
     module = TensorDictModule(net, in_keys=["observation"], out_keys=["loc", "scale"])
     return ProbabilisticActor(module, in_keys=["loc", "scale"], out_keys=["action"],
@@ -130,7 +141,7 @@ def make_policy(cfg, obs_dim: int, act_dim: int, seed: int | None = None) -> Pol
     with torch.random.fork_rng(enabled=seed is not None):
         if seed is not None:
             torch.manual_seed(seed)
-        actor = make_actor(obs_dim, act_dim, hidden, cfg.algo.init_log_std)
+        actor = make_actor(obs_dim, act_dim, hidden, cfg.algo.init_log_std, cfg.algo.init_head_gain)
         critic = make_critic(obs_dim, hidden)
     return PolicyNets(actor, critic, obs_dim, act_dim, hidden)
 

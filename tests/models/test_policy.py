@@ -132,3 +132,25 @@ def test_save_refuses_incomplete_settings(tmp_path):
     with pytest.raises(ValueError, match="settings lack"):
         pol.save_policy(tmp_path / "p.pt", actor, critic, layout=IDC_LAYOUT, mode="idc", settings={})
     assert not (tmp_path / "p.pt").exists()
+
+
+def test_a_small_head_gain_starts_the_mean_near_zero_and_the_default_is_unchanged():
+    obs = torch.randn(256, 30) * 3
+    torch.manual_seed(0)
+    default = pol.make_actor(30, 4)
+    torch.manual_seed(0)
+    same = pol.make_actor(30, 4, head_gain=None)
+    for a, b in zip(default.parameters(), same.parameters()):
+        assert torch.equal(a, b)  # head_gain=None draws exactly torch's default init (shipped recipes)
+    torch.manual_seed(0)
+    small = pol.make_actor(30, 4, head_gain=0.01)
+    head = pol.mean_net(small).body[-1]
+    assert torch.count_nonzero(head.bias) == 0
+    w = head.weight.detach()
+    assert torch.allclose(w @ w.T, torch.eye(4) * 0.01 ** 2, atol=1e-9)  # orthogonal rows of norm 0.01
+    with torch.no_grad():
+        m_default = pol.mean_net(default)(obs).abs().mean()
+        m_small = pol.mean_net(small)(obs).abs().mean()
+    # torch's default head gives the torque increments a mean of order 0.1 in every state; the small head
+    # keeps it two orders of magnitude below
+    assert m_default > 0.03 and m_small < m_default / 30
