@@ -10,7 +10,9 @@ yaw_mode: project      # project | penalty | observe | none   (MODEL.md §7.5, A
 guidance: goal         # goal: the state's goal vector points at the goal (MODEL.md §5) | route: at the scene's
                        # corner waypoint while the straight path is blocked (scene 1's L), then the goal
 train_scenes: null     # idc rl train only: e.g. [eth, corridor] trains in both scenes at once (the envs split
-                       # evenly, each scene with its own crowd of the configured kind); null = just `scene`
+                       # evenly, each scene with its own crowd of the configured kind); null = just `scene`.
+                       # <scene>@<n>: n pedestrians; a suffix :blind / :reactive sets whether that entry's
+                       # social-force walkers see the robot, e.g. [eth, eth@8:blind, corridor:blind]
 goal_eps: 0.3          # goal reached within this distance [m]
 r_ped: 0.25            # pedestrian radius r_P [m]
 task: random           # random: random start and goal >= min_task_distance apart | fixed: the scene's start/goal

@@ -19,7 +19,7 @@ import torch
 from idc.algos import actor_critic as ac
 from idc.algos.rl import ResumableNavEnv, Trainer, WorkerEnv, setup_runtime
 from idc.config import TaskMode
-from idc.errors import IdcError
+from idc.errors import ConfigError, IdcError
 from idc.models import policy as pol
 from idc.params import make_sim
 from idc.stages.algo_params import trainer_params
@@ -79,8 +79,17 @@ def make_social_fn(cfg):
 
 
 def scene_cfg(cfg, name: str, scenes=None):
-    """``cfg`` with the scene section ``name``: its own when it is that scene, else ``scenes[name]`` (the
-    sections the stage composed, :func:`idc.stages.sections.train_scenes`)."""
+    """``cfg`` with the scene section of the ``env.train_scenes`` entry ``name``: its own when it is that scene,
+    else ``scenes[name]`` (the sections the stage composed, :func:`idc.stages.sections.train_scenes`). An entry
+    with a crowd condition (``eth:blind``) also sets ``crowd.robot_visible``; it needs the social-force crowd."""
+    from idc.stages.sections import TRAIN_CONDITIONS, train_condition
+
+    cond = train_condition(name)
+    if cond is not None:
+        if cfg.crowd.kind.value != "social_force":
+            raise ConfigError(f"env.train_scenes: '{name}': a crowd condition needs crowd=social_force, "
+                              f"the composed crowd is {cfg.crowd.kind.value}")
+        cfg = dataclasses.replace(cfg, crowd=dataclasses.replace(cfg.crowd, robot_visible=TRAIN_CONDITIONS[cond]))
     if cfg.scene.name == name:
         return cfg
     if not scenes or name not in scenes:

@@ -21,16 +21,36 @@ def train_scenes(cfg: Config) -> dict[str, SceneConfig] | None:
 
     An entry ``<scene>@<n>`` (labelled deviation: a crowd-density mix for training) is ``conf/scene/<scene>``
     with ``n_pedestrians = n``, e.g. ``env.train_scenes=[eth,corridor,eth@4,corridor@3]`` trains a quarter of
-    the envs in each; a plain name keeps today's meaning."""
+    the envs in each; a plain name keeps today's meaning. A suffix ``:blind`` or ``:reactive`` (a crowd mix,
+    :func:`train_condition`) sets whether that entry's social-force walkers see the robot, e.g. ``eth:blind``
+    or ``eth@8:blind``; without one the entry's crowd is ``crowd`` as composed."""
     names = cfg.env.train_scenes
     if not names:
         return None
     return {n: scene_section(n) for n in dict.fromkeys(names) if n != cfg.scene.name}
 
 
+#: the crowd conditions a training entry may name (``<scene>[@<n>]:<condition>``), and robot_visible for each
+TRAIN_CONDITIONS = {"blind": False, "reactive": True}
+
+
+def train_condition(entry: str) -> str | None:
+    """The crowd condition of an ``env.train_scenes`` entry (``blind``, ``reactive``), or None without one; an
+    unknown one is a one-line :class:`ConfigError`."""
+    _, sep, cond = entry.partition(":")
+    if not sep:
+        return None
+    if cond not in TRAIN_CONDITIONS:
+        raise ConfigError(f"env.train_scenes: '{entry}': the crowd condition after ':' must be one of "
+                          f"{', '.join(TRAIN_CONDITIONS)}")
+    return cond
+
+
 def scene_section(entry: str) -> SceneConfig:
-    """The scene section of one ``env.train_scenes`` entry: ``<scene>`` or ``<scene>@<n pedestrians>``."""
-    name, sep, count = entry.partition("@")
+    """The scene section of one ``env.train_scenes`` entry: ``<scene>`` or ``<scene>@<n pedestrians>``, either
+    with an optional ``:<condition>`` (:func:`train_condition`)."""
+    train_condition(entry)
+    name, sep, count = entry.partition(":")[0].partition("@")
     section = compose_section("scene", name, SceneConfig)
     if not sep:
         return section

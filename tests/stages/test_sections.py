@@ -32,3 +32,27 @@ def test_density_entries_set_the_pedestrian_count_and_keep_the_scene(tmp_path):
 def test_bad_density_entry_is_a_config_error(tmp_path, entry):
     with pytest.raises(ConfigError, match=f"'{entry}'"):
         train_scenes(_cfg(tmp_path, f"env.train_scenes=[corridor,{entry}]"))
+
+
+def test_a_condition_suffix_sets_whether_that_entrys_walkers_see_the_robot(tmp_path):
+    cfg = _cfg(tmp_path, "crowd.robot_visible=true", "env.train_scenes=[eth,eth:blind,corridor@3:blind,corridor]")
+    scenes = train_scenes(cfg)
+    assert set(scenes) == {"eth:blind", "corridor@3:blind", "corridor"}
+    assert scenes["eth:blind"].name == "eth" and scenes["eth:blind"].n_pedestrians == 15
+    assert scenes["corridor@3:blind"].name == "corridor" and scenes["corridor@3:blind"].n_pedestrians == 3
+    multi = rl_setup.make_batch_sim(cfg, 8, seed=1, scenes=scenes)
+    assert [s.scene.name for s in multi.sims] == ["eth", "eth", "corridor", "corridor"]
+    assert [s.crowd.params.robot_visible for s in multi.sims] == [True, False, False, True]
+    assert [s._crowd_sees_robot for s in multi.sims] == [True, False, False, True]
+    react = _cfg(tmp_path, "crowd.robot_visible=false", "env.train_scenes=[eth:reactive,eth]")
+    multi = rl_setup.make_batch_sim(react, 4, seed=1, scenes=train_scenes(react))
+    assert [s.crowd.params.robot_visible for s in multi.sims] == [True, False]
+
+
+def test_a_bad_condition_suffix_is_a_config_error(tmp_path):
+    with pytest.raises(ConfigError, match="'eth:deaf'.*blind, reactive"):
+        train_scenes(_cfg(tmp_path, "env.train_scenes=[corridor,eth:deaf]"))
+    rw = load_config([f"paths.root={tmp_path}", "tracking.enabled=false", "reward.social=false",
+                      "env.train_scenes=[eth,eth:blind]"])
+    with pytest.raises(ConfigError, match="'eth:blind': a crowd condition needs crowd=social_force"):
+        rl_setup.make_batch_sim(rw, 4, seed=1, scenes=train_scenes(rw))
