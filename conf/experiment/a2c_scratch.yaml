@@ -6,7 +6,7 @@ defaults:
   - override /crowd: social_force
   - _self_
 algo:
-  lr: 5.0e-5
+  lr: 1.0e-4
   epochs: 1
   minibatches: 6
   normalize_advantage: true
@@ -17,7 +17,7 @@ algo:
   init_log_std: -2.995732273553991    # log 0.05
   init_head_gain: 0.01                # the initial mean increment is ~0 in every state
   stop_at_convergence: false          # the §9 loss criterion means nothing with normalised advantages
-  eval_every: 5
+  eval_every: 10
   eval_episodes: 20
 crowd:
   robot_visible: true
@@ -30,6 +30,7 @@ reward:
   force_variant: velocity_error
   v_pref: 0.9
   c_f: 0.05                           # the paper's weight (Eq. 18)
+  F_eps: 12.0                         # R_f's dead zone above the wheels' Coulomb friction 4 tau_c / r = 10.7 N
   c_s: 0.1
 rl:
   tag: scratch
