@@ -3,7 +3,8 @@
     .venv/bin/python tools/rl_curves.py outputs/rl/<run> [--every 10]
 
 It reads ``curves.csv`` of a finished run, or the curves kept in ``checkpoint.pt`` of a run in progress (the
-trainer writes one every ``algo.checkpoint_every`` iterations), and prints every ``--every``-th iteration and
+trainer writes one every ``algo.checkpoint_every`` iterations; also when a resumed run's checkpoint is newer
+than its curves.csv), and prints every ``--every``-th iteration and
 the last: frames, training-episode outcomes, the mean R_f term, the evaluated completion / collision and peak
 |a|, and log sigma. Bad input (no run folder, no curves, a file of another kind) is a one-line error, exit 2.
 """
@@ -27,12 +28,12 @@ COLUMNS = (("iteration", "it", "d"), ("frames", "frames", "d"), ("episodes", "ep
 
 def read_curves(run: Path) -> tuple[list[dict], str]:
     """The curve rows of ``run`` and where they came from."""
-    csv = run / "curves.csv"
-    if csv.is_file():
+    csv, ckpt = run / "curves.csv", run / "checkpoint.pt"
+    resumed = csv.is_file() and ckpt.is_file() and ckpt.stat().st_mtime > csv.stat().st_mtime
+    if csv.is_file() and not resumed:  # a resumed run's checkpoint is newer than its last curves.csv
         import pandas as pd
 
         return pd.read_csv(csv).to_dict("records"), str(csv)
-    ckpt = run / "checkpoint.pt"
     if not ckpt.is_file():
         raise FileNotFoundError(f"{run}: neither curves.csv nor checkpoint.pt (is it an `idc rl train` run?)")
     from idc.algos.rl import read_checkpoint
