@@ -178,6 +178,7 @@ class RewardConfig:
     c_com: float = 10.0
     c_disc: float = 0.0
     c_acc: float = 0.0
+    c_time: float = 0.0
     a_comfort: float = 0.3
     F_eps: float = 1.0
     v_pref: float = 1.3
@@ -494,7 +495,7 @@ RULES: dict[str, Rule] = {
     "env.r_ped": NONNEG, "env.min_task_distance": NONNEG, "env.t_max": POS,
     # reward: every weight is >= 0 (the terms carry their signs)
     **{f"reward.{k}": NONNEG for k in ("c_s", "c_f", "c_o", "c_psi", "c_sq", "c_coll", "c_com", "c_disc",
-                                        "c_acc")},
+                                        "c_acc", "c_time")},
     "reward.a_comfort": POS, "reward.F_eps": POS, "reward.v_pref": POS, "reward.d_act": POS,
     # rl
     "rl.target_completion": FRACTION, "rl.patience": COUNT, "rl.constant_social": Rule(lo=-1, hi=0),

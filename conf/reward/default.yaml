@@ -12,6 +12,7 @@ c_coll: 10.0           # collision penalty weight (R_coll = -1)
 c_com: 10.0            # completion reward weight (R_com = +1)
 c_disc: 0.0            # optional intimate-zone penalty (MODEL.md §7.4), off as in the paper
 c_acc: 0.0             # optional ride-comfort penalty (not in the paper): -c_acc per a_comfort of |a| above a_comfort,
+c_time: 0.0            # optional time cost per second of episode (not in the paper; rewards.time_penalty), off
 a_comfort: 0.3         # m/s², per decision (rewards.comfort_penalty; docs/DEVIATIONS.md "RL"); off as in the paper
 F_eps: 1.0             # force dead zone of R_f and R_o [N]
 v_pref: 1.3            # preferred speed of the velocity-error R_f [m/s]

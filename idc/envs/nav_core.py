@@ -111,7 +111,8 @@ class NavSettings:
 
 
 #: the built-in reward terms (a simulator's own list, with any registered later, is ``NavSim.term_names``)
-TERMS = ("force", "avoidance", "yaw", "squeeze", "collision", "completion", "discomfort", "comfort", "social")
+TERMS = ("force", "avoidance", "yaw", "squeeze", "collision", "completion", "discomfort", "comfort", "social",
+         "time_cost")
 LOG_KEYS = {  # per-step records for evaluation and plots: name -> width
     "pose": 3,  # x, y, phi [m, m, rad]
     "velocity": 3,  # xdot, ydot, phidot (world frame) [m/s, rad/s]

@@ -7,7 +7,7 @@ tensors and declares the specs. Keys of a step's output (all with batch shape ``
 * ``reward`` (B, 1); ``done``, ``terminated``, ``truncated`` (B, 1) bool — a time-out is a truncation;
 * ``terms`` (B, n): every weighted reward term, columns named by ``sim.term_names`` (the registered terms of
   :mod:`idc.envs.rewards`; built in: :data:`TERMS` = ``force``, ``avoidance``, ``yaw``, ``squeeze``,
-  ``collision``, ``completion``, ``discomfort``, ``comfort``, ``social``);
+  ``collision``, ``completion``, ``discomfort``, ``comfort``, ``social``, ``time_cost``);
 * ``log`` (B, 26): what evaluation needs per step, columns named by :data:`LOG_COLUMNS` (pose, velocity,
   acceleration, torque, wheel speed, driving force, distances to the 4 nearest pedestrians, time, and the
   :class:`idc.envs.task.Outcome` code). :func:`unpack` turns either back into named

@@ -25,6 +25,7 @@ Sign conventions (chosen here and used by the env):
   approaching obstacle, positive when it brakes. It is a sum over the K pedestrian slots and the two walls
   (one per axis; each wall contributes at most ½, see :func:`avoidance_reward`).
 * ``yaw`` R_ψ ∈ [−1, 0], ``squeeze`` R_sq ∈ [−1, 0] (§7.5), ``discomfort`` ∈ [−K, 0] (§7.4, optional).
+* ``time_cost`` R_t = −Δt_decision (s) per decision (optional, not in the paper): c_time is a cost per second.
 * ``collision`` R_coll = −1 on collision, else 0 (Eq. 22); ``completion`` R_com = +1 on reaching the goal
   without colliding, else 0 (Eq. 23). With c_coll = c_com = 10 they contribute −10 / +10.
 * ``social`` is the learned R_θ ∈ [−1, 0] (§7.6, A21), computed by the env from the IRL network; here it
@@ -65,6 +66,7 @@ __all__ = [
     "reward_terms",
     "social_scale",
     "squeeze_penalty",
+    "time_penalty",
     "unregister_reward_term",
     "yaw_penalty",
 ]
@@ -409,6 +411,14 @@ def discomfort_penalty(clearance, mask, zone: float = 0.5) -> np.ndarray:
     return -np.where(m, p, 0.0).sum(axis=-1)
 
 
+def time_penalty(B: int, decision_dt: float) -> np.ndarray:
+    """Optional time cost (not in the paper; docs/DEVIATIONS.md "RL"): −Δt_decision per decision, so that
+    ``c_time`` is a cost per second of episode and a robot that stands still pays for it."""
+    if not (np.isfinite(decision_dt) and decision_dt > 0):
+        raise ValueError(f"time_penalty: decision_dt must be finite and > 0 (s), got {decision_dt}")
+    return np.full(int(B), -float(decision_dt))
+
+
 def comfort_penalty(accel, a_comfort: float = 0.3, cap: float = 10.0) -> np.ndarray:
     """Optional ride-comfort penalty (not in the paper; docs/DEVIATIONS.md "RL"): −clip((‖a‖ − a_c)/a_c, 0, cap).
 
@@ -441,6 +451,7 @@ TERM_WEIGHT_FIELDS: dict[str, str] = {
     "completion": "c_com",
     "discomfort": "c_disc",
     "comfort": "c_acc",
+    "time_cost": "c_time",
 }
 
 
@@ -461,6 +472,7 @@ class RewardWeights:
     c_com: float = 10.0
     c_disc: float = 0.0
     c_acc: float = 0.0
+    c_time: float = 0.0
     #: (weight field, value) of registered terms beyond the built-in ones (:func:`reward_term`)
     extra: tuple[tuple[str, float], ...] = ()
 
@@ -718,3 +730,8 @@ def _social(b: StepBatch) -> np.ndarray:
     else:
         feats = observation.normalise_social(raw)
     return np.asarray(b.social_fn(feats), dtype=np.float64)
+
+
+@reward_term("time_cost", weight="c_time", optional=True)
+def _time(b: StepBatch) -> np.ndarray:
+    return time_penalty(b.B, b.s.decision_dt)

@@ -319,6 +319,22 @@ def test_social_force_crowd_stays_independent_of_the_robot():
     assert not make_sim(cfg("crowd=social_force"), batch_size=1).s.respawn_avoid_robot
 
 
+@pytest.mark.parametrize("robot,steps,dt", [("fmwr", 5, 0.1), ("point_mass", 1, 0.4)])
+def test_time_term_costs_c_time_per_second_of_decision(robot, steps, dt):
+    # R_t = -decision period per decision, weighted by c_time: 0.2 x 0.1 s for the FMWR deciding every 5 x 0.02 s,
+    # 0.2 x 0.4 s for the point mass; off (exactly 0, the paper's reward) when c_time = 0
+    extra = ["env.decision_steps=5"] if robot == "fmwr" else []
+    on = make_sim(cfg(f"robot={robot}", "reward.c_time=0.2", "reward.social=false", *extra), batch_size=2, seed=1)
+    off = make_sim(cfg(f"robot={robot}", "reward.social=false", *extra), batch_size=2, seed=1)
+    for sim in (on, off):
+        sim.reset()
+    act = np.zeros((2, on.act_dim))
+    out_on, out_off = on.step(act), off.step(act)
+    np.testing.assert_allclose(out_on["terms"]["time_cost"], [-0.2 * dt] * 2, rtol=1e-12)
+    assert np.all(out_off["terms"]["time_cost"] == 0.0)
+    np.testing.assert_allclose(out_on["reward"] - out_on["terms"]["time_cost"], out_off["reward"], rtol=1e-9, atol=1e-12)
+
+
 @pytest.mark.parametrize("robot", ["fmwr", "point_mass"])
 def test_comfort_term_penalises_the_acceleration_above_the_limit(robot):
     # full-throttle actions from rest accelerate well above 0.3 m/s²: the term is -(|a| - a_c)/a_c x c_acc,

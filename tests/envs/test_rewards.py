@@ -203,6 +203,12 @@ class TestRegularisers:
         m = np.array([[True, True, True, False]])
         np.testing.assert_allclose(R.discomfort_penalty(c, m), [-(0.5 + 0 + 1)])
 
+    def test_time_penalty_is_minus_the_decision_period(self):
+        np.testing.assert_allclose(R.time_penalty(3, 0.2), [-0.2, -0.2, -0.2])
+        for bad in (0.0, -0.1, float("nan"), float("inf")):
+            with pytest.raises(ValueError, match="decision_dt"):
+                R.time_penalty(2, bad)
+
     def test_comfort_is_zero_up_to_the_limit_then_linear_and_capped(self):
         acc = a([0.0, 0.0], [0.3, 0.0], [0.0, -0.45], [0.36, 0.48], [30.0, 0.0], [np.nan, 0.0])
         np.testing.assert_allclose(R.comfort_penalty(acc, 0.3), [0, 0, -0.5, -1.0, -10.0, -10.0])
@@ -220,6 +226,7 @@ class TestCombine:
         assert w.by_term() == {
             "social": 1.0, "force": 0.05, "avoidance": 0.01, "yaw": 0.01, "squeeze": 0.005,
             "collision": 10.0, "completion": 10.0, "discomfort": 0.0, "comfort": 0.0,
+            "time_cost": 0.0,
         }  # fmt: skip
         assert dataclasses.replace(w, c_f=0.0).c_f == 0.0
         with pytest.raises(dataclasses.FrozenInstanceError):
