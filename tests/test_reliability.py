@@ -408,6 +408,22 @@ def test_resume_refuses_a_changed_config_naming_the_keys(tmp_path):
     assert code == 2 and f"algo.lr {cfg.algo.lr!r} -> 0.01" in one_error_line(err)
 
 
+def test_resume_accepts_a_key_added_after_the_checkpoint_only_at_its_default(tmp_path, capsys):
+    from idc.stages import rl as stage
+
+    base = [f"paths.root={tmp_path}", "tracking.enabled=false", "profile=quick", "reward.social=false"]
+    cfg = load_config(base)
+    old = to_dict(cfg)
+    del old["reward"]["c_time"]  # a checkpoint written before idc had reward.c_time
+    ckpt = stage.out_dir(cfg) / "checkpoint.pt"
+    _fake_checkpoint(ckpt, config=json.dumps(old))
+    stage.check_resume(ckpt, load_config([*base, "rl.resume=true"]))
+    assert "predates the config key(s) reward.c_time; resuming with their defaults" in " ".join(
+        capsys.readouterr().err.split())
+    with pytest.raises(ConfigError, match=r"reward.c_time None -> 0.1"):  # set away from its default: refused
+        stage.check_resume(ckpt, load_config([*base, "rl.resume=true", "reward.c_time=0.1"]))
+
+
 def test_irl_resume_refuses_a_changed_learner_env(tmp_path):
     from idc.stages import irl
 
