@@ -802,13 +802,22 @@ def _validate(cfg: Config) -> None:
         )
 
 
+def added_at_default(saved: dict[str, Any], now: dict[str, Any]) -> list[str]:
+    """The dotted keys of ``now`` that ``saved`` lacks (idc gained them after ``saved`` was written) and that
+    are at their :class:`Config` default, which keeps the behaviour of before the key existed."""
+    a, b, d = flatten(saved), flatten(now), flatten(to_dict(Config()))
+    return sorted(k for k in b if k not in a and k in d and b[k] == d[k])
+
+
 def changed_keys(saved: dict[str, Any], now: dict[str, Any], allowed: tuple[str, ...] = ()) -> list[str]:
     """The dotted keys whose values differ between two :func:`to_dict` configs, except those matching a
-    pattern of ``allowed`` (``"algo.max_iterations"``, or ``"paths.*"`` for a whole section)."""
+    pattern of ``allowed`` (``"algo.max_iterations"``, or ``"paths.*"`` for a whole section) and those of
+    :func:`added_at_default` (a saved config from before the key existed)."""
     import fnmatch
 
     a, b = flatten(saved), flatten(now)
-    keys = sorted(k for k in set(a) | set(b) if a.get(k, "<absent>") != b.get(k, "<absent>"))
+    added = set(added_at_default(saved, now))
+    keys = sorted(k for k in set(a) | set(b) if a.get(k, "<absent>") != b.get(k, "<absent>") and k not in added)
     return [k for k in keys if not any(fnmatch.fnmatchcase(k, pat) for pat in allowed)]
 
 

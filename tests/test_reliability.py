@@ -424,6 +424,19 @@ def test_resume_accepts_a_key_added_after_the_checkpoint_only_at_its_default(tmp
         stage.check_resume(ckpt, load_config([*base, "rl.resume=true", "reward.c_time=0.1"]))
 
 
+def test_changed_keys_skip_only_a_key_absent_from_the_saved_config_at_its_default():
+    from idc.config import added_at_default, changed_keys
+
+    now = to_dict(load_config(["reward.c_o=0.5"]))
+    old = json.loads(json.dumps(now))
+    del old["reward"]["c_time"]  # written before idc had reward.c_time (both resume checks share this)
+    assert added_at_default(old, now) == ["reward.c_time"] and changed_keys(old, now) == []
+    moved = to_dict(load_config(["reward.c_o=0.5", "reward.c_time=0.1"]))
+    assert added_at_default(old, moved) == [] and changed_keys(old, moved) == ["reward.c_time"]
+    del old["reward"]["c_o"]  # absent, but not at its default: still a change
+    assert changed_keys(old, now) == ["reward.c_o"]
+
+
 def test_irl_resume_refuses_a_changed_learner_env(tmp_path):
     from idc.stages import irl
 

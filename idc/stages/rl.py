@@ -31,7 +31,7 @@ import time
 from pathlib import Path
 
 from idc import io
-from idc.config import Config, changed_keys, flatten, to_dict, to_yaml
+from idc.config import Config, added_at_default, changed_keys, flatten, to_dict, to_yaml
 from idc.errors import ConfigError, IdcError
 from idc.stages import StageResult, preflight
 
@@ -164,17 +164,14 @@ def check_resume(ckpt: Path, cfg: Config) -> None:
             f"rl: {ckpt} records no config (an older idc); resuming without checking it", markup=False)
         return
     saved, now = json.loads(p["config"]), to_dict(cfg)
-    diff = changed_keys(saved, now, RESUME_MAY_CHANGE)
-    a, b = flatten(saved), flatten(now)
-    # a key that idc gained after the checkpoint was written, left at its default (which keeps the old behaviour)
-    defaults = flatten(to_dict(Config()))
-    added = [k for k in diff if k not in a and k in defaults and b.get(k) == defaults[k]]
+    added = added_at_default(saved, now)
     if added:
         Console(stderr=True, emoji=False, highlight=False).print(
             f"rl: {ckpt} predates the config key(s) {', '.join(added)}; resuming with their defaults", markup=False,
             soft_wrap=True)
-        diff = [k for k in diff if k not in added]
+    diff = changed_keys(saved, now, RESUME_MAY_CHANGE)
     if diff:
+        a, b = flatten(saved), flatten(now)
         shown = ", ".join(f"{k} {a.get(k)!r} -> {b.get(k)!r}" for k in diff[:6])
         raise ConfigError(f"{ckpt}: resume refuses a changed config ({shown}{', ...' if len(diff) > 6 else ''}); "
                           "resume may change only the budget, the stopping rules and bookkeeping keys such as "

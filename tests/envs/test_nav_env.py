@@ -319,8 +319,8 @@ def test_social_force_crowd_stays_independent_of_the_robot():
     assert not make_sim(cfg("crowd=social_force"), batch_size=1).s.respawn_avoid_robot
 
 
-@pytest.mark.parametrize("robot,steps,dt", [("fmwr", 5, 0.1), ("point_mass", 1, 0.4)])
-def test_time_term_costs_c_time_per_second_of_decision(robot, steps, dt):
+@pytest.mark.parametrize("robot,dt", [("fmwr", 0.1), ("point_mass", 0.4)])
+def test_time_term_costs_c_time_per_second_of_decision(robot, dt):
     # R_t = -decision period per decision, weighted by c_time: 0.2 x 0.1 s for the FMWR deciding every 5 x 0.02 s,
     # 0.2 x 0.4 s for the point mass; off (exactly 0, the paper's reward) when c_time = 0
     extra = ["env.decision_steps=5"] if robot == "fmwr" else []
