@@ -26,6 +26,85 @@ from idc.errors import ConfigError
 CONF_DIR = Path(__file__).resolve().parent.parent / "conf"
 
 
+# --------------------------------------------------------------------------------------------- value rules
+def _bound(x) -> str:
+    """A bound as written: whole numbers in full (a seed's 2**63 - 1), others with ``:g``."""
+    return str(int(x)) if float(x).is_integer() else f"{x:g}"
+
+
+@dataclass(frozen=True)
+class Rule:
+    """The allowed values of one numeric config leaf: finite, within ``[lo, hi]`` (``lo_open``/``hi_open``
+    exclude the bound), a whole number if ``integer``. A list or dict leaf applies it to every element; a
+    ``None`` of an ``Optional`` leaf is always allowed."""
+
+    lo: float | None = None
+    hi: float | None = None
+    lo_open: bool = False
+    hi_open: bool = False
+    integer: bool = False
+
+    def describe(self) -> str:
+        if self.lo is not None and self.hi is not None:
+            text = f"in {'(' if self.lo_open else '['}{_bound(self.lo)}, {_bound(self.hi)}{')' if self.hi_open else ']'}"
+        elif self.lo is not None:
+            text = f"{'>' if self.lo_open else '>='} {_bound(self.lo)}"
+        elif self.hi is not None:
+            text = f"{'<' if self.hi_open else '<='} {_bound(self.hi)}"
+        else:
+            text = "a finite number"
+        if self.integer and self.lo is not None and self.hi is not None and self.hi - self.lo <= 2:
+            values = [_bound(v) for v in range(int(self.lo), int(self.hi) + 1)]
+            return " or ".join([", ".join(values[:-1]), values[-1]])
+        if self.integer:
+            return f"{text} (a whole number)"
+        return text if text == "a finite number" else f"{text} (finite)"
+
+    def allows(self, v) -> bool:
+        import math
+
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            return False
+        if isinstance(v, float) and not math.isfinite(v):  # an int is finite (and may exceed a float)
+            return False
+        if self.integer and v != int(v):
+            return False
+        if self.lo is not None and (v <= self.lo if self.lo_open else v < self.lo):
+            return False
+        return not (self.hi is not None and (v >= self.hi if self.hi_open else v > self.hi))
+
+
+COUNT = Rule(lo=1, integer=True)  # a count: 1, 2, ...
+COUNT0 = Rule(lo=0, integer=True)  # 0, 1, ... (0 = off / none)
+SEED_MAX = 2**63 - 1  # a signed 64-bit integer: int64 columns and tensors hold it, torch and numpy seed with it
+SEED = Rule(lo=0, hi=SEED_MAX, integer=True)
+POS = Rule(lo=0, lo_open=True)  # > 0: durations, masses, lengths, learning rates
+NONNEG = Rule(lo=0)  # >= 0: weights, clearances, penalties
+FRACTION = Rule(lo=0, hi=1)  # [0, 1]: rates, discount factors
+REAL = Rule()  # any finite number: coordinates, log-sigmas, biases
+
+
+def num(rule: Rule, default: Any = dataclasses.MISSING, *, factory: Any = dataclasses.MISSING):
+    """A numeric config field and its allowed values, in one declaration: ``lr: float = num(POS, 1e-4)``,
+    ``hidden: List[int] = num(COUNT, factory=lambda: [128])``. The rule is the field's metadata ``"rule"``;
+    :data:`RULES` collects them, :func:`validate_values` checks them, docs/CONFIG.md prints them."""
+    return field(default=default, default_factory=factory, metadata={"rule": rule})
+
+
+def declared_rules(schema, prefix: str = "") -> dict[str, Rule]:
+    """The :func:`num` rule of every field of the config dataclass ``schema`` and its sections, by dotted key."""
+    import typing
+
+    out: dict[str, Rule] = {}
+    hints = typing.get_type_hints(schema)
+    for f in dataclasses.fields(schema):
+        if dataclasses.is_dataclass(hints[f.name]):
+            out.update(declared_rules(hints[f.name], f"{prefix}{f.name}."))
+        elif "rule" in f.metadata:
+            out[f"{prefix}{f.name}"] = f.metadata["rule"]
+    return out
+
+
 class YawMode(str, enum.Enum):
     """How the torque policy is kept from spinning the robot (MODEL.md §7.5, A8)."""
 
@@ -85,82 +164,82 @@ class PathsConfig:
 @dataclass
 class SimConfig:
     controller: Controller = Controller.goal_pd
-    episodes: int = 2
-    batch_size: int = 2
-    kp: float = 2.0
-    kv: float = 2.0
-    v_pref: float = 1.2
+    episodes: int = num(COUNT, 2)
+    batch_size: int = num(COUNT, 2)
+    kp: float = num(NONNEG, 2.0)
+    kv: float = num(NONNEG, 2.0)
+    v_pref: float = num(POS, 1.2)
 
 
 @dataclass
 class SceneConfig:
     name: str = "eth"
     kind: str = "polygon"
-    polygon: List[List[float]] = field(default_factory=list)
-    waypoints: List[List[float]] = field(default_factory=list)
-    start: List[float] = field(default_factory=lambda: [0.0, 0.0])
-    goal: List[float] = field(default_factory=lambda: [0.0, 0.0])
-    n_pedestrians: int = 15
-    t_max: float = 90.0
+    polygon: List[List[float]] = num(REAL, factory=list)
+    waypoints: List[List[float]] = num(REAL, factory=list)
+    start: List[float] = num(REAL, factory=lambda: [0.0, 0.0])
+    goal: List[float] = num(REAL, factory=lambda: [0.0, 0.0])
+    n_pedestrians: int = num(COUNT0, 15)
+    t_max: float = num(POS, 90.0)
     data_scene: Optional[str] = None  # replay scenes: the ETH/UCY scene whose tracks are replayed
 
 
 @dataclass
 class CrowdConfig:
     kind: CrowdKind = CrowdKind.random_walk
-    dv: float = 0.05
-    v_max: float = 1.8
-    v_init: float = 1.2
-    v_init_min: float = 0.5
-    v_init_max: float = 1.7
-    robot_clearance: float = 1.5
-    ped_clearance: float = 0.6
+    dv: float = num(NONNEG, 0.05)
+    v_max: float = num(POS, 1.8)
+    v_init: float = num(NONNEG, 1.2)
+    v_init_min: float = num(NONNEG, 0.5)
+    v_init_max: float = num(NONNEG, 1.7)
+    robot_clearance: float = num(NONNEG, 1.5)
+    ped_clearance: float = num(NONNEG, 0.6)
     robot_visible: bool = False
     respawn_avoid_robot: bool = False  # respawns keep robot_clearance from the robot's current position
-    sfm_v0: float = 1.3
+    sfm_v0: float = num(NONNEG, 1.3)
     sfm_v0_random: bool = False
-    sfm_lambda: float = 0.5
+    sfm_lambda: float = num(FRACTION, 0.5)
     replay_split: str = "all"  # zara_replay: target pedestrians of the GOED split: all | train | val
     replay_order: str = "uniform"  # zara_replay: episode choice at reset: uniform | cycle
-    replay_time_slack: float = 4.0  # zara_replay: time-out T_j + slack [s] (MODEL.md §8.7)
+    replay_time_slack: float = num(NONNEG, 4.0)  # zara_replay: time-out T_j + slack [s] (MODEL.md §8.7)
 
 
 @dataclass
 class RobotConfig:
     kind: RobotKind = RobotKind.fmwr
-    m_b: float = 30.0
-    m_w: float = 1.0
-    r: float = 0.075
-    a: float = 0.20
-    b: float = 0.20
-    I_w: float = 4.0e-3
-    I_b: float = 1.3
-    b_v: float = 0.01
-    tau_c: float = 0.20
-    eps: float = 0.1
-    dtau_max: float = 1.0
-    tau_max: float = 2.0
-    radius: float = 0.36
-    v_max: float = 1.5
+    m_b: float = num(POS, 30.0)
+    m_w: float = num(POS, 1.0)
+    r: float = num(POS, 0.075)
+    a: float = num(POS, 0.20)
+    b: float = num(POS, 0.20)
+    I_w: float = num(POS, 4.0e-3)
+    I_b: float = num(POS, 1.3)
+    b_v: float = num(NONNEG, 0.01)
+    tau_c: float = num(NONNEG, 0.20)
+    eps: float = num(POS, 0.1)
+    dtau_max: float = num(POS, 1.0)
+    tau_max: float = num(POS, 2.0)
+    radius: float = num(NONNEG, 0.36)
+    v_max: float = num(POS, 1.5)
 
 
 @dataclass
 class EnvConfig:
-    batch_size: int = 8
-    control_dt: float = 0.02
-    decision_steps: int = 1
-    increment_scale: Optional[float] = None  # FMWR torque increment per decision = increment_scale x dtau_max x a
-    adm_decision_dt: float = 0.4
-    ped_dt: float = 0.05
-    rk4_substeps: int = 4
+    batch_size: int = num(COUNT, 8)
+    control_dt: float = num(POS, 0.02)
+    decision_steps: int = num(COUNT, 1)
+    increment_scale: Optional[float] = num(POS, None)  # FMWR torque increment per decision = increment_scale x dtau_max x a
+    adm_decision_dt: float = num(POS, 0.4)
+    ped_dt: float = num(POS, 0.05)
+    rk4_substeps: int = num(COUNT, 4)
     yaw_mode: YawMode = YawMode.project
     guidance: Guidance = Guidance.goal
     train_scenes: Optional[List[str]] = None  # idc rl train: scenes trained at once (envs split evenly); null = scene
-    goal_eps: float = 0.3
-    r_ped: float = 0.25
+    goal_eps: float = num(POS, 0.3)
+    r_ped: float = num(NONNEG, 0.25)
     task: TaskMode = TaskMode.random
-    min_task_distance: float = 8.0
-    t_max: Optional[float] = None
+    min_task_distance: float = num(NONNEG, 8.0)
+    t_max: Optional[float] = num(POS, None)
 
 
 @dataclass
@@ -169,20 +248,20 @@ class RewardConfig:
     force_variant: ForceVariant = ForceVariant.goal
     social: bool = True
     social_path: Optional[str] = None
-    c_s: float = 1.0
-    c_f: float = 0.05
-    c_o: float = 0.01
-    c_psi: float = 0.01
-    c_sq: float = 0.005
-    c_coll: float = 10.0
-    c_com: float = 10.0
-    c_disc: float = 0.0
-    c_acc: float = 0.0
-    c_time: float = 0.0
-    a_comfort: float = 0.3
-    F_eps: float = 1.0
-    v_pref: float = 1.3
-    d_act: float = 3.0
+    c_s: float = num(NONNEG, 1.0)
+    c_f: float = num(NONNEG, 0.05)
+    c_o: float = num(NONNEG, 0.01)
+    c_psi: float = num(NONNEG, 0.01)
+    c_sq: float = num(NONNEG, 0.005)
+    c_coll: float = num(NONNEG, 10.0)
+    c_com: float = num(NONNEG, 10.0)
+    c_disc: float = num(NONNEG, 0.0)
+    c_acc: float = num(NONNEG, 0.0)
+    c_time: float = num(NONNEG, 0.0)
+    a_comfort: float = num(POS, 0.3)
+    F_eps: float = num(POS, 1.0)
+    v_pref: float = num(POS, 1.3)
+    d_act: float = num(POS, 3.0)
 
 
 @dataclass
@@ -192,166 +271,166 @@ class RlConfig:
     resume: bool = False  # continue the run in outputs/rl/<run name>/ from its checkpoint.pt
     run_name: Optional[str] = None  # null: derived from the config (idc/stages/rl.py: run_name)
     tag: Optional[str] = None  # appended to the derived run name (labelled deviations, e.g. "fast")
-    target_completion: Optional[float] = None  # also stop once the eval completion rate reaches this
-    patience: Optional[int] = None  # also stop after this many evaluations without a better best iterate
-    constant_social: Optional[float] = None  # stand-in R_theta (in [-1, 0]) while no IRL reward is trained
-    bc_frames: int = 0  # > 0: warm start by imitation of rl.bc_teacher on this many decisions per round
-    bc_epochs: int = 20
-    bc_rounds: int = 1  # DAgger rounds of bc_frames each: 1 = plain behaviour cloning of the teacher
+    target_completion: Optional[float] = num(FRACTION, None)  # also stop once the eval completion rate reaches this
+    patience: Optional[int] = num(COUNT, None)  # also stop after this many evaluations without a better best iterate
+    constant_social: Optional[float] = num(Rule(lo=-1, hi=0), None)  # stand-in R_theta (in [-1, 0]) while no IRL reward is trained
+    bc_frames: int = num(COUNT0, 0)  # > 0: warm start by imitation of rl.bc_teacher on this many decisions per round
+    bc_epochs: int = num(COUNT, 20)
+    bc_rounds: int = num(COUNT, 1)  # DAgger rounds of bc_frames each: 1 = plain behaviour cloning of the teacher
     bc_teacher: Optional[str] = None  # warm start by imitating: null (none) | goal_pd | social_force (sf_robot.py)
-    bc_teacher_params: Dict[str, float] = field(default_factory=dict)  # social_force teacher: SFRobotParams overrides
-    bc_launch_time: float = 0.0  # DAgger: states in the first bc_launch_time s of an episode (the launch from rest)
-    bc_launch_weight: float = 1.0  # weigh this many times as much in the imitation loss (1 or time 0: unweighted)
-    critic_warmup: int = 0  # first iterations update only the critic (after a warm start)
+    bc_teacher_params: Dict[str, float] = num(REAL, factory=dict)  # social_force teacher: SFRobotParams overrides
+    bc_launch_time: float = num(NONNEG, 0.0)  # DAgger: states in the first bc_launch_time s of an episode (the launch from rest)
+    bc_launch_weight: float = num(POS, 1.0)  # weigh this many times as much in the imitation loss (1 or time 0: unweighted)
+    critic_warmup: int = num(COUNT0, 0)  # first iterations update only the critic (after a warm start)
     keep_best: bool = False  # policy.pt = the evaluated iterate with the best eval completion (then TAR); last.pt = last
     init_policy: Optional[str] = None  # warm start (curriculum): actor+critic weights from this policy.pt
     collector: str = "single"  # single (torchrl Collector) | multisync (MultiSyncCollector, 2 workers)
     eval_task: Optional[str] = None  # task of the TAR evaluation episodes: null = env.task | fixed | random
-    eval_seed: int = 4242  # base seed of the TAR evaluation episodes (the same episodes every iteration)
+    eval_seed: int = num(SEED, 4242)  # base seed of the TAR evaluation episodes (the same episodes every iteration)
 
 
 @dataclass
 class AlgoConfig:
     name: AlgoName = AlgoName.a2c
-    lr: float = 1.0e-4
-    weight_decay: float = 1.0e-4
-    gamma: float = 0.99
-    lmbda: float = 1.0
-    frames_per_batch: int = 3000
-    num_envs: int = 6
-    minibatches: int = 1
-    epochs: int = 1
-    entropy_coef: float = 0.0
-    clip_epsilon: float = 0.2
-    grad_clip: float = 0.5
+    lr: float = num(POS, 1.0e-4)
+    weight_decay: float = num(NONNEG, 1.0e-4)
+    gamma: float = num(FRACTION, 0.99)
+    lmbda: float = num(FRACTION, 1.0)
+    frames_per_batch: int = num(COUNT, 3000)
+    num_envs: int = num(COUNT, 6)
+    minibatches: int = num(COUNT, 1)
+    epochs: int = num(COUNT, 1)
+    entropy_coef: float = num(NONNEG, 0.0)
+    clip_epsilon: float = num(POS, 0.2)
+    grad_clip: float = num(POS, 0.5)
     normalize_advantage: bool = False
-    max_iterations: int = 2000
-    convergence_window: int = 10
-    convergence_threshold: float = 1.0
-    eval_episodes: int = 5
-    eval_every: int = 1  # TAR evaluation every N iterations (the paper: every iteration)
+    max_iterations: int = num(COUNT0, 2000)
+    convergence_window: int = num(COUNT, 10)
+    convergence_threshold: float = num(NONNEG, 1.0)
+    eval_episodes: int = num(COUNT, 5)
+    eval_every: int = num(COUNT, 1)  # TAR evaluation every N iterations (the paper: every iteration)
     stop_at_convergence: bool = True  # stop at the §9 loss criterion (else run to max_iterations)
-    hidden: List[int] = field(default_factory=lambda: [128, 128, 128])
-    init_log_std: float = -1.2039728043259361
-    init_head_gain: Optional[float] = None  # actor output layer: orthogonal init x this gain, zero bias (None: torch default)
-    checkpoint_every: int = 10
+    hidden: List[int] = num(COUNT, factory=lambda: [128, 128, 128])
+    init_log_std: float = num(REAL, -1.2039728043259361)
+    init_head_gain: Optional[float] = num(POS, None)  # actor output layer: orthogonal init x this gain, zero bias (None: torch default)
+    checkpoint_every: int = num(COUNT, 10)
 
 
 @dataclass
 class IrlConfig:
-    rounds: int = 480
-    lr: float = 3.0e-4
+    rounds: int = num(COUNT, 480)
+    lr: float = num(POS, 3.0e-4)
     lr_schedule: str = "cosine"  # reward-net lr over the rounds: cosine (to 0 at irl.rounds) | constant
-    weight_decay: float = 1.0e-3
-    hidden: List[int] = field(default_factory=lambda: [128, 128, 128])
-    reward_steps: int = 3  # reward Adam steps per round
-    batch: int = 256
-    rl_iterations: int = 5  # A2C updates per IRL round (MODEL.md §8.7 step 1)
-    rl_steps: int = 50  # decisions per env per A2C update
-    goed_envs: int = 21  # E_G envs per GOED scene: 2 x 21 x 50 = 2100 decisions (70 %)
-    te_envs: int = 18  # TE envs: 18 x 50 = 900 decisions (30 %)
-    sample_goed: int = 16  # sampled E_G episodes per GOED scene (2 x 16 = 32 start states)
-    sample_te: int = 8
-    te_t_max: float = 40.0  # s, TE episode time-out for the IRL learner
-    collision_penalty: float = 10.0
-    learner_radius: float = 0.0  # m, the point-mass learner's body radius (contact at radius + r_ped)
+    weight_decay: float = num(NONNEG, 1.0e-3)
+    hidden: List[int] = num(COUNT, factory=lambda: [128, 128, 128])
+    reward_steps: int = num(COUNT, 3)  # reward Adam steps per round
+    batch: int = num(COUNT, 256)
+    rl_iterations: int = num(COUNT, 5)  # A2C updates per IRL round (MODEL.md §8.7 step 1)
+    rl_steps: int = num(COUNT, 50)  # decisions per env per A2C update
+    goed_envs: int = num(COUNT, 21)  # E_G envs per GOED scene: 2 x 21 x 50 = 2100 decisions (70 %)
+    te_envs: int = num(COUNT, 18)  # TE envs: 18 x 50 = 900 decisions (30 %)
+    sample_goed: int = num(COUNT, 16)  # sampled E_G episodes per GOED scene (2 x 16 = 32 start states)
+    sample_te: int = num(COUNT, 8)
+    te_t_max: float = num(POS, 40.0)  # s, TE episode time-out for the IRL learner
+    collision_penalty: float = num(NONNEG, 10.0)
+    learner_radius: float = num(NONNEG, 0.0)  # m, the point-mass learner's body radius (contact at radius + r_ped)
     goed_contact: bool = True  # pedestrian contact (collision) of the learner in GOED-replay (walls always)
-    sample_max_steps: int = 150  # cap on a sampled episode's length (decisions)
-    rl_lr: float = 3.0e-4
-    rl_weight_decay: float = 1.0e-4
-    rl_gamma: float = 0.9
-    rl_lmbda: float = 0.95
-    entropy_coef: float = 1.0e-3
-    rl_minibatches: int = 6
-    rl_grad_clip: float = 0.5
-    policy_hidden: List[int] = field(default_factory=lambda: [128, 128, 128])
-    init_log_std: float = -1.2039728043259361
+    sample_max_steps: int = num(COUNT, 150)  # cap on a sampled episode's length (decisions)
+    rl_lr: float = num(POS, 3.0e-4)
+    rl_weight_decay: float = num(NONNEG, 1.0e-4)
+    rl_gamma: float = num(FRACTION, 0.9)
+    rl_lmbda: float = num(FRACTION, 0.95)
+    entropy_coef: float = num(NONNEG, 1.0e-3)
+    rl_minibatches: int = num(COUNT, 6)
+    rl_grad_clip: float = num(POS, 0.5)
+    policy_hidden: List[int] = num(COUNT, factory=lambda: [128, 128, 128])
+    init_log_std: float = num(REAL, -1.2039728043259361)
     rl_algo: str = "ppo"  # IRL learner loss: ppo (torchrl ClipPPOLoss) | a2c (torchrl A2CLoss)
-    rl_epochs: int = 4  # passes over each collected batch (ppo; a2c uses 1)
-    rl_clip_epsilon: float = 0.2  # ppo clip range
+    rl_epochs: int = num(COUNT, 4)  # passes over each collected batch (ppo; a2c uses 1)
+    rl_clip_epsilon: float = num(POS, 0.2)  # ppo clip range
     monitor_estimator: str = "unbiased"  # reward-loss L_sq estimator: unbiased | plugin (MODEL.md §8.5)
-    checkpoint_every: int = 10
+    checkpoint_every: int = num(COUNT, 10)
     resume: bool = False
-    auc_max_rows: int = 0  # held-out AUC: 0 = every validation step
-    reward_init_bias: float = 1.0  # initial bias of g_theta's output: R_theta starts near -0.12 everywhere
-    torch_threads: int = 1  # intra-op threads during training (small MLPs; 0 = leave torch's default)
-    workers: int = 1  # 1: the TE's envs (and one GOED sampling env) step in a second process; 0: all in one
-    bc_rounds: int = 4  # DAgger warm start of the learner before round 1 (idc.algos.irl_bc); 0 = off
-    bc_frames: int = 6000  # decisions per DAgger round (GOED-replay envs, train split)
-    bc_epochs: int = 30  # passes over the DAgger labels after each DAgger round
-    bc_lr: float = 1.0e-3  # Adam lr of the warm start
-    bc_log_std: Optional[float] = -2.302585092994046  # actor log sigma after the warm start (None: keep irl.init_log_std)
-    bc_hold_rounds: int = 0  # rounds 1..bc_hold_rounds after the warm start train the critic only
+    auc_max_rows: int = num(COUNT0, 0)  # held-out AUC: 0 = every validation step
+    reward_init_bias: float = num(REAL, 1.0)  # initial bias of g_theta's output: R_theta starts near -0.12 everywhere
+    torch_threads: int = num(COUNT0, 1)  # intra-op threads during training (small MLPs; 0 = leave torch's default)
+    workers: int = num(Rule(lo=0, hi=1, integer=True), 1)  # 1: the TE's envs (and one GOED sampling env) step in a second process; 0: all in one
+    bc_rounds: int = num(COUNT0, 4)  # DAgger warm start of the learner before round 1 (idc.algos.irl_bc); 0 = off
+    bc_frames: int = num(COUNT0, 6000)  # decisions per DAgger round (GOED-replay envs, train split)
+    bc_epochs: int = num(COUNT0, 30)  # passes over the DAgger labels after each DAgger round
+    bc_lr: float = num(POS, 1.0e-3)  # Adam lr of the warm start
+    bc_log_std: Optional[float] = num(REAL, -2.302585092994046)  # actor log sigma after the warm start (None: keep irl.init_log_std)
+    bc_hold_rounds: int = num(COUNT0, 0)  # rounds 1..bc_hold_rounds after the warm start train the critic only
     reward_path: Optional[str] = None  # idc irl score: reward file (default outputs/irl/<scene>/reward.pt)
-    score_dt: Optional[float] = None  # idc irl score: sampling interval [s] (default: from data.dt by name)
+    score_dt: Optional[float] = num(POS, None)  # idc irl score: sampling interval [s] (default: from data.dt by name)
     estimator: str = "conditional"  # reward update: conditional (one-step GCL) | maxent (§8.4) | logistic
-    env_every: int = 20  # conditional: rounds between env phases (forward RL, sampling, monitor)
-    cond_samples: int = 32  # conditional: sampling-policy draws per expert transition
-    sampler_min_std: float = 0.3  # conditional: sampling policy std bounds [m/s]
-    sampler_max_std: float = 1.0
-    sampler_init_std: float = 1.0
-    sampler_lr: float = 1.0e-3
-    sampler_broad: float = 0.0  # conditional: fraction of the draws from the initial (broad) sampling policy
-    replay: int = 1  # rounds of learner states pooled into B_pi: 1 = this round's only (§8.7), 0 = every round so far
-    replay_states: int = 0  # learner states kept per round in the replay (0 = all of them)
+    env_every: int = num(COUNT, 20)  # conditional: rounds between env phases (forward RL, sampling, monitor)
+    cond_samples: int = num(COUNT, 32)  # conditional: sampling-policy draws per expert transition
+    sampler_min_std: float = num(POS, 0.3)  # conditional: sampling policy std bounds [m/s]
+    sampler_max_std: float = num(POS, 1.0)
+    sampler_init_std: float = num(POS, 1.0)
+    sampler_lr: float = num(POS, 1.0e-3)
+    sampler_broad: float = num(FRACTION, 0.0)  # conditional: fraction of the draws from the initial (broad) sampling policy
+    replay: int = num(COUNT0, 1)  # rounds of learner states pooled into B_pi: 1 = this round's only (§8.7), 0 = every round so far
+    replay_states: int = num(COUNT0, 0)  # learner states kept per round in the replay (0 = all of them)
     memory: bool = True  # the reward reads the own velocity one step earlier (social-26-mem-v2); false: social-24-v1
-    anchor: float = 1.0  # conditional: weight of the penalty pinning the mean expert logit at irl.reward_init_bias
+    anchor: float = num(NONNEG, 1.0)  # conditional: weight of the penalty pinning the mean expert logit at irl.reward_init_bias
 
 
 @dataclass
 class EvalConfig:
     """``idc eval`` (MODEL.md §11.1): paired seeded episodes of every policy in every scene."""
 
-    repeats: int = 100
+    repeats: int = num(COUNT, 100)
     scenes: List[str] = field(default_factory=lambda: ["eth", "corridor"])
-    seed: int = 1000
+    seed: int = num(SEED, 1000)
     policies: List[str] = field(
         default_factory=lambda: ["idc_sran", "idc", "adm_rl", "goal_pd", "social_force", "orca", "orca_pm"])
     policy_paths: Dict[str, str] = field(default_factory=dict)  # learned policy name -> policy.pt
     conditions: List[str] = field(default_factory=lambda: ["reactive"])  # reactive | blind | replay
     replay_scenes: List[str] = field(default_factory=lambda: ["zara01", "zara02"])  # replay: ETH/UCY scenes
     replay_file: Optional[str] = None  # replay: one ETH/UCY file (4 or 8 columns) instead of replay_scenes
-    replay_dt: Optional[float] = None  # seconds per frame step of replay_file (null: known files by name)
-    replay_min_length: float = 6.0  # replay: shortest robot start-goal distance [m]
-    replay_speed: float = 0.6  # replay: time-out = distance / replay_speed + crowd.replay_time_slack
-    fair_margin: float = 0.2  # fair episodes: nobody within r_R + r_P + fair_margin of start or goal ...
-    fair_horizon: float = 1.0  # ... at t = 0 and for this many seconds of crowd motion
-    fair_attempts: int = 50  # candidate crowds / tasks per episode before giving up
-    density: List[int] = field(default_factory=list)  # density stress test: blind crowd of these sizes
+    replay_dt: Optional[float] = num(POS, None)  # seconds per frame step of replay_file (null: known files by name)
+    replay_min_length: float = num(POS, 6.0)  # replay: shortest robot start-goal distance [m]
+    replay_speed: float = num(POS, 0.6)  # replay: time-out = distance / replay_speed + crowd.replay_time_slack
+    fair_margin: float = num(NONNEG, 0.2)  # fair episodes: nobody within r_R + r_P + fair_margin of start or goal ...
+    fair_horizon: float = num(NONNEG, 1.0)  # ... at t = 0 and for this many seconds of crowd motion
+    fair_attempts: int = num(COUNT, 50)  # candidate crowds / tasks per episode before giving up
+    density: List[int] = num(COUNT, factory=list)  # density stress test: blind crowd of these sizes
     density_scene: str = "eth"
     oracle: bool = True  # space-time oracle in the blind and replay cells (idc/eval/oracle.py)
-    oracle_params: Dict[str, float] = field(default_factory=dict)  # idc/eval/oracle.py OracleParams
-    orca: Dict[str, float] = field(default_factory=dict)  # ORCA baseline parameters (idc/eval/orca.py)
+    oracle_params: Dict[str, float] = num(REAL, factory=dict)  # idc/eval/oracle.py OracleParams
+    orca: Dict[str, float] = num(REAL, factory=dict)  # ORCA baseline parameters (idc/eval/orca.py)
     task: TaskMode = TaskMode.fixed  # fixed: the scene's start and goal (MODEL.md §10.3) | random
-    workers: int = 0  # worker processes; 0 = all available cores
-    batch_size: int = 25  # episodes stepped together in one simulator (one work unit)
-    timing_period: float = 0.2  # time one single-robot decision per this many simulated seconds; 0 = off
-    timing_episodes: int = 10  # ... in the first this many episodes of each (condition, scene, policy)
-    dt_log: float = 0.4  # common acceleration sampling period [s] (A38)
-    n_boot: int = 2000  # bootstrap resamples for the CIs of means
+    workers: int = num(COUNT0, 0)  # worker processes; 0 = all available cores
+    batch_size: int = num(COUNT, 25)  # episodes stepped together in one simulator (one work unit)
+    timing_period: float = num(NONNEG, 0.2)  # time one single-robot decision per this many simulated seconds; 0 = off
+    timing_episodes: int = num(COUNT0, 10)  # ... in the first this many episodes of each (condition, scene, policy)
+    dt_log: float = num(POS, 0.4)  # common acceleration sampling period [s] (A38)
+    n_boot: int = num(COUNT, 2000)  # bootstrap resamples for the CIs of means
     figures: bool = True
-    figure_episode: int = 0  # the episode shown in the per-episode figures and the GIF
-    closeups: int = 4  # episodes shown in the interaction close-ups (Fig. 16)
+    figure_episode: int = num(COUNT0, 0)  # the episode shown in the per-episode figures and the GIF
+    closeups: int = num(COUNT0, 4)  # episodes shown in the interaction close-ups (Fig. 16)
     gif: bool = True
-    gif_dt: float = 0.2  # simulated seconds per GIF frame
-    gif_fps: int = 10
-    sf_robot: Dict[str, float] = field(default_factory=dict)  # SFRobotParams overrides (idc/envs/sf_robot.py)
+    gif_dt: float = num(POS, 0.2)  # simulated seconds per GIF frame
+    gif_fps: int = num(COUNT, 10)
+    sf_robot: Dict[str, float] = num(REAL, factory=dict)  # SFRobotParams overrides (idc/envs/sf_robot.py)
 
 
 @dataclass
 class GoedConfig:
     scenes: List[str] = field(default_factory=lambda: ["zara01", "zara02"])
-    min_frames: int = 8
-    min_displacement: float = 2.0
-    box_pad: float = 0.2
-    val_fraction: float = 0.2
-    seed: int = 0
+    min_frames: int = num(Rule(lo=2, integer=True), 8)
+    min_displacement: float = num(NONNEG, 2.0)
+    box_pad: float = num(NONNEG, 0.2)
+    val_fraction: float = num(Rule(lo=0, hi=1, hi_open=True), 0.2)
+    seed: int = num(SEED, 0)
 
 
 @dataclass
 class DataConfig:
     source: str = "../shared/data/eth_ucy"
-    dt: Dict[str, float] = field(default_factory=dict)
+    dt: Dict[str, float] = num(POS, factory=dict)
 
 
 @dataclass
@@ -366,8 +445,8 @@ class RayLauncherConfig:
     """``launcher=ray`` (idc/launch/ray_backend.py, docs/RAY.md)."""
 
     address: Optional[str] = None  # null: start a local Ray cluster here; else "<head>:6379" or "auto"
-    num_cpus: Optional[int] = None  # local cluster only: CPUs it offers (null: all available cores)
-    cpus_per_task: float = 1.0  # CPUs Ray reserves per work unit (eval chunk or training seed)
+    num_cpus: Optional[int] = num(COUNT, None)  # local cluster only: CPUs it offers (null: all available cores)
+    cpus_per_task: float = num(POS, 1.0)  # CPUs Ray reserves per work unit (eval chunk or training seed)
     log_to_driver: bool = False  # forward the workers' stdout/stderr to this terminal
 
 
@@ -392,17 +471,17 @@ class SweepConfig:
     """``idc rl sweep`` (idc/stages/sweep.py): one training run per (arm, seed), run names ``<name>-s<seed>``
     (no arms) or ``<name>-<arm>-s<seed>``; rliable aggregates over the seeds of each arm."""
 
-    seeds: List[int] = field(default_factory=lambda: [0, 1, 2, 3])
+    seeds: List[int] = num(SEED, factory=lambda: [0, 1, 2, 3])
     name: Optional[str] = None  # null: the run name of the config (idc/stages/rl.py: run_name)
     arms: Optional[List[SweepArm]] = None  # null: one arm, the composed config
-    bootstrap_reps: int = 2000  # stratified bootstrap resamples of the 95% CIs (rliable)
-    bootstrap_seed: int = 0  # seed of those resamples (the numbers are the same run to run)
+    bootstrap_reps: int = num(COUNT, 2000)  # stratified bootstrap resamples of the 95% CIs (rliable)
+    bootstrap_seed: int = num(SEED, 0)  # seed of those resamples (the numbers are the same run to run)
     eval: bool = False  # after training: one paired `idc eval` of every (arm, seed) policy, paired.md
 
 
 @dataclass
 class Config:
-    seed: int = 0
+    seed: int = num(SEED, 0)
     profile_name: str = "default"
     paths: PathsConfig = field(default_factory=PathsConfig)
     sim: SimConfig = field(default_factory=SimConfig)
@@ -421,126 +500,11 @@ class Config:
     launcher: LauncherConfig = field(default_factory=LauncherConfig)
     sweep: SweepConfig = field(default_factory=SweepConfig)
 
-
-# --------------------------------------------------------------------------------------------- value rules
-@dataclass(frozen=True)
-class Rule:
-    """The allowed values of one numeric config leaf: finite, within ``[lo, hi]`` (``lo_open``/``hi_open``
-    exclude the bound), a whole number if ``integer``. A list or dict leaf applies it to every element; a
-    ``None`` of an ``Optional`` leaf is always allowed."""
-
-    lo: float | None = None
-    hi: float | None = None
-    lo_open: bool = False
-    hi_open: bool = False
-    integer: bool = False
-
-    def describe(self) -> str:
-        if self.lo is not None and self.hi is not None:
-            text = f"in {'(' if self.lo_open else '['}{self.lo:g}, {self.hi:g}{')' if self.hi_open else ']'}"
-        elif self.lo is not None:
-            text = f"{'>' if self.lo_open else '>='} {self.lo:g}"
-        elif self.hi is not None:
-            text = f"{'<' if self.hi_open else '<='} {self.hi:g}"
-        else:
-            text = "a finite number"
-        if self.integer and self.lo is not None and self.hi is not None and self.hi - self.lo <= 2:
-            values = [f"{v:g}" for v in range(int(self.lo), int(self.hi) + 1)]
-            return " or ".join([", ".join(values[:-1]), values[-1]])
-        if self.integer:
-            return f"{text} (a whole number)"
-        return text if text == "a finite number" else f"{text} (finite)"
-
-    def allows(self, v) -> bool:
-        import math
-
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            return False
-        if self.integer and v != int(v):
-            return False
-        if self.lo is not None and (v <= self.lo if self.lo_open else v < self.lo):
-            return False
-        return not (self.hi is not None and (v >= self.hi if self.hi_open else v > self.hi))
-
-
-COUNT = Rule(lo=1, integer=True)  # a count: 1, 2, ...
-COUNT0 = Rule(lo=0, integer=True)  # 0, 1, ... (0 = off / none)
-SEED = Rule(lo=0, integer=True)  # numpy's generators take non-negative seeds
-POS = Rule(lo=0, lo_open=True)  # > 0: durations, masses, lengths, learning rates
-NONNEG = Rule(lo=0)  # >= 0: weights, clearances, penalties
-FRACTION = Rule(lo=0, hi=1)  # [0, 1]: rates, discount factors
-REAL = Rule()  # any finite number: coordinates, log-sigmas, biases
-
-#: The rule of every numeric leaf of :class:`Config`, by dotted key (``tests/test_config.py`` checks that every
-#: int/float leaf, ``Optional`` or inside a list or dict, has one). :func:`validate_values` applies them when a
-#: config is converted, so a bad value is one line naming the key before any stage starts.
-RULES: dict[str, Rule] = {
-    "seed": SEED,
-    # sim
-    "sim.episodes": COUNT, "sim.batch_size": COUNT, "sim.kp": NONNEG, "sim.kv": NONNEG, "sim.v_pref": POS,
-    # scene
-    "scene.polygon": REAL, "scene.waypoints": REAL, "scene.start": REAL, "scene.goal": REAL,
-    "scene.n_pedestrians": COUNT0, "scene.t_max": POS,
-    # crowd
-    "crowd.dv": NONNEG, "crowd.v_max": POS, "crowd.v_init": NONNEG, "crowd.v_init_min": NONNEG,
-    "crowd.v_init_max": NONNEG, "crowd.robot_clearance": NONNEG, "crowd.ped_clearance": NONNEG,
-    "crowd.sfm_v0": NONNEG, "crowd.sfm_lambda": FRACTION, "crowd.replay_time_slack": NONNEG,
-    # robot
-    "robot.m_b": POS, "robot.m_w": POS, "robot.r": POS, "robot.a": POS, "robot.b": POS, "robot.I_w": POS,
-    "robot.I_b": POS, "robot.b_v": NONNEG, "robot.tau_c": NONNEG, "robot.eps": POS, "robot.dtau_max": POS,
-    "robot.tau_max": POS, "robot.radius": NONNEG, "robot.v_max": POS,
-    # env
-    "env.batch_size": COUNT, "env.control_dt": POS, "env.decision_steps": COUNT, "env.increment_scale": POS,
-    "env.adm_decision_dt": POS, "env.ped_dt": POS, "env.rk4_substeps": COUNT, "env.goal_eps": POS,
-    "env.r_ped": NONNEG, "env.min_task_distance": NONNEG, "env.t_max": POS,
-    # reward: every weight is >= 0 (the terms carry their signs)
-    **{f"reward.{k}": NONNEG for k in ("c_s", "c_f", "c_o", "c_psi", "c_sq", "c_coll", "c_com", "c_disc",
-                                        "c_acc", "c_time")},
-    "reward.a_comfort": POS, "reward.F_eps": POS, "reward.v_pref": POS, "reward.d_act": POS,
-    # rl
-    "rl.target_completion": FRACTION, "rl.patience": COUNT, "rl.constant_social": Rule(lo=-1, hi=0),
-    "rl.bc_frames": COUNT0, "rl.bc_epochs": COUNT, "rl.bc_rounds": COUNT, "rl.bc_teacher_params": REAL,
-    "rl.bc_launch_time": NONNEG, "rl.bc_launch_weight": POS, "rl.critic_warmup": COUNT0, "rl.eval_seed": SEED,
-    # algo
-    "algo.lr": POS, "algo.weight_decay": NONNEG, "algo.gamma": FRACTION, "algo.lmbda": FRACTION,
-    "algo.frames_per_batch": COUNT, "algo.num_envs": COUNT, "algo.minibatches": COUNT, "algo.epochs": COUNT,
-    "algo.entropy_coef": NONNEG, "algo.clip_epsilon": POS, "algo.grad_clip": POS,
-    "algo.max_iterations": COUNT0,  # 0: the warm start only
-    "algo.convergence_window": COUNT, "algo.convergence_threshold": NONNEG, "algo.eval_episodes": COUNT,
-    "algo.eval_every": COUNT, "algo.hidden": COUNT, "algo.init_log_std": REAL, "algo.checkpoint_every": COUNT,
-    "algo.init_head_gain": POS,
-    # eval: conditions, fair episodes, oracle and ORCA
-    "eval.density": COUNT, "eval.fair_attempts": COUNT, "eval.fair_horizon": NONNEG, "eval.fair_margin": NONNEG,
-    "eval.oracle_params": REAL, "eval.orca": REAL, "eval.replay_dt": POS, "eval.replay_min_length": POS,
-    "eval.replay_speed": POS, "eval.timing_episodes": COUNT0,
-    # irl: the conditional estimator and its sampler
-    "irl.cond_samples": COUNT, "irl.env_every": COUNT, "irl.replay": COUNT0, "irl.replay_states": COUNT0,
-    "irl.sampler_broad": FRACTION, "irl.sampler_init_std": POS, "irl.sampler_lr": POS, "irl.sampler_max_std": POS,
-    "irl.sampler_min_std": POS, "irl.anchor": NONNEG,
-    # irl
-    "irl.rounds": COUNT, "irl.lr": POS, "irl.weight_decay": NONNEG, "irl.hidden": COUNT,
-    "irl.reward_steps": COUNT, "irl.batch": COUNT, "irl.rl_iterations": COUNT, "irl.rl_steps": COUNT,
-    "irl.goed_envs": COUNT, "irl.te_envs": COUNT, "irl.sample_goed": COUNT, "irl.sample_te": COUNT,
-    "irl.te_t_max": POS, "irl.collision_penalty": NONNEG, "irl.learner_radius": NONNEG,
-    "irl.sample_max_steps": COUNT, "irl.rl_lr": POS, "irl.rl_weight_decay": NONNEG, "irl.rl_gamma": FRACTION,
-    "irl.rl_lmbda": FRACTION, "irl.entropy_coef": NONNEG, "irl.rl_minibatches": COUNT, "irl.rl_grad_clip": POS,
-    "irl.policy_hidden": COUNT, "irl.init_log_std": REAL, "irl.rl_epochs": COUNT, "irl.rl_clip_epsilon": POS,
-    "irl.checkpoint_every": COUNT, "irl.auc_max_rows": COUNT0, "irl.reward_init_bias": REAL,
-    "irl.torch_threads": COUNT0, "irl.workers": Rule(lo=0, hi=1, integer=True),
-    "irl.bc_rounds": COUNT0, "irl.bc_frames": COUNT0, "irl.bc_epochs": COUNT0,  # >= 1 when bc_rounds > 0
-    "irl.bc_lr": POS, "irl.bc_log_std": REAL, "irl.bc_hold_rounds": COUNT0, "irl.score_dt": POS,
-    # eval
-    "eval.repeats": COUNT, "eval.seed": SEED, "eval.workers": COUNT0, "eval.batch_size": COUNT,
-    "eval.timing_period": NONNEG, "eval.dt_log": POS, "eval.n_boot": COUNT, "eval.figure_episode": COUNT0,
-    "eval.closeups": COUNT0, "eval.gif_dt": POS, "eval.gif_fps": COUNT, "eval.sf_robot": REAL,
-    # goed
-    "goed.min_frames": Rule(lo=2, integer=True), "goed.min_displacement": NONNEG, "goed.box_pad": NONNEG,
-    "goed.val_fraction": Rule(lo=0, hi=1, hi_open=True), "goed.seed": SEED,
-    # data, launcher, sweep
-    "data.dt": POS,
-    "launcher.ray.num_cpus": COUNT, "launcher.ray.cpus_per_task": POS,
-    "sweep.seeds": SEED, "sweep.bootstrap_reps": COUNT, "sweep.bootstrap_seed": SEED,
-}
+#: The rule of every numeric leaf of :class:`Config`, by dotted key, collected from the fields' declarations
+#: (:func:`num`); ``tests/faults/test_values.py`` checks that every int/float leaf, ``Optional`` or inside a list
+#: or dict, has one. :func:`validate_values` applies them when a config is converted, so a bad value is one line
+#: naming the key before any stage starts; tools/gen_config_reference.py prints them in docs/CONFIG.md.
+RULES: dict[str, Rule] = declared_rules(Config)
 
 
 def numeric_leaves(schema=None, prefix: str = "") -> dict[str, type]:
@@ -765,8 +729,60 @@ def _load_config(overrides: list[str]) -> Config:
     except OmegaConfBaseException as exc:
         raise ConfigError(f"bad config: {_one_line(exc).split(' full_key:')[0]}") from None
     validate_values(cfg)
+    validate_cross(cfg)
     _validate(cfg)
     return cfg
+
+
+#: The rules between numeric keys that :func:`validate_cross` checks, as docs/CONFIG.md lists them.
+CROSS_RULES: tuple[str, ...] = (
+    ("`algo.frames_per_batch` is a multiple of `algo.num_envs` (with `rl.collector=multisync`: of 2 x "
+     "(`algo.num_envs` // 2), the two workers' envs)"),
+    "`algo.minibatches` <= `algo.frames_per_batch`",
+    "`seed` <= 9223372036854775 with `rl.collector=multisync` (worker torch seeds seed x 1000 + 17 + worker)",
+    "`crowd.v_init_min` <= `crowd.v_init_max` (`crowd=random_walk`)",
+    "`irl.sampler_min_std` <= `irl.sampler_max_std`",
+    "`irl.bc_frames` >= 1 and `irl.bc_epochs` >= 1 while `irl.bc_rounds` > 0",
+    "`eval.figure_episode` < `eval.repeats`",
+)
+
+
+def validate_cross(cfg: Config) -> None:
+    """The rules between numeric keys, :data:`CROSS_RULES` (each key's own range is its :func:`num` rule): the
+    first broken one is a one-line :class:`ConfigError` naming the keys, their values and what is valid."""
+    a, r = cfg.algo, cfg.rl
+    # idc rl train: torchrl's Collector gives (B, frames_per_batch / B) batches of the algo.num_envs envs
+    # (idc.algos.rl.make_collector); the multisync collector runs 2 workers of num_envs // 2 envs each
+    unit = a.num_envs if r.collector != "multisync" else 2 * max(1, a.num_envs // 2)
+    what = f"algo.num_envs={a.num_envs}" if r.collector != "multisync" else \
+        f"2 x {unit // 2} worker envs (rl.collector=multisync, algo.num_envs={a.num_envs})"
+    if a.frames_per_batch % unit:
+        raise ConfigError(f"algo.frames_per_batch={a.frames_per_batch} must be a multiple of {what} "
+                          f"(valid: {unit}, {2 * unit}, {3 * unit}, ...)")
+    if a.minibatches > a.frames_per_batch:  # torch.randperm(n).chunk(k) makes fewer than k steps when n < k
+        raise ConfigError(f"algo.minibatches={a.minibatches} must be <= algo.frames_per_batch="
+                          f"{a.frames_per_batch} (one frame per minibatch at least)")
+    if r.collector == "multisync":  # worker torch seeds seed·1000 + 17 + worker (idc.stages.rl_setup)
+        top = (SEED_MAX - 18) // 1000
+        if cfg.seed > top:
+            raise ConfigError(f"seed must be in [0, {top}] with rl.collector=multisync (its workers' torch seeds "
+                              f"are seed x 1000 + 17 + worker), got {cfg.seed}")
+    if cfg.crowd.kind == CrowdKind.random_walk and cfg.crowd.v_init_min > cfg.crowd.v_init_max:
+        raise ConfigError(f"crowd.v_init_min={cfg.crowd.v_init_min} must be <= crowd.v_init_max="
+                          f"{cfg.crowd.v_init_max} (initial speeds are drawn in between)")
+    irl = cfg.irl
+    if not irl.sampler_min_std <= irl.sampler_max_std:
+        raise ConfigError(f"irl.sampler_min_std={irl.sampler_min_std} must be <= irl.sampler_max_std="
+                          f"{irl.sampler_max_std}")
+    if irl.bc_rounds > 0:
+        for key in ("bc_frames", "bc_epochs"):
+            if getattr(irl, key) < 1:
+                raise ConfigError(f"irl.{key} must be >= 1 when irl.bc_rounds={irl.bc_rounds} > 0 (the warm "
+                                  f"start), got {getattr(irl, key)}")
+    e = cfg.eval
+    if e.figure_episode >= e.repeats:
+        raise ConfigError(f"eval.figure_episode={e.figure_episode} must be < eval.repeats={e.repeats} "
+                          f"(an episode index: 0 to {e.repeats - 1})")
 
 
 def _validate(cfg: Config) -> None:

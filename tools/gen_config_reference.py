@@ -439,7 +439,12 @@ def generate() -> str:
     w("")
     w("Every key of the composed config, by section. \"(profile)\" marks a default that the default profile "
       "sets. A key that none of the selected conf files sets (its default comes from the schema) cannot be "
-      "overridden as `key=value` but only as `+key=value`; the description says so.")
+      "overridden as `key=value` but only as `+key=value`; the description says so. The \"allowed\" column "
+      "is each numeric field's range, declared beside it in `idc/config.py` (`num(RULE, default)`); NaN and inf "
+      "are refused everywhere. Rules between keys, checked at load too:")
+    w("")
+    for rule in C.CROSS_RULES:
+        w(f"* {rule}")
     sections = list(base_tree)
     top = [s for s in sections if not isinstance(base_tree[s], dict)]
     if top:
@@ -512,7 +517,8 @@ def _yaml_tree(path: Path) -> dict[str, Any]:
 
 
 def allowed(key: str, info: FieldInfo | None) -> str:
-    """The values a key accepts: its rule in ``idc.config.RULES`` (checked at load), an enum's values, a bool."""
+    """The values a key accepts: its declared rule (``idc.config.num``, collected in ``idc.config.RULES``;
+    checked at load), an enum's values, a bool."""
     if info is None:
         return ""
     rule = C.RULES.get(key)

@@ -199,10 +199,9 @@ def test_bc_config_errors(key, value, match):
 def test_bad_bc_key_stops_the_stage_before_any_work(tmp_path):
     from idc.stages import irl
 
-    cfg = load_config([f"paths.root={tmp_path}", "tracking.enabled=false", "profile=quick",
-                       "irl.bc_rounds=2", "irl.bc_epochs=0"])
-    with pytest.raises(ConfigError, match="irl.bc_epochs"):
-        irl.run(cfg)
+    with pytest.raises(ConfigError, match="irl.bc_epochs"):  # refused when the config is composed
+        irl.run(load_config([f"paths.root={tmp_path}", "tracking.enabled=false", "profile=quick",
+                             "irl.bc_rounds=2", "irl.bc_epochs=0"]))
     assert not (tmp_path / "outputs").exists()
 
 
