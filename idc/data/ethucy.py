@@ -46,6 +46,14 @@ DEFAULT_DT: Mapping[str, float] = {name: (ETH_DT if name.startswith("eth") else 
                                    for name in SCENE_FILES}
 
 COLUMNS = ("frame", "ped", "x", "y", "t")
+
+#: Physical bounds of a recorded pedestrian (checked by :func:`read_trajectories`, README "Data"): every
+#: coordinate within ±COORD_MAX m of the origin and every speed between two consecutive samples of a track at
+#: most SPEED_MAX m/s. The shipped files reach 20.7 m and 6.5 m/s (eth read at 0.4 s per step; 3.9 m/s at its
+#: physical 0.667 s), so both leave a wide margin; a value past them is a corrupt or mis-scaled file
+#: (pixels, millimetres, a wrong ``dt``) that would make every distance, speed and score meaningless.
+COORD_MAX = 1.0e4
+SPEED_MAX = 15.0
 _MAX_ID = 2.0**53  # integral floats beyond this cannot be checked exactly
 
 
@@ -70,8 +78,9 @@ def read_trajectories(path: str | Path, dt: float) -> pd.DataFrame:
         file agree on t. ``df.attrs`` holds ``source``, ``dt`` and ``frame_step`` (frames per step).
     Raises:
         DataFormatError: on the first problem: wrong column count, non-numeric or non-finite field,
-            non-integral id, frames not sorted, duplicate (frame, ped), a frame off the regular grid, a track
-            with a gap or an irregular step, or an empty file. ``FileNotFoundError`` if missing.
+            non-integral id, a coordinate beyond ±:data:`COORD_MAX` m, frames not sorted, duplicate (frame,
+            ped), a frame off the regular grid, a track with a gap or an irregular step, a step faster than
+            :data:`SPEED_MAX` m/s, or an empty file. ``FileNotFoundError`` if missing.
     """
     path = Path(path)
     if not (np.isfinite(dt) and dt > 0):
@@ -113,6 +122,12 @@ def read_trajectories(path: str | Path, dt: float) -> pd.DataFrame:
         raise DataFormatError(path, i + 1, f"field {j + 1} {tokens[i][j]!r} is not finite")
     if width == 8:  # ETH obsmat: frame, ped, pos_x, pos_z, pos_y, v_x, v_z, v_y (z is height, unused)
         values = values[:, [0, 1, 2, 4]]
+        tokens = [[t[0], t[1], t[2], t[4]] for t in tokens]
+    far = np.abs(values[:, 2:4]) > COORD_MAX
+    if far.any():
+        i, j = np.argwhere(far)[0]
+        raise DataFormatError(path, i + 1, f"{'xy'[j]} = {tokens[i][j + 2]} m is beyond the physical bound "
+                              f"|{'xy'[j]}| <= {COORD_MAX:g} m")
 
     ids = values[:, :2]
     nonint = (ids != np.round(ids)) | (np.abs(ids) > _MAX_ID)
@@ -164,10 +179,31 @@ def read_trajectories(path: str | Path, dt: float) -> pd.DataFrame:
         raise DataFormatError(path, b_line + 1, f"gap in track of pedestrian {ped[b]}: frame {frame[a]} "
                               f"(line {a + 1}) to {frame[b]}, expected a step of {step} frames")
 
+    _check_speeds(path, order, same, frame, ped, values[:, 2], values[:, 3], step, float(dt))
     out = pd.DataFrame({"frame": frame, "ped": ped, "x": values[:, 2], "y": values[:, 3],
                         "t": frame / step * float(dt)})
     out.attrs.update(source=str(path), dt=float(dt), frame_step=step)
     return out
+
+
+def _check_speeds(path: Path, order, same, frame, ped, x, y, step: int, dt: float) -> None:
+    """DataFormatError at the first sample (in file order) reached faster than :data:`SPEED_MAX` m/s from the
+    previous sample of its track; ``order`` sorts the rows by (ped, frame), ``same`` marks the sorted pairs
+    of one track, the time between samples is their frame difference / ``step`` x ``dt``."""
+    a, b = order[:-1][same], order[1:][same]
+    if a.size == 0:
+        return
+    dist = np.hypot(x[b] - x[a], y[b] - y[a])
+    secs = (frame[b] - frame[a]) / step * dt
+    speed = dist / secs
+    fast = np.flatnonzero(speed > SPEED_MAX)
+    if fast.size:
+        k = fast[np.argmin(np.maximum(a[fast], b[fast]))]
+        i, j = int(a[k]), int(b[k])
+        raise DataFormatError(path, max(i, j) + 1, f"pedestrian {ped[j]} moves {dist[k]:.3g} m in "
+                              f"{secs[k]:.3g} s from line {min(i, j) + 1}: "
+                              f"{speed[k]:.3g} m/s is beyond the physical bound {SPEED_MAX:g} m/s "
+                              f"(check the file's units and dt = {dt:g} s per frame step)")
 
 
 def read_scene(root: str | Path, scene: str, dt: float | None = None) -> pd.DataFrame:
@@ -202,6 +238,7 @@ def _regular_grid(path: Path, frame, ped, x, y, dt: float) -> pd.DataFrame:
         a, b = int(order[wrong[0]]), int(order[wrong[0] + 1])
         raise DataFormatError(path, max(a, b) + 1, f"gap in track of pedestrian {ped[b]}: frame {frame[a]} "
                               f"(line {a + 1}) to {frame[b]}, expected a step of {step} frames")
+    _check_speeds(path, order, same, frame, ped, x, y, step, dt)
     f0 = int(frame.min())
     xs, ys = x[order], y[order]
     starts = np.r_[0, np.flatnonzero(~same) + 1]

@@ -139,6 +139,8 @@ def _run(cfg: Config, run_, folder: Path | None = None) -> StageResult:
         if spec.path:
             io.verify_unit(Path(spec.path).parent, need=[Path(spec.path).name])
             run_.set_tags(tracking.lineage_tags(f"idc.policy.{spec.name}", spec.path))  # lineage: file, hash, run
+    if e.replay_file and "replay" in e.conditions:  # a bad --replay file: one line (file:line), no folder made
+        conditions._read_file(e.replay_file, e.replay_dt)
     final = out_dir(cfg) if folder is None else Path(folder)
     preflight(final, "eval")
     t_plan = time.perf_counter()

@@ -127,15 +127,17 @@ def test_bad_dt_and_missing_file(tmp_path):
 
 @st.composite
 def track_sets(draw):
-    """Random valid files: contiguous tracks on a common step, rows sorted by frame."""
+    """Random valid files: contiguous tracks on a common step, rows sorted by frame, every step within the
+    reader's speed bound (at most 4 m per axis in a 0.4 s step: 14.1 m/s)."""
     step = draw(st.sampled_from([1, 6, 10]))
     n = draw(st.integers(1, 6))
     rows = []
     for ped in range(1, n + 1):
         start, length = draw(st.integers(0, 20)), draw(st.integers(2, 8))
+        x, y = draw(st.floats(-50, 50)), draw(st.floats(-50, 50))
         for k in range(length):
-            rows.append(((start + k) * step, ped, draw(st.floats(-50, 50, allow_nan=False)),
-                         draw(st.floats(-50, 50, allow_nan=False))))
+            rows.append(((start + k) * step, ped, x, y))
+            x, y = x + draw(st.floats(-4, 4)), y + draw(st.floats(-4, 4))
     rows.sort(key=lambda r: (r[0], r[1]))
     return step, rows
 
