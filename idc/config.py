@@ -741,6 +741,8 @@ CROSS_RULES: tuple[str, ...] = (
     "`algo.minibatches` <= `algo.frames_per_batch`",
     "`seed` <= 9223372036854775 with `rl.collector=multisync` (worker torch seeds seed x 1000 + 17 + worker)",
     "`crowd.v_init_min` <= `crowd.v_init_max` (`crowd=random_walk`)",
+    ("`irl.rl_minibatches` <= the frames of one IRL learner update, `irl.rl_steps` x (len(`goed.scenes`) x "
+     "`irl.goed_envs` + `irl.te_envs`)"),
     "`irl.sampler_min_std` <= `irl.sampler_max_std`",
     "`irl.bc_frames` >= 1 and `irl.bc_epochs` >= 1 while `irl.bc_rounds` > 0",
     "`eval.figure_episode` < `eval.repeats`",
@@ -771,6 +773,12 @@ def validate_cross(cfg: Config) -> None:
         raise ConfigError(f"crowd.v_init_min={cfg.crowd.v_init_min} must be <= crowd.v_init_max="
                           f"{cfg.crowd.v_init_max} (initial speeds are drawn in between)")
     irl = cfg.irl
+    # the IRL learner updates on every env's (B_i, rl_steps) batch at once (idc.algos.forward_rl.forward_rl)
+    frames = irl.rl_steps * (len(cfg.goed.scenes) * irl.goed_envs + irl.te_envs)
+    if irl.rl_minibatches > frames:
+        raise ConfigError(f"irl.rl_minibatches={irl.rl_minibatches} must be <= the {frames} frames of one IRL "
+                          f"learner update (irl.rl_steps={irl.rl_steps} x ({len(cfg.goed.scenes)} GOED scenes x "
+                          f"irl.goed_envs={irl.goed_envs} + irl.te_envs={irl.te_envs}))")
     if not irl.sampler_min_std <= irl.sampler_max_std:
         raise ConfigError(f"irl.sampler_min_std={irl.sampler_min_std} must be <= irl.sampler_max_std="
                           f"{irl.sampler_max_std}")

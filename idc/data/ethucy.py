@@ -195,7 +195,8 @@ def _check_speeds(path: Path, order, same, frame, ped, x, y, step: int, dt: floa
         return
     dist = np.hypot(x[b] - x[a], y[b] - y[a])
     secs = (frame[b] - frame[a]) / step * dt
-    speed = dist / secs
+    with np.errstate(over="ignore"):  # a huge distance over a tiny dt is inf m/s, refused below
+        speed = dist / secs
     fast = np.flatnonzero(speed > SPEED_MAX)
     if fast.size:
         k = fast[np.argmin(np.maximum(a[fast], b[fast]))]

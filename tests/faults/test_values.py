@@ -114,6 +114,9 @@ BAD = [
      "seed must be in [0, 9223372036854775] with rl.collector=multisync"),
     (("rl", "train"), ["algo.minibatches=1000"], "algo.minibatches=1000 must be <= algo.frames_per_batch=600"),
     (("sim",), ["crowd.v_init_min=1.8"], "crowd.v_init_min=1.8 must be <= crowd.v_init_max=1.7"),
+    (("irl", "train"), ["irl.rl_minibatches=500", "irl.rl_steps=10", "irl.goed_envs=2", "irl.te_envs=3"],
+     ("irl.rl_minibatches=500 must be <= the 70 frames of one IRL learner update (irl.rl_steps=10 x (2 GOED "
+      "scenes x irl.goed_envs=2 + irl.te_envs=3))")),
     (("irl", "train"), ["irl.sampler_min_std=2"], "irl.sampler_min_std=2.0 must be <= irl.sampler_max_std=1.0"),
     (("irl", "train"), ["irl.bc_frames=0"], "irl.bc_frames must be >= 1 when irl.bc_rounds="),
     (("eval",), ["eval.figure_episode=3"], "eval.figure_episode=3 must be < eval.repeats=3"),
