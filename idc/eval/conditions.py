@@ -286,8 +286,8 @@ def replay_cell(cfg, sections: Sections, scene: str | None = None) -> Cell:
         where = e.replay_file if scene is None else f"replay scene '{scene}'"
         raise fairness.UnfairError(
             f"{where}: cannot make {e.repeats} fair episodes ({len(accepted)} of {counts.candidates} candidate "
-            f"start-goal pairs of >= {e.replay_min_length:g} m in its {box[2] - box[0]:.1f} x "
-            f"{box[3] - box[1]:.1f} m box had nobody within {clearance(cfg):.2f} m of the start and goal for "
+            f"start-goal pairs of >= {e.replay_min_length:g} m in its {box[2] - box[0]:.3g} x "
+            f"{box[3] - box[1]:.3g} m box had nobody within {clearance(cfg):.2f} m of the start and goal for "
             f"{e.fair_horizon:g} s)")
     cell.tasks, cell.counts = accepted, counts
     cell.seeds = tuple(range(e.repeats))
