@@ -81,7 +81,9 @@ SEED = Rule(lo=0, hi=SEED_MAX, integer=True)
 POS = Rule(lo=0, lo_open=True)  # > 0: durations, masses, lengths, learning rates
 NONNEG = Rule(lo=0)  # >= 0: weights, clearances, penalties
 FRACTION = Rule(lo=0, hi=1)  # [0, 1]: rates, discount factors
-REAL = Rule()  # any finite number: coordinates, log-sigmas, biases
+REAL = Rule()  # any finite number: biases, the parameter dicts of the baselines
+COORD = Rule(lo=-1.0e4, hi=1.0e4)  # a scene coordinate [m]: the bound of recorded tracks (idc.data.ethucy.COORD_MAX)
+LOG_STD = Rule(lo=-20, hi=5)  # a policy's log sigma: sigma in [2e-9, 148] (its actions are of order 1)
 
 
 def num(rule: Rule, default: Any = dataclasses.MISSING, *, factory: Any = dataclasses.MISSING):
@@ -175,10 +177,10 @@ class SimConfig:
 class SceneConfig:
     name: str = "eth"
     kind: str = "polygon"
-    polygon: List[List[float]] = num(REAL, factory=list)
-    waypoints: List[List[float]] = num(REAL, factory=list)
-    start: List[float] = num(REAL, factory=lambda: [0.0, 0.0])
-    goal: List[float] = num(REAL, factory=lambda: [0.0, 0.0])
+    polygon: List[List[float]] = num(COORD, factory=list)
+    waypoints: List[List[float]] = num(COORD, factory=list)
+    start: List[float] = num(COORD, factory=lambda: [0.0, 0.0])
+    goal: List[float] = num(COORD, factory=lambda: [0.0, 0.0])
     n_pedestrians: int = num(COUNT0, 15)
     t_max: float = num(POS, 90.0)
     data_scene: Optional[str] = None  # replay scenes: the ETH/UCY scene whose tracks are replayed
@@ -311,7 +313,7 @@ class AlgoConfig:
     eval_every: int = num(COUNT, 1)  # TAR evaluation every N iterations (the paper: every iteration)
     stop_at_convergence: bool = True  # stop at the §9 loss criterion (else run to max_iterations)
     hidden: List[int] = num(COUNT, factory=lambda: [128, 128, 128])
-    init_log_std: float = num(REAL, -1.2039728043259361)
+    init_log_std: float = num(LOG_STD, -1.2039728043259361)
     init_head_gain: Optional[float] = num(POS, None)  # actor output layer: orthogonal init x this gain, zero bias (None: torch default)
     checkpoint_every: int = num(COUNT, 10)
 
@@ -344,7 +346,7 @@ class IrlConfig:
     rl_minibatches: int = num(COUNT, 6)
     rl_grad_clip: float = num(POS, 0.5)
     policy_hidden: List[int] = num(COUNT, factory=lambda: [128, 128, 128])
-    init_log_std: float = num(REAL, -1.2039728043259361)
+    init_log_std: float = num(LOG_STD, -1.2039728043259361)
     rl_algo: str = "ppo"  # IRL learner loss: ppo (torchrl ClipPPOLoss) | a2c (torchrl A2CLoss)
     rl_epochs: int = num(COUNT, 4)  # passes over each collected batch (ppo; a2c uses 1)
     rl_clip_epsilon: float = num(POS, 0.2)  # ppo clip range
@@ -359,7 +361,7 @@ class IrlConfig:
     bc_frames: int = num(COUNT0, 6000)  # decisions per DAgger round (GOED-replay envs, train split)
     bc_epochs: int = num(COUNT0, 30)  # passes over the DAgger labels after each DAgger round
     bc_lr: float = num(POS, 1.0e-3)  # Adam lr of the warm start
-    bc_log_std: Optional[float] = num(REAL, -2.302585092994046)  # actor log sigma after the warm start (None: keep irl.init_log_std)
+    bc_log_std: Optional[float] = num(LOG_STD, -2.302585092994046)  # actor log sigma after the warm start (None: keep irl.init_log_std)
     bc_hold_rounds: int = num(COUNT0, 0)  # rounds 1..bc_hold_rounds after the warm start train the critic only
     reward_path: Optional[str] = None  # idc irl score: reward file (default outputs/irl/<scene>/reward.pt)
     score_dt: Optional[float] = num(POS, None)  # idc irl score: sampling interval [s] (default: from data.dt by name)

@@ -73,6 +73,8 @@ def test_every_numeric_field_of_every_config_dataclass_declares_its_range():
     assert C.RULES == C.declared_rules(C.Config)
     assert set(C.RULES) == set(C.numeric_leaves())
     assert C.RULES["seed"] == C.Rule(lo=0, hi=2**63 - 1, integer=True)
+    # a scene coordinate has the bound of a recorded one
+    assert C.RULES["scene.polygon"] == C.COORD == C.Rule(lo=-COORD_MAX, hi=COORD_MAX)
 
 
 def test_a_rule_states_a_seeds_bound_in_full_and_takes_huge_integers():
@@ -101,7 +103,9 @@ BAD = [
     (("goed", "build"), ["goed.val_fraction=1"], "goed.val_fraction must be in [0, 1) (finite), got 1"),
     (("irl", "train"), ["irl.workers=3"], "irl.workers must be 0 or 1, got 3"),
     (("rl", "train"), ["rl.constant_social=0.5"], "rl.constant_social must be in [-1, 0] (finite), got 0.5"),
-    (("sim",), ["scene.start=[inf,0]"], "scene.start[0] must be a finite number, got inf"),
+    (("sim",), ["scene.start=[inf,0]"], "scene.start[0] must be in [-10000, 10000] (finite), got inf"),
+    (("sim",), ["scene.goal=[0,1e308]"], "scene.goal[1] must be in [-10000, 10000] (finite), got 1e+308"),
+    (("rl", "train"), ["algo.init_log_std=100"], "algo.init_log_std must be in [-20, 5] (finite), got 100"),
     (("rl", "train"), ["algo.hidden=[128,0]"], "algo.hidden[1] must be >= 1 (a whole number), got 0"),
     (("goed", "build"), ["data.dt.zara01=-0.4"], "data.dt.zara01 must be > 0 (finite), got -0.4"),
     (("eval",), ["+eval.sf_robot.k_goal=nan"], "eval.sf_robot.k_goal must be a finite number, got nan"),
