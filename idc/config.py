@@ -592,14 +592,22 @@ def compose(overrides: list[str] | None = None):
 
 def compose_section(group: str, choice: str, schema):
     """The typed section ``schema`` built from ``conf/<group>/<choice>.yaml`` alone (e.g. another scene than
-    the composed one). Errors become :class:`ConfigError` naming the file."""
+    the composed one), its numbers checked against their declared rules. Errors become :class:`ConfigError`
+    naming the file."""
+    from types import SimpleNamespace
+
     from omegaconf import OmegaConf
 
     raw = compose([f"{group}={choice}"])[group]
     try:
-        return OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(schema), raw))
+        section = OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(schema), raw))
     except Exception as exc:  # noqa: BLE001 - OmegaConf raises many kinds
         raise ConfigError(f"conf/{group}/{choice}.yaml: {_one_line(exc)}") from None
+    try:
+        check_values(SimpleNamespace(**{group: section}), declared_rules(schema, f"{group}."))
+    except ConfigError as exc:
+        raise ConfigError(f"conf/{group}/{choice}.yaml: {exc}") from None
+    return section
 
 
 #: load_config results of this process, by (overrides, the environment variables the config reads, the
@@ -659,30 +667,11 @@ def _load_config(overrides: list[str]) -> Config:
 
 
 def _validate(cfg: Config) -> None:
-    """Semantic checks a schema cannot express."""
-    if cfg.env.decision_steps < 1:
-        raise ConfigError("env.decision_steps must be >= 1")
+    """Semantic checks a schema cannot express (each number's own range is its declared rule, checked first)."""
     if cfg.irl.lr_schedule not in ("constant", "cosine"):
         raise ConfigError(f"irl.lr_schedule must be constant or cosine, got {cfg.irl.lr_schedule!r}")
-    if cfg.irl.workers not in (0, 1):
-        raise ConfigError(f"irl.workers must be 0 or 1, got {cfg.irl.workers}")
-    if cfg.env.increment_scale is not None and not cfg.env.increment_scale > 0:
-        raise ConfigError(f"env.increment_scale must be > 0 or null, got {cfg.env.increment_scale}")
-    for name in ("control_dt", "ped_dt", "adm_decision_dt"):
-        if getattr(cfg.env, name) <= 0:
-            raise ConfigError(f"env.{name} must be > 0")
-    if cfg.env.batch_size < 1:
-        raise ConfigError("env.batch_size must be >= 1")
     if len(cfg.scene.polygon) < 3:
         raise ConfigError(f"scene.polygon of scene '{cfg.scene.name}' needs at least 3 vertices")
-    if not 0 <= cfg.rl.bc_launch_time < float("inf"):
-        raise ConfigError(f"rl.bc_launch_time must be a finite number of seconds >= 0, got {cfg.rl.bc_launch_time}")
-    if not 0 < cfg.rl.bc_launch_weight < float("inf"):
-        raise ConfigError(f"rl.bc_launch_weight must be a finite number > 0, got {cfg.rl.bc_launch_weight}")
-    if not 0 < cfg.reward.a_comfort < float("inf"):
-        raise ConfigError(f"reward.a_comfort must be > 0 (m/s²), got {cfg.reward.a_comfort}")
-    if cfg.sim.episodes < 1 or cfg.sim.batch_size < 1:
-        raise ConfigError("sim.episodes and sim.batch_size must be >= 1")
     unknown = [s for s in cfg.goed.scenes if s not in cfg.data.dt]
     if unknown:
         raise ConfigError(

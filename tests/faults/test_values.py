@@ -267,3 +267,21 @@ def test_troubleshooting_quotes_the_current_messages(tmp_path):
         with pytest.raises(DataFormatError) as exc:
             read_trajectories(path, dt)
         assert f"error: {exc.value}" in text
+
+
+def test_a_section_composed_from_another_conf_file_is_checked_too(tmp_path, monkeypatch):
+    """Sections of other scenes (eval scenes, env.train_scenes) come from their own file: its numbers follow
+    the same declared rules, and the one line names the file."""
+    import shutil
+
+    for choice in C.group_choices("scene"):
+        C.compose_section("scene", choice, C.SceneConfig)
+    conf = tmp_path / "conf"
+    shutil.copytree(C.CONF_DIR, conf)
+    yaml = conf / "scene" / "corridor.yaml"
+    yaml.write_text(yaml.read_text().replace("start: [1.0, 1.0]", "start: [1.0e5, 1.0]"))
+    monkeypatch.setattr(C, "CONF_DIR", conf)
+    with pytest.raises(C.ConfigError) as exc:
+        C.compose_section("scene", "corridor", C.SceneConfig)
+    assert str(exc.value) == ("conf/scene/corridor.yaml: scene.start[0] must be in [-10000, 10000] (finite), "
+                              "got 100000.0")
