@@ -285,3 +285,23 @@ def test_a_section_composed_from_another_conf_file_is_checked_too(tmp_path, monk
         C.compose_section("scene", "corridor", C.SceneConfig)
     assert str(exc.value) == ("conf/scene/corridor.yaml: scene.start[0] must be in [-10000, 10000] (finite), "
                               "got 100000.0")
+
+
+def test_a_reward_with_a_nan_weight_is_one_line_in_irl_score(tmp_path):
+    """A reward whose weights hold NaN would make every score NaN: the checkpoint reader refuses it first."""
+    import torch
+
+    from idc.models.reward_net import read_reward_checkpoint, save_reward
+
+    shipped = Path(C.CONF_DIR).parent / "models" / "irl" / "eth" / "reward.pt"
+    ck = read_reward_checkpoint(shipped)
+    with torch.no_grad():
+        next(iter(ck.net.parameters()))[0, 0] = float("nan")
+    bad = save_reward(tmp_path / "reward.pt", ck.net, config=ck.config, extra=ck.extra)
+    root = tmp_path / "proj"
+    code, _, err = invoke_main("irl", "score", str(ZARA01), "--reward", str(bad), f"paths.root={root}",
+                               "tracking.enabled=false")
+    assert code == 2, err
+    msg = one_error_line(err)
+    assert msg.startswith(f"error: {bad}: reward checkpoint holds non-finite weights (net.g."), msg
+    assert not root.exists()
