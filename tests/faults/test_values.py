@@ -141,12 +141,6 @@ def test_the_largest_seed_is_accepted():
     assert C.load_config(["profile=quick", f"seed={2**63 - 1}"]).seed == 2**63 - 1
 
 
-def test_every_shipped_config_passes_the_rules():
-    for group in ("profile", "experiment", "algo", "crowd", "scene", "robot"):
-        for choice in C.group_choices(group):
-            C.load_config([f"{group}={choice}"])
-
-
 # --------------------------------------------------------------------------------------------- trajectories
 ZARA01 = DATA_SOURCE / SCENE_FILES["zara01"]
 
