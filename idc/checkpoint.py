@@ -10,16 +10,22 @@ A checkpoint is a plain dict written with ``torch.save`` and read **only** with
      "meta": {...},               # layout / shape metadata (plain data: dict, list, str, int, float, bool, None)
      "tensors": {name: {key: Tensor}},   # the networks' weights (checked finite on load)
      "state": {...},              # everything else a reader needs (optimiser state, RNG, counters; may hold Tensors)
-     "config": {...}}             # the config keys that determined the file (plain data)
+     "config": {...},             # the config keys that determined the file (plain data)
+     "tensors_sha256": "..."}     # SHA-256 of every tensor in "tensors" and "state" (names, dtypes, shapes, bytes)
 
 :func:`save` writes one atomically (temp file beside it, fsync, rename; :func:`idc.io.atomic_path`) and
-content-stably: the same arguments give the same bytes (nothing time- or machine-dependent is added).
+content-stably: the same arguments give the same bytes (nothing time- or machine-dependent is added). The
+archive is built in memory and then written, so a full disk is an ``OSError`` (ENOSPC) that
+:func:`idc.io.atomic_path` reports as one :class:`idc.io.WriteError` line naming the file, not torch's
+``RuntimeError: [enforce fail at inline_container.cc] unexpected pos``.
 :func:`load` returns a :class:`Checkpoint`; every problem is a one-line :class:`CheckpointError` that names the
 file: missing (:class:`MissingCheckpointError`, exit 1 like any missing input), truncated or corrupt
 (:class:`CorruptCheckpointError`), a pickle that would run code (:class:`UnsafeCheckpointError`), another kind
 (:class:`WrongKindError`, e.g. ``models/x/policy.pt is a reward checkpoint, expected policy``), another version
-(:class:`WrongVersionError`) or non-finite weights (:class:`NonFiniteWeightsError`); all but the missing file
-exit 2.
+(:class:`WrongVersionError`), tensors that do not match the recorded ``tensors_sha256`` (flipped bytes,
+:class:`ChecksumError`; also for a bare file outside a run folder) or non-finite weights
+(:class:`NonFiniteWeightsError`); all but the missing file exit 2. A file without ``tensors_sha256`` (written
+by an idc before it, e.g. the shipped models of ``models/``) is read without that check.
 
 Version 1 is the layout idc wrote before this module: one dict per kind, marked ``kind = "idc.policy"`` /
 ``"idc.reward_net"`` / ``"idc.rl_checkpoint"`` / ``"idc.irl_checkpoint"`` and ``format = 1``. :func:`load` still
@@ -30,10 +36,13 @@ so the shipped models of ``models/`` written before the change load unchanged; `
 
 from __future__ import annotations
 
+import hashlib
+import io
 import os
 import pickle
+import sys
 import warnings
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -49,6 +58,7 @@ __all__ = [
     "VERSION",
     "Checkpoint",
     "CheckpointError",
+    "ChecksumError",
     "CorruptCheckpointError",
     "MismatchError",
     "MissingCheckpointError",
@@ -61,6 +71,7 @@ __all__ = [
     "first_line",
     "load",
     "save",
+    "tensors_sha256",
     "to_plain",
 ]
 
@@ -108,6 +119,10 @@ class WrongVersionError(CheckpointError):
     """An idc checkpoint of a version this code does not read."""
 
 
+class ChecksumError(CorruptCheckpointError):
+    """The tensors read are not the ones the file's ``tensors_sha256`` records (bytes flipped on disk)."""
+
+
 class NonFiniteWeightsError(CheckpointError):
     """A weight tensor holds NaN or inf."""
 
@@ -149,6 +164,21 @@ def to_plain(obj: Any) -> Any:
     return obj
 
 
+def _canonical(obj: Any) -> Any:
+    """A fresh copy of plain data in which every string is interned: pickle refers back to an object it has
+    written before by its identity, so two equal payloads whose strings differ in identity (a config read from
+    a checkpoint on resume, the same one built by the running code) would give different bytes."""
+    if isinstance(obj, str):
+        return sys.intern(obj)
+    if isinstance(obj, Mapping):
+        return {_canonical(k): _canonical(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_canonical(v) for v in obj]
+    if isinstance(obj, tuple):
+        return tuple(_canonical(v) for v in obj)
+    return obj
+
+
 def _weights(tensors: Mapping[str, Any], where: str) -> dict[str, dict[str, torch.Tensor]]:
     out: dict[str, dict[str, torch.Tensor]] = {}
     for name, group in tensors.items():
@@ -178,7 +208,31 @@ class Checkpoint:
     def payload(self) -> dict[str, Any]:
         """The dict :func:`save` writes (current version)."""
         return {"format": FORMAT, "version": VERSION, "kind": self.kind, "meta": self.meta,
-                "tensors": self.tensors, "state": self.state, "config": self.config}
+                "tensors": self.tensors, "state": self.state, "config": self.config,
+                "tensors_sha256": tensors_sha256(self.tensors, self.state)}
+
+
+def _tensor_leaves(obj: Any, name: str) -> Iterator[tuple[str, torch.Tensor]]:
+    """Every tensor in nested dicts/lists, with its dotted name, in a fixed order (keys sorted as strings)."""
+    if isinstance(obj, torch.Tensor):
+        yield name, obj
+    elif isinstance(obj, Mapping):
+        for k in sorted(obj, key=str):
+            yield from _tensor_leaves(obj[k], f"{name}.{k}")
+    elif isinstance(obj, (list, tuple)):
+        for i, v in enumerate(obj):
+            yield from _tensor_leaves(v, f"{name}[{i}]")
+
+
+def tensors_sha256(tensors: Mapping[str, Any], state: Mapping[str, Any]) -> str:
+    """The SHA-256 of every tensor of a checkpoint (``tensors`` and those inside ``state``): each one's name,
+    dtype, shape and raw bytes, in a fixed order. :func:`save` records it, :func:`load` recomputes it."""
+    h = hashlib.sha256()
+    for name, t in _tensor_leaves({"tensors": tensors, "state": state}, ""):
+        t = t.detach().cpu().contiguous()
+        h.update(f"{name}|{t.dtype}|{tuple(t.shape)}|".encode())
+        h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes() if t.numel() else b"")
+    return h.hexdigest()
 
 
 def save(path: str | os.PathLike[str], kind: str, *, meta: Mapping[str, Any] | None = None,
@@ -188,17 +242,19 @@ def save(path: str | os.PathLike[str], kind: str, *, meta: Mapping[str, Any] | N
 
     ``meta`` and ``config`` must be plain data (no tensors), ``tensors`` maps names to state dicts (copied to
     the CPU), ``state`` is plain data that may hold tensors. Anything else is a TypeError raised before
-    anything is written. The bytes depend only on the arguments (the archive is written through a file
-    handle, so the temp file's name does not enter it)."""
+    anything is written. The bytes depend only on the arguments' values (the archive is built in memory, so
+    the temp file's name does not enter it, and strings are interned, so their identity does not either)."""
     if kind not in KINDS:
         raise ValueError(f"unknown checkpoint kind {kind!r} (one of {', '.join(KINDS)})")
-    ck = Checkpoint(kind, meta=to_plain(dict(meta or {})), tensors=_weights(tensors or {}, kind),
-                    state=to_plain(dict(state or {})), config=to_plain(dict(config or {})))
+    ck = Checkpoint(kind, meta=_canonical(to_plain(dict(meta or {}))), tensors=_canonical(_weights(tensors or {}, kind)),
+                    state=_canonical(to_plain(dict(state or {}))), config=_canonical(to_plain(dict(config or {}))))
     check_plain(ck.meta, "meta", tensors=False)
     check_plain(ck.config, "config", tensors=False)
     check_plain(ck.state, "state")
+    buf = io.BytesIO()  # serialised in memory: a write error then is the OSError of the write below
+    torch.save(ck.payload(), buf)
     with atomic_path(path) as tmp, open(tmp, "wb") as fh:
-        torch.save(ck.payload(), fh)
+        fh.write(buf.getbuffer())
         fh.flush()
         os.fsync(fh.fileno())  # the bytes are on disk before the rename makes them visible
     return Path(path)
@@ -338,6 +394,14 @@ def load(path: str | os.PathLike[str], kind: str | tuple[str, ...]) -> Checkpoin
     for name, group in ck.tensors.items():
         if not isinstance(group, dict) or not all(isinstance(t, torch.Tensor) for t in group.values()):
             raise CorruptCheckpointError(f"{path}: {found} checkpoint: tensors[{name!r}] is not a state dict")
+    recorded = payload.get("tensors_sha256") if payload.get("format") == FORMAT else None
+    if recorded is not None:  # files of an idc before the checksum (the shipped models) have none
+        actual = tensors_sha256(ck.tensors, ck.state)
+        if actual != recorded:
+            raise ChecksumError(f"{path}: {found} checkpoint's tensors do not match their recorded checksum "
+                                f"(sha256 {str(recorded)[:12]} -> {actual[:12]}): the file was altered or damaged "
+                                "on disk; retrain, or restore it from its source")
+    for name, group in ck.tensors.items():
         for key, t in group.items():
             if t.is_floating_point() and not bool(torch.isfinite(t).all()):
                 raise NonFiniteWeightsError(f"{path}: {found} checkpoint holds non-finite weights ({name}.{key})")

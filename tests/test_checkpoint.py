@@ -88,7 +88,8 @@ def test_round_trip_of_every_kind(tmp_path, kind):
         assert torch.equal(c.tensors["actor"][k], v)
     raw = torch.load(path, weights_only=True)
     assert (raw["format"], raw["version"], raw["kind"]) == ("idc-checkpoint", 2, kind)
-    assert sorted(raw) == ["config", "format", "kind", "meta", "state", "tensors", "version"]
+    assert sorted(raw) == ["config", "format", "kind", "meta", "state", "tensors", "tensors_sha256", "version"]
+    assert raw["tensors_sha256"] == ck.tensors_sha256(c.tensors, c.state)  # weights and the optimiser's tensors
 
 
 def test_same_arguments_give_the_same_bytes(tmp_path):
