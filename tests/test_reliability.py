@@ -453,7 +453,7 @@ def test_irl_resume_refuses_a_changed_learner_env(tmp_path):
         def load_state_dict(self, state):
             self.loaded = state
 
-    with pytest.raises(IdcError, match=r"other settings \(env\.r_ped, robot\.v_max\)"):
+    with pytest.raises(IdcError, match=r"resume refuses a changed config \(env\.r_ped \S+ -> 0\.3, robot\.v_max \S+ -> 1\.0\)"):
         irl._load_checkpoint(ckpt, State(), load_config(["profile=quick", "env.r_ped=0.3", "robot.v_max=1.0"]))
     resumed = State()  # more rounds, a key of another stage: resumes
     rows = irl._load_checkpoint(ckpt, resumed, load_config(["profile=quick", "irl.rounds=9", "eval.repeats=9"]))

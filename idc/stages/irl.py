@@ -112,14 +112,25 @@ def _join_state(tensors: dict, rest: dict) -> dict:
     return st
 
 
-def _save_checkpoint(path: Path, state, rows: list[dict], cfg: Config) -> None:
+def inputs(cfg: Config) -> dict[str, Path]:
+    """The input files ``idc irl train`` reads: the GOED and the tracks of its GOED-replay scenes (recorded in
+    checkpoint.pt by their SHA-256 for the resume check)."""
+    from idc import resume
+    from idc.stages.goed import goed_dir
+
+    return {"goed": goed_dir(cfg) / "goed.parquet", **resume.data_files(cfg, cfg.goed.scenes)}
+
+
+def _save_checkpoint(path: Path, state, rows: list[dict], cfg: Config, record: dict | None = None) -> None:
     """``checkpoint.pt``: an :mod:`idc.checkpoint` of kind ``irl_state`` (the IrlState's networks as tensors,
-    the rest of its state and the curve rows as state, the resume settings as meta, the run's config)."""
+    the rest of its state, the curve rows and the input files' record (:func:`idc.resume.input_record`) as
+    state, the resume settings as meta, the run's config)."""
     from idc import checkpoint
 
     tensors, rest = _split_state(state.state_dict())
     checkpoint.save(path, "irl_state", meta={"settings": _irl_settings(cfg)}, tensors=tensors,
-                    state={"state": rest, "rows": rows}, config={"run": json.dumps(to_dict(cfg))})
+                    state={"state": rest, "rows": rows, **({"inputs": record} if record is not None else {})},
+                    config={"run": json.dumps(to_dict(cfg))})
 
 
 def _load_checkpoint(path: Path, state, cfg: Config) -> list[dict]:
@@ -130,27 +141,27 @@ def _load_checkpoint(path: Path, state, cfg: Config) -> list[dict]:
         raise checkpoint.CorruptCheckpointError(f"{path}: IRL checkpoint lacks its settings, state or rows")
     payload = {"settings": c.meta["settings"], "state": _join_state(c.tensors, c.state["state"]),
                "rows": c.state["rows"], **({"config": c.config["run"]} if "run" in c.config else {})}
+    import fnmatch
+
+    from idc import resume
+    from idc.config import changed_keys
+
     saved, now = payload["settings"], _irl_settings(cfg)
     if isinstance(saved, dict) and isinstance(saved.get("irl"), dict):  # settings added since: their defaults
         added = {k: v for k, v in to_dict(IrlConfig()).items() if k not in saved["irl"] and k not in _RESUME_FREE}
         saved = {**saved, "irl": {**added, **saved["irl"]}}
-    if saved != now:
-        diff = sorted(k for k in set(saved) | set(now) if saved.get(k) != now.get(k))
-        if "irl" in diff:
-            diff = [f"irl.{k}" for k in sorted(set(saved["irl"]) | set(now["irl"]))
-                    if saved["irl"].get(k) != now["irl"].get(k)] + [d for d in diff if d != "irl"]
-        raise IdcError(f"{path}: checkpoint was made with other settings ({', '.join(diff)}); "
-                       "resume with the same config or start afresh (irl.resume=false)")
+    if not isinstance(saved, dict):
+        raise checkpoint.CorruptCheckpointError(f"{path}: IRL checkpoint's settings are not a mapping")
+    changes = resume.describe_keys(changed_keys(saved, now), saved, now)
     if "config" in payload:  # checkpoints since the whole config was recorded: the learner's env too
-        import fnmatch
-
-        from idc.config import changed_keys
-
-        diff = [k for k in changed_keys(json.loads(payload["config"]), to_dict(cfg))
+        run_saved, run_now = json.loads(payload["config"]), to_dict(cfg)
+        diff = [k for k in changed_keys(run_saved, run_now)
                 if any(fnmatch.fnmatchcase(k, pat) for pat in _RESUME_COMPARED)]
-        if diff:
-            raise IdcError(f"{path}: checkpoint was made with other settings ({', '.join(diff)}); "
-                           "resume with the same config or start afresh (irl.resume=false)")
+        changes += resume.describe_keys(diff, run_saved, run_now)
+    files = resume.changed_inputs(c.state["inputs"], resume.input_record(inputs(cfg))) \
+        if isinstance(c.state.get("inputs"), dict) else []
+    resume.check(path, config_changes=changes, input_changes=files,
+                 may_change="irl.rounds, irl.checkpoint_every and the keys of other stages")
     try:
         state.load_state_dict(payload["state"])
     except (RuntimeError, ValueError, KeyError, TypeError) as exc:
@@ -194,7 +205,7 @@ def _finite(d: dict) -> dict:
             and math.isfinite(float(v))}
 
 
-def _metrics(rows: list[dict], auc: dict, wall: float, rounds_run: int) -> dict:
+def _metrics(rows: list[dict], auc: dict, wall: float) -> dict:
     last = rows[-1]  # the last round always has an env phase (ciirl.env_round)
     trained = [r for r in rows if r["round"] > 0]
     rows = [r for r in rows if math.isfinite(r["loss_goed"])]  # the monitor's rounds
@@ -212,7 +223,7 @@ def _metrics(rows: list[dict], auc: dict, wall: float, rounds_run: int) -> dict:
         "success_goed": last["success_goed"], "success_te": last["success_te"],
         "collision_goed": last["collision_goed"], "collision_te": last["collision_te"],
         **{f"heldout_{k.replace('/', '_')}": v for k, v in auc.items()},
-        "wall_seconds": wall, "rounds_this_call": rounds_run,
+        "wall_seconds": wall,
         "seconds_per_round": float(per_round),
     }
     for part in ("rl", "sample", "reward"):
@@ -236,7 +247,7 @@ def _write_curves(dest: Path, rows: list[dict]) -> None:
 
 
 def _train(cfg: Config, state, envs, expert_feats, expert_hist, val, rows: list[dict], ckpt: Path,
-           mlrun, transitions=None) -> list[dict]:
+           mlrun, transitions=None, record: dict | None = None) -> list[dict]:
     """The round loop with its progress bar, per-round MLflow metrics and atomic checkpoints."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
@@ -279,7 +290,7 @@ def _train(cfg: Config, state, envs, expert_feats, expert_hist, val, rows: list[
                 f"GOED {row['loss_goed']:.3f}  TE {row['loss_te']:.3f}  AUC {row['heldout_auc']:.2f}  "
                 f"success {row['success_goed']:.0%}"))
             if state.round % max(1, irl.checkpoint_every) == 0 or state.round > irl.rounds:
-                _save_checkpoint(ckpt, state, rows, cfg)  # in place; curves.csv is written with the outputs
+                _save_checkpoint(ckpt, state, rows, cfg, record)  # in place; curves.csv is written with the outputs
                 io.note_kept(f"{ckpt} (round {k}; continue with irl.resume=true)")
                 last_good = k
     return rows
@@ -294,7 +305,9 @@ def reward_config(cfg: Config) -> dict:
     ``data.dt``. Keys of later stages (``reward.*``, ``eval.*``), paths and the profile's name are left out,
     so the same IRL settings give the same file wherever and whatever for."""
     d = to_dict(cfg)
-    return {**{k: d[k] for k in REWARD_CONFIG_KEYS}, "data": {"dt": d["data"]["dt"]}}
+    out = {**{k: d[k] for k in REWARD_CONFIG_KEYS}, "data": {"dt": d["data"]["dt"]}}
+    out["irl"] = {k: v for k, v in out["irl"].items() if k != "resume"}  # a resumed run's file is the same
+    return out
 
 
 def run(cfg: Config) -> StageResult:
@@ -329,7 +342,10 @@ def _run(cfg: Config, mlrun) -> StageResult:
     dest = irl_dir(cfg)
     ckpt = dest / "checkpoint.pt"
     goed = load_goed(cfg)
-    preflight(dest, "irl")
+    from idc import resume
+
+    record = resume.input_record(inputs(cfg))  # the files this run reads, for the resume check
+    preflight(dest, "irl", cfg)
     mlrun.log_dataset("goed", goed_dir(cfg) / "goed.parquet", "training", df=goed)
     train, val = goed[goed["split"] == "train"], goed[goed["split"] == "val"]
     expert_np, expert_hist = ciirl.expert_arrays(train, max_steps=irl.sample_max_steps)
@@ -370,14 +386,14 @@ def _run(cfg: Config, mlrun) -> StageResult:
     try:
         if irl.torch_threads > 0:
             torch.set_num_threads(int(irl.torch_threads))
-        rows = _train(cfg, state, envs, expert_feats, expert_hist, val, rows, ckpt, mlrun, transitions)
+        rows = _train(cfg, state, envs, expert_feats, expert_hist, val, rows, ckpt, mlrun, transitions, record)
     finally:
         envs.close()
         torch.set_num_threads(threads)
     wall = time.perf_counter() - t_start
     auc = irl_eval.heldout_auc(net, val, cfg.data.dt, max_rows=irl.auc_max_rows, seed=cfg.seed) \
         if len(val) else {"auc": math.nan}
-    metrics = _metrics(rows, auc, wall, state.round - first_round)
+    metrics = _metrics(rows, auc, wall)
     if len(val):  # R_theta against the two no-learning heuristics on the same val pairs, per scene
         metrics.update(val_comparison(net, val, cfg.data.dt))
     if len(val):  # the monitor's floor: held-out real pedestrians scored like the learner
@@ -398,8 +414,9 @@ def _run(cfg: Config, mlrun) -> StageResult:
     io.write_text(unit.path / "config.yaml", to_yaml(cfg))
     plot_reward_loss(unit.path / "fig_reward_loss.png", rows)
     unit.commit()
+    # the rounds this call ran: a per-call count, in the run record (metrics.json holds what the run computed)
     tracking.write_run_record(dest, mlrun, "irl", reward_sha256=tracking.file_sha256(dest / "reward.pt"),
-                              timings=timings)
+                              timings=timings, rounds_this_call=state.round - first_round)
     fig = dest / "fig_reward_loss.png"
     mlrun.log_metrics({f"summary/irl/{k}": v for k, v in _finite(metrics).items()})
     mlrun.log_model(net, "reward", np.zeros((2, layout.dim), np.float32))

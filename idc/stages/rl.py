@@ -31,8 +31,8 @@ import time
 from pathlib import Path
 
 from idc import io
-from idc.config import Config, added_at_default, changed_keys, flatten, to_dict, to_yaml
-from idc.errors import ConfigError, IdcError
+from idc.config import Config, added_at_default, changed_keys, to_dict, to_yaml
+from idc.errors import IdcError
 from idc.stages import StageResult, preflight
 
 #: The config keys a resume (``--resume``) may change (docs/RESUME.md): the budget and the stopping rules, the
@@ -151,11 +151,29 @@ def tar_figure(path: Path, runs: dict[str, list[dict]]) -> Path:
                        ylims=(None, (-0.02, 1.02)))
 
 
+def inputs(cfg: Config) -> dict[str, Path | None]:
+    """The input files ``idc rl train`` reads with ``cfg`` (``None``: not read), recorded in checkpoint.pt by
+    their SHA-256 for the resume check: the learned reward, a warm-start policy, the replayed tracks."""
+    from idc import resume
+    from idc.stages import rl_setup
+
+    learned = cfg.reward.social and cfg.rl.constant_social is None
+    files: dict[str, Path | None] = {"reward": rl_setup.social_path(cfg) if learned else None,
+                                     "init_policy": Path(cfg.rl.init_policy) if cfg.rl.init_policy else None}
+    if cfg.crowd.kind.value == "zara_replay" and cfg.scene.data_scene:
+        split = cfg.crowd.replay_split in ("train", "val")
+        files.update(resume.data_files(cfg, [cfg.scene.data_scene, *(cfg.goed.scenes if split else ())]))
+    return files
+
+
 def check_resume(ckpt: Path, cfg: Config) -> None:
     """Refuse to resume ``ckpt`` with a config that differs from the one it was made with, except in the keys
-    of :data:`RESUME_MAY_CHANGE` (a wrong-kind file is refused by :func:`idc.algos.rl.read_checkpoint`)."""
+    of :data:`RESUME_MAY_CHANGE`, or with input files (:func:`inputs`) other than those it recorded; one
+    :class:`idc.resume.ResumeRefusedError` line (a wrong-kind file is refused by
+    :func:`idc.algos.rl.read_checkpoint`)."""
     from rich.console import Console
 
+    from idc import resume
     from idc.algos.rl import read_checkpoint
 
     p = read_checkpoint(ckpt)
@@ -170,12 +188,9 @@ def check_resume(ckpt: Path, cfg: Config) -> None:
             f"rl: {ckpt} predates the config key(s) {', '.join(added)}; resuming with their defaults", markup=False,
             soft_wrap=True)
     diff = changed_keys(saved, now, RESUME_MAY_CHANGE)
-    if diff:
-        a, b = flatten(saved), flatten(now)
-        shown = ", ".join(f"{k} {a.get(k)!r} -> {b.get(k)!r}" for k in diff[:6])
-        raise ConfigError(f"{ckpt}: resume refuses a changed config ({shown}{', ...' if len(diff) > 6 else ''}); "
-                          "resume may change only the budget, the stopping rules and bookkeeping keys such as "
-                          "algo.max_iterations (docs/RESUME.md lists them); drop --resume to start afresh")
+    files = resume.changed_inputs(p["inputs"], resume.input_record(inputs(cfg))) if "inputs" in p else []
+    resume.check(ckpt, config_changes=resume.describe_keys(diff, saved, now), input_changes=files,
+                 may_change="the budget, the stopping rules and bookkeeping keys such as algo.max_iterations")
 
 
 #: the config sections that determine a policy (the RL stages' params in dvc.yaml): what policy.pt records
@@ -184,9 +199,12 @@ POLICY_CONFIG_KEYS = ("seed", "rl", "algo", "reward", "env", "robot", "scene", "
 
 def policy_config(cfg: Config) -> dict:
     """The part of the resolved config that determines the policy (:data:`POLICY_CONFIG_KEYS`): no paths,
-    no evaluation or IRL keys, no profile name, so that the same settings give the same file."""
+    no evaluation or IRL keys, no profile name, and no ``rl.resume`` (a resumed run's file is the uninterrupted
+    run's), so that the same settings give the same file."""
     d = to_dict(cfg)
-    return {k: d[k] for k in POLICY_CONFIG_KEYS}
+    out = {k: d[k] for k in POLICY_CONFIG_KEYS}
+    out["rl"] = {k: v for k, v in out["rl"].items() if k != "resume"}
+    return out
 
 
 def _write_curves(dest: Path, curves: list[dict]) -> None:
@@ -272,11 +290,14 @@ def _run(cfg: Config, mlrun) -> StageResult:
         raise IdcError(f"{ckpt}: rl.resume=true but there is no checkpoint to resume from")
     if cfg.rl.resume:
         check_resume(ckpt, cfg)
-    preflight(dest, "rl")
+    preflight(dest, "rl", cfg)
     social_fn = rl_setup.make_social_fn(cfg)
     if social_fn is not None and cfg.rl.constant_social is None:  # lineage: the reward file and its run
         mlrun.set_tags(tracking.lineage_tags("idc.reward", rl_setup.social_path(cfg)))
-    record = {"config": json.dumps(to_dict(cfg))}  # in every checkpoint, for the resume check
+    from idc import resume
+
+    # in every checkpoint, for the resume check: the config and the input files' SHA-256
+    record = {"config": json.dumps(to_dict(cfg)), "inputs": resume.input_record(inputs(cfg))}
 
     def checkpoint() -> None:
         tr.checkpoint(ckpt, extra=record)
@@ -393,7 +414,7 @@ def compare(cfg: Config, runs: list[str]) -> StageResult:
                      f"TAR std(last 10) {row['tar_std_last10'] if row['tar_std_last10'] is None else round(row['tar_std_last10'], 2)!s:>7}  "
                      f"completion {row['final_completion']!s:>5}")
     dest = Path(cfg.paths.outputs) / "rl" / ("compare-" + "+".join(curves))
-    preflight(dest, "rl compare")
+    preflight(dest, "rl compare", cfg)
     unit = io.stage_output(dest, "rl_compare")
     losses_figure(unit.path / "fig_losses.png", curves)
     tar_figure(unit.path / "fig_tar.png", curves)

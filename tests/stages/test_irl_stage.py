@@ -174,14 +174,14 @@ def test_resume_repeats_the_uninterrupted_run_and_nan_keeps_checkpoint(trained, 
     assert ckpt.read_bytes() == saved[0]  # the last good checkpoint is kept
     monkeypatch.setattr(module, name, real_update)
 
-    with pytest.raises(IdcError, match=r"other settings \(irl\.batch\)"):
+    with pytest.raises(IdcError, match=r"resume refuses a changed config \(irl\.batch 64 -> 32\)"):
         irl.run(_cfg(root, "irl.rounds=3", "irl.resume=true", "irl.batch=32"))
 
     import torch  # a checkpoint from before a setting existed resumes if the setting keeps its default
     payload = torch.load(ckpt, map_location="cpu", weights_only=True)
     del payload["meta"]["settings"]["irl"]["goed_contact"]
     torch.save(payload, ckpt)
-    with pytest.raises(IdcError, match=r"other settings \(irl\.goed_contact\)"):
+    with pytest.raises(IdcError, match=r"resume refuses a changed config \(irl\.goed_contact True -> False\)"):
         irl.run(_cfg(root, "irl.rounds=3", "irl.resume=true", "irl.goed_contact=false"))
 
     res = irl.run(_cfg(root, "irl.rounds=3", "irl.resume=true"))
