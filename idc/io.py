@@ -10,8 +10,8 @@
   files a killed run left behind are removed by the next run writing there (:func:`clean_leftovers`).
 * :func:`verify_unit`: readers (``idc irl train`` reading GOED, ``idc rl train`` the reward, ``idc eval``
   the policies, and so ``dvc repro``) refuse a folder whose files are not the ones its manifest lists.
-* :func:`preflight`: before any work a stage checks that its output folder is writable and reports the free
-  space.
+* :func:`preflight`: before any work a stage checks that its output folder is writable and that the disk
+  has room for the stage's estimated output size (:func:`idc.stages.output_bytes`), and reports the free space.
 """
 
 from __future__ import annotations
@@ -159,11 +159,12 @@ def _nearest_existing(path: Path) -> Path:
     return path
 
 
-def preflight(dest: str | Path, stage: str) -> str:
+def preflight(dest: str | Path, stage: str, need: int = 0) -> str:
     """Check, before any work, that ``dest`` (a stage's output folder) can be written: its parent is created
     if need be, a file is created and removed in the parent (where the unit's temp folder goes) and in
-    ``dest`` if it exists (checkpoints are updated in place). Returns one line naming the folder and the free
-    space; raises a one-line :class:`WriteError` naming the folder otherwise."""
+    ``dest`` if it exists (checkpoints are updated in place), and the disk has ``need`` bytes free (the new
+    unit is written beside the old one). Returns one line naming the folder and the free space; raises a
+    one-line :class:`WriteError` naming the folder otherwise."""
     dest = Path(dest)
     where = dest.parent
     try:
@@ -182,7 +183,11 @@ def preflight(dest: str | Path, stage: str) -> str:
         hint = " (set paths.root or paths.outputs to a writable folder)" if exc.errno in (
             _errno.EACCES, _errno.EPERM, _errno.EROFS) else ""
         raise WriteError(f"{where}: output folder is not writable ({reason}){hint}") from None
-    return f"{stage}: output {dest} ({_human(free)} free)"
+    if free < need:
+        raise WriteError(f"{dest.parent}: not enough free space for the {stage} outputs ({_human(free)} free, "
+                         f"about {_human(need)} needed); free some space or set paths.root or paths.outputs to a "
+                         "larger disk")
+    return f"{stage}: output {dest} ({_human(free)} free" + (f", about {_human(need)} needed)" if need else ")")
 
 
 # --------------------------------------------------------------------------------------------- leftovers

@@ -140,7 +140,7 @@ def _run(cfg: Config, run_, folder: Path | None = None) -> StageResult:
             io.verify_unit(Path(spec.path).parent, need=[Path(spec.path).name])
             run_.set_tags(tracking.lineage_tags(f"idc.policy.{spec.name}", spec.path))  # lineage: file, hash, run
     final = out_dir(cfg) if folder is None else Path(folder)
-    preflight(final, "eval")
+    preflight(final, "eval", cfg)
     t_plan = time.perf_counter()
     cells = conditions.plan_cells(cfg, sections)  # fair episodes of every (condition, scene)
     plan_wall = time.perf_counter() - t_plan

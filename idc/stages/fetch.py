@@ -28,7 +28,7 @@ def run(cfg: Config) -> StageResult:
 
     console = Console(stderr=True, emoji=False)
     dest = raw_dir(cfg)
-    preflight(dest, "fetch")
+    preflight(dest, "fetch", cfg)
     events: list[str] = []
 
     def say(msg: str) -> None:

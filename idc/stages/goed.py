@@ -53,7 +53,7 @@ def _run(cfg: Config, run_) -> StageResult:
 
     g = cfg.goed
     dest = goed_dir(cfg)
-    preflight(dest, "goed")
+    preflight(dest, "goed", cfg)
     parts, tracks_by_scene, boxes = [], {}, {}
     for scene in g.scenes:
         tracks = load_tracks(cfg, scene)

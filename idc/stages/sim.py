@@ -41,7 +41,7 @@ def run(cfg: Config) -> StageResult:
     dest = out_dir(cfg)
     B = min(cfg.sim.batch_size, cfg.sim.episodes)
     sim = make_sim(cfg, batch_size=B)  # bad simulator parameters fail here, before anything is written
-    preflight(dest, "sim")
+    preflight(dest, "sim", cfg)
     unit = io.stage_output(dest, "sim")  # figures are drawn into it as episodes end; committed at the end
     rng = np.random.default_rng([cfg.seed, 7])
     rows, ped_rows, episodes = [], [], []

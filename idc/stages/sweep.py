@@ -348,7 +348,7 @@ def run(cfg: Config, overrides: list[str] | None = None) -> StageResult:
     for arm in dict.fromkeys(labels):  # a missing or bad reward file fails here, before any run starts
         make_social_fn(cfgs[labels.index(arm)])
     name, dest = sweep_name(cfg), out_dir(cfg)
-    preflight(dest, "sweep")
+    preflight(dest, "sweep", cfg)
     s = cfg.sweep
     t0 = time.perf_counter()
     with contextlib.ExitStack() as stack:
