@@ -246,8 +246,9 @@ def save(path: str | os.PathLike[str], kind: str, *, meta: Mapping[str, Any] | N
     the temp file's name does not enter it, and strings are interned, so their identity does not either)."""
     if kind not in KINDS:
         raise ValueError(f"unknown checkpoint kind {kind!r} (one of {', '.join(KINDS)})")
-    ck = Checkpoint(kind, meta=_canonical(to_plain(dict(meta or {}))), tensors=_canonical(_weights(tensors or {}, kind)),
-                    state=_canonical(to_plain(dict(state or {}))), config=_canonical(to_plain(dict(config or {}))))
+    ck = Checkpoint(kind, meta=_canonical(to_plain(dict(meta or {}))),
+                    tensors=_canonical(_weights(tensors or {}, kind)), state=_canonical(to_plain(dict(state or {}))),
+                    config=_canonical(to_plain(dict(config or {}))))
     check_plain(ck.meta, "meta", tensors=False)
     check_plain(ck.config, "config", tensors=False)
     check_plain(ck.state, "state")

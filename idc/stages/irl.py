@@ -302,11 +302,13 @@ REWARD_CONFIG_KEYS = ("seed", "scene", "crowd", "robot", "env", "irl", "goed")
 
 def reward_config(cfg: Config) -> dict:
     """The part of the resolved config that determines the reward: :data:`REWARD_CONFIG_KEYS` and
-    ``data.dt``. Keys of later stages (``reward.*``, ``eval.*``), paths and the profile's name are left out,
+    ``data.dt``, without ``irl.resume`` and ``irl.checkpoint_every``. Keys of later stages (``reward.*``,
+    ``eval.*``), paths and the profile's name are left out,
     so the same IRL settings give the same file wherever and whatever for."""
     d = to_dict(cfg)
     out = {**{k: d[k] for k in REWARD_CONFIG_KEYS}, "data": {"dt": d["data"]["dt"]}}
-    out["irl"] = {k: v for k, v in out["irl"].items() if k != "resume"}  # a resumed run's file is the same
+    # how the run was called, not what it computed: a resumed run's file is the uninterrupted run's
+    out["irl"] = {k: v for k, v in out["irl"].items() if k not in ("resume", "checkpoint_every")}
     return out
 
 

@@ -199,11 +199,13 @@ POLICY_CONFIG_KEYS = ("seed", "rl", "algo", "reward", "env", "robot", "scene", "
 
 def policy_config(cfg: Config) -> dict:
     """The part of the resolved config that determines the policy (:data:`POLICY_CONFIG_KEYS`): no paths,
-    no evaluation or IRL keys, no profile name, and no ``rl.resume`` (a resumed run's file is the uninterrupted
-    run's), so that the same settings give the same file."""
+    no evaluation or IRL keys, no profile name, and neither ``rl.resume`` nor ``algo.checkpoint_every`` (how a
+    run was called, not what it computed: a resumed run's file is the uninterrupted run's), so that the same
+    settings give the same file."""
     d = to_dict(cfg)
     out = {k: d[k] for k in POLICY_CONFIG_KEYS}
     out["rl"] = {k: v for k, v in out["rl"].items() if k != "resume"}
+    out["algo"] = {k: v for k, v in out["algo"].items() if k != "checkpoint_every"}
     return out
 
 

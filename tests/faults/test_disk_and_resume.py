@@ -92,8 +92,9 @@ def test_a_full_disk_mid_rl_run_is_one_write_error_line(tmp_path, monkeypatch):
         code, _, err = invoke_main("rl", "train", *RL, "algo.max_iterations=1", f"paths.root={mnt}")
         line = one_error_line(err)
         assert code == 1
-        assert line == f"error: {mnt / 'outputs' / 'rl' / 'x' / 'checkpoint.pt'}: cannot write (No space left on device)"
-        assert [f for f in _files(mnt) if not f.endswith("/")] == []  # no half-written checkpoint or unit
+        ckpt = mnt / "outputs" / "rl" / "x" / "checkpoint.pt"
+        assert line == f"error: {ckpt}: cannot write (No space left on device)"
+        assert _files(mnt) == []  # no half-written checkpoint, no unit folder
 
 
 def test_a_read_only_disk_is_refused_before_any_work(tmp_path):
