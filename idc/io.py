@@ -64,6 +64,9 @@ def _write_error(path: Path, exc: OSError) -> WriteError:
     if isinstance(exc, WriteError):  # already one line naming its file
         return exc
     reason = exc.strerror or " ".join(str(exc).split()) or type(exc).__name__
+    m = None if exc.strerror else re.search(r"\[errno (\d+)\]", str(exc), re.IGNORECASE)
+    if m:  # pyarrow's "Error writing bytes to file. Detail: [errno 28] No space left on device"
+        reason = os.strerror(int(m.group(1)))
     return WriteError(f"{_display(path)}: cannot write ({reason})")
 
 

@@ -39,11 +39,26 @@ def sample(kind: str = "policy") -> dict:
             "config": {"seed": 0, "algo": {"lr": 3e-4, "hidden": [4]}}}
 
 
+def flip_weight_byte(path: Path) -> None:
+    """Flip the lowest bit of one byte in the middle of the largest tensor record of a torch zip archive (the
+    tensor data, not the archive's index): the file still opens and its weights stay finite."""
+    import zipfile
+
+    with zipfile.ZipFile(path) as z:
+        info = max((i for i in z.infolist() if "/data/" in i.filename), key=lambda i: i.file_size)
+    raw = bytearray(path.read_bytes())
+    name_len, extra_len = (int.from_bytes(raw[info.header_offset + o:info.header_offset + o + 2], "little")
+                           for o in (26, 28))  # the local file header's name and extra-field lengths
+    raw[info.header_offset + 30 + name_len + extra_len + info.file_size // 2] ^= 0x01
+    path.write_bytes(bytes(raw))
+
+
 def make_bad(tmp_path: Path, kind: str, case: str) -> Path:
     """A bad file for a loader of ``kind``: ``wrong_kind`` (a valid checkpoint of another kind),
     ``truncated`` (a valid one cut in half), ``pickle`` (a torch.save'd object whose unpickling runs
     ``os.system``; the marker is ``<file>.ran``), ``version`` (a valid one claiming version 99), ``nan``
-    (a valid one with a NaN weight). Returns the path."""
+    (a valid one with a NaN weight), ``flipped`` (a valid one with one bit of a weight flipped on disk).
+    Returns the path."""
     path = tmp_path / f"{case}-{kind}.pt"
     if case == "wrong_kind":
         other = "reward" if kind != "reward" else "policy"
@@ -63,15 +78,19 @@ def make_bad(tmp_path: Path, kind: str, case: str) -> Path:
         s = sample()
         s["tensors"]["actor"]["w"][0, 0] = float("nan")
         ck.save(path, kind, **s)
+    elif case == "flipped":
+        ck.save(path, kind, **sample())
+        flip_weight_byte(path)
     else:
         raise ValueError(case)
     return path
 
 
 ERRORS = {"wrong_kind": ck.WrongKindError, "truncated": ck.CorruptCheckpointError,
-          "pickle": ck.UnsafeCheckpointError, "version": ck.WrongVersionError, "nan": ck.NonFiniteWeightsError}
+          "pickle": ck.UnsafeCheckpointError, "version": ck.WrongVersionError, "nan": ck.NonFiniteWeightsError,
+          "flipped": ck.ChecksumError}
 WORDS = {"wrong_kind": "), not a", "truncated": "corrupt or unreadable", "pickle": "would call posix.system",
-         "version": "version 99", "nan": "non-finite"}
+         "version": "version 99", "nan": "non-finite", "flipped": "do not match their recorded checksum"}
 
 
 # --------------------------------------------------------------------------------------------- round trip

@@ -165,6 +165,7 @@ main()
 """
 
 
+@pytest.mark.faults
 def test_sigkill_between_writes_keeps_the_old_unit_and_the_next_run_cleans_up(fetched, tmp_path):
     from idc.stages import goed, irl
 
@@ -230,6 +231,7 @@ def test_sigkill_of_rl_train_between_writes_leaves_the_old_run_for_eval(tmp_path
     assert _digest(dest)["policy.pt"] != before["policy.pt"]
 
 
+@pytest.mark.faults
 def test_leftovers_of_dead_processes_are_removed_and_a_cut_swap_is_undone(tmp_path):
     dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
                           text=True, check=True).stdout.strip()
@@ -294,6 +296,7 @@ def test_eval_refuses_a_policy_from_a_mixed_run_folder(tmp_path):
 
 
 # --------------------------------------------------------------------------------------------- preflight
+@pytest.mark.faults
 def test_preflight_refuses_a_read_only_folder_for_a_non_root_user():
     """A real permission check: a forked child drops to an unprivileged uid (tests run as root here)."""
     import shutil
@@ -355,6 +358,7 @@ def test_preflight_reports_free_space_and_stops_a_stage_before_any_work(tmp_path
                                    "(Permission denied) (set paths.root or paths.outputs to a writable folder)")
 
 
+@pytest.mark.faults
 def test_a_full_disk_mid_stage_is_one_line_naming_the_file_and_keeps_the_old_unit(fetched, tmp_path,
                                                                                  monkeypatch):
     import pandas as pd
@@ -589,18 +593,19 @@ LOADERS = {
     "rl-sweep-reward": ("reward", lambda bad, walk: ["rl", "sweep", "reward.social=true",
                                                      f"reward.social_path={bad}"]),
 }
-BAD_CHECKPOINTS = ("wrong_kind", "truncated", "pickle", "version")
+BAD_CHECKPOINTS = ("wrong_kind", "truncated", "pickle", "version", "flipped")
 
 
 def _files(root: Path) -> set[str]:
     return {p.relative_to(root).as_posix() for p in root.rglob("*") if p.is_file()}
 
 
+@pytest.mark.faults
 @pytest.mark.parametrize("case", BAD_CHECKPOINTS)
 @pytest.mark.parametrize("command", sorted(LOADERS))
 def test_bad_checkpoints_are_one_line_exit_2_and_write_nothing(tmp_path, command, case):
     """Issue 23: a wrong kind, a truncated file, a pickle that would run code (its os.system would create a
-    marker file) or another version, at the place each loading command reads it: one line on stderr naming
+    marker file), another version or (issue 38) flipped weight bytes in a bare file, at the place each loading command reads it: one line on stderr naming
     the file, exit 2, no traceback, no file written (``idc rl train`` may leave the empty output folder its
     write check made), the pickle never run."""
     from tests.test_checkpoint import make_bad
@@ -628,6 +633,7 @@ def test_bad_checkpoints_are_one_line_exit_2_and_write_nothing(tmp_path, command
     assert not list(tmp_path.rglob("*.ran"))
 
 
+@pytest.mark.faults
 def test_irl_resume_refuses_bad_checkpoints_in_one_line(tmp_path):
     """``idc irl train irl.resume=true`` reads checkpoint.pt through :func:`idc.stages.irl._load_checkpoint`
     (called before any round; the stage needs a GOED first, so the loader is called directly here)."""

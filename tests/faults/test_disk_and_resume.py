@@ -13,13 +13,13 @@ import os
 import signal
 import subprocess
 import sys
-import zipfile
 from pathlib import Path
 
 import pytest
 
 from idc import checkpoint, io
 from tests.conftest import DATA_SOURCE, REPO, invoke_main
+from tests.test_checkpoint import flip_weight_byte
 
 pytestmark = pytest.mark.faults
 
@@ -82,19 +82,29 @@ def test_a_full_disk_during_torch_save_is_one_line_and_keeps_the_old_file(tmp_pa
         assert path.read_bytes() == before and _files(mnt) == ["reward.pt"]  # no temp file left
 
 
-def test_a_full_disk_mid_rl_run_is_one_write_error_line(tmp_path, monkeypatch):
+def test_a_full_disk_mid_rl_run_is_one_write_error_line_and_the_old_run_survives(tmp_path, monkeypatch):
     """The preflight's estimate is overruled (as if it were wrong), so the disk fills during the run: the
-    failing torch.save of checkpoint.pt is one line naming the file, exit 1, no unit folder left."""
+    failing torch.save of checkpoint.pt is one line naming the file, exit 1, nothing half-written; a first run
+    that filled the disk keeps its outputs, file for file."""
     from idc import stages
 
     monkeypatch.setattr(stages, "output_bytes", lambda stage, cfg: 0)
-    with small_disk(tmp_path / "mnt", "600k") as mnt:
+    with small_disk(tmp_path / "fresh", "600k") as mnt:  # the first checkpoint (0.95 MB) does not fit
         code, _, err = invoke_main("rl", "train", *RL, "algo.max_iterations=1", f"paths.root={mnt}")
-        line = one_error_line(err)
-        assert code == 1
         ckpt = mnt / "outputs" / "rl" / "x" / "checkpoint.pt"
-        assert line == f"error: {ckpt}: cannot write (No space left on device)"
+        assert code == 1 and one_error_line(err) == f"error: {ckpt}: cannot write (No space left on device)"
         assert _files(mnt) == []  # no half-written checkpoint, no unit folder
+    with small_disk(tmp_path / "full", "2400k") as mnt:  # one run's 2.0 MB fit, a second checkpoint does not
+        args = [*RL, "algo.max_iterations=1", f"paths.root={mnt}"]
+        assert invoke_main("rl", "train", *args)[0] == 0
+        dest = mnt / "outputs" / "rl" / "x"
+        before = {n: (dest / n).read_bytes() for n in _files(dest)}
+        code, _, err = invoke_main("rl", "train", *args, "seed=1")
+        assert code == 1
+        assert one_error_line(err) == f"error: {dest / 'checkpoint.pt'}: cannot write (No space left on device)"
+        assert {n: (dest / n).read_bytes() for n in _files(dest)} == before  # the old run, intact
+        assert not [p for p in dest.parent.iterdir() if p.name.startswith(".")]  # no temp unit left
+        io.verify_unit(dest, need=["policy.pt"])
 
 
 def test_a_read_only_disk_is_refused_before_any_work(tmp_path):
@@ -128,18 +138,6 @@ def test_kill_9_during_a_checkpoint_write_keeps_the_old_file(tmp_path):
 
 
 # ------------------------------------------------------------------------------------------ model checksum
-def _flip_weight_byte(path: Path) -> None:
-    """Flip one byte inside the largest tensor record of a torch zip (its data, not the archive's index)."""
-    with zipfile.ZipFile(path) as z:
-        info = max((i for i in z.infolist() if "/data/" in i.filename), key=lambda i: i.file_size)
-    raw = bytearray(path.read_bytes())
-    name_len, extra_len = (int.from_bytes(raw[info.header_offset + o:info.header_offset + o + 2], "little")
-                           for o in (26, 28))
-    at = info.header_offset + 30 + name_len + extra_len + info.file_size // 2
-    raw[at] ^= 0x01  # the lowest mantissa bit of one weight: a finite, plausible value
-    path.write_bytes(bytes(raw))
-
-
 def test_a_bare_model_file_with_flipped_weight_bytes_is_refused(tmp_path):
     import torch
 
@@ -148,7 +146,7 @@ def test_a_bare_model_file_with_flipped_weight_bytes_is_refused(tmp_path):
     net = RewardNet([f"f{i}" for i in range(24)], "v", hidden_sizes=(16,), seed=0)
     path = save_reward(tmp_path / "bare" / "reward.pt", net)  # no run folder, no manifest
     load_reward(path)
-    _flip_weight_byte(path)
+    flip_weight_byte(path)
     payload = torch.load(path, weights_only=True)  # still a loadable torch file with finite weights
     assert all(bool(torch.isfinite(t).all()) for t in payload["tensors"]["net"].values())
     with pytest.raises(checkpoint.ChecksumError) as exc:
