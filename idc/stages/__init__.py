@@ -32,9 +32,18 @@ class StageResult:
 BYTES_PER_PARAM_WITH_OPTIMIZER = 13
 BYTES_PER_PARAM = 5
 GOED_PER_TRACK_BYTE = 5
+#: ``idc eval`` on the quick profile (7.5 MB for 2 cells x 7 policies x 3 episodes): the four figures of a
+#: cell (trajectories, velocities, accelerations, distances) 1.39 MB at most, a policy's torque and close-up
+#: figures in a cell 0.25 MB, a policy's GIF 0.34 MB at eval.gif_dt = 1 s (frames scale with 1 / gif_dt),
+#: episodes.csv 0.42 kB per episode and summary.csv 1.2 kB per (cell, policy)
+EVAL_CELL_FIGURES_BYTES = 1_400_000
+EVAL_POLICY_FIGURES_BYTES = 250_000
+EVAL_GIF_BYTES_PER_SECOND = 350_000  # times 1 / eval.gif_dt
+EVAL_EPISODE_BYTES = 1_000
+EVAL_CELL_POLICY_BYTES = 2_000
 CURVE_ROW_BYTES = 1_000  # a curves.csv row and its copy in the checkpoint's JSON (measured 0.35 kB + 0.3 kB)
 FIXED_BYTES = 1_000_000  # figures, tables, config.yaml, manifest.json, run.json
-#: stages without networks (sim, eval, fetch, sweep reports, rl compare): their tables and figures
+#: the other stages (sim, fetch, sweep reports, rl compare): their tables and figures (fetch: 1.5 MB of data)
 TABLES_BYTES = 8_000_000
 MARGIN = 2.0
 
@@ -59,7 +68,8 @@ def _policy_obs_dim() -> int:
 
 def output_bytes(stage: str, cfg) -> int:
     """An upper estimate of the bytes ``stage`` writes with ``cfg`` (its outputs and its resume checkpoint),
-    from the network shapes, the budget and the data size (the measured rates above, times :data:`MARGIN`)."""
+    from the network shapes, the budget, the data size and the evaluation's cells, policies, episodes and
+    figures (the measured rates above, times :data:`MARGIN`)."""
     if stage == "rl":
         n = _actor_critic_params(_policy_obs_dim(), 2, cfg.algo.hidden)
         files = 4 if cfg.rl.keep_best else 2  # policy.pt and checkpoint.pt (+ last.pt and the best iterate)
@@ -79,6 +89,13 @@ def output_bytes(stage: str, cfg) -> int:
         tracks = sum((raw / SCENE_FILES[s]).stat().st_size for s in cfg.goed.scenes
                      if s in SCENE_FILES and (raw / SCENE_FILES[s]).is_file())
         need = GOED_PER_TRACK_BYTE * tracks + FIXED_BYTES
+    elif stage == "eval":
+        e = cfg.eval
+        cells, policies = len(e.conditions) * len(e.scenes), len(e.policies)
+        per_policy = EVAL_POLICY_FIGURES_BYTES + (EVAL_GIF_BYTES_PER_SECOND / max(e.gif_dt, 1e-3) if e.gif else 0)
+        figures = cells * (EVAL_CELL_FIGURES_BYTES + policies * per_policy) if e.figures else 0
+        rows = (cells + len(e.density)) * policies * (e.repeats * EVAL_EPISODE_BYTES + EVAL_CELL_POLICY_BYTES)
+        need = figures + rows + FIXED_BYTES
     else:
         need = TABLES_BYTES
     return int(MARGIN * need)

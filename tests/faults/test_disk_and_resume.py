@@ -167,6 +167,13 @@ def test_a_file_without_the_checksum_loads_unchecked(tmp_path):
 
 
 # ------------------------------------------------------------------------------------------------ resume
+def _estimate(stage: str, args: list[str], root: Path) -> int:
+    from idc.config import load_config
+    from idc.stages import output_bytes
+
+    return output_bytes(stage, load_config([*args, f"paths.root={root}"]))
+
+
 def _digest(folder: Path, names) -> dict[str, bytes]:
     return {n: (folder / n).read_bytes() for n in names}
 
@@ -178,6 +185,8 @@ def test_rl_stopped_and_resumed_is_byte_identical_to_an_uninterrupted_run(tmp_pa
     assert invoke_main("rl", "train", *RL, f"paths.root={b}", "algo.max_iterations=2", "--resume")[0] == 0
     da, db = (_digest(r / "outputs" / "rl" / "x", RL_CONTENT) for r in (a, b))
     assert [n for n in RL_CONTENT if da[n] != db[n]] == []
+    written = sum(p.stat().st_size for p in (a / "outputs" / "rl" / "x").iterdir())
+    assert written < _estimate("rl", RL, a) / 2  # the preflight's estimate holds its margin
 
 
 def test_rl_resume_refuses_a_changed_reward_file(tmp_path):
@@ -253,6 +262,8 @@ def test_irl_stopped_and_resumed_is_byte_identical_and_refuses_changes_in_one_fo
     assert invoke_main("irl", "train", *run, f"paths.root={b}", "--resume")[0] == 0
     da, db = (_digest(r / "outputs" / "irl" / "eth", IRL_CONTENT) for r in (a, b))
     assert [n for n in IRL_CONTENT if da[n] != db[n]] == []
+    written = sum(p.stat().st_size for p in (a / "outputs" / "irl" / "eth").iterdir())
+    assert written < _estimate("irl", run, a) / 2  # the preflight's estimate holds its margin
     assert b"rounds_this_call" not in db["metrics.json"]
 
 
