@@ -107,6 +107,25 @@ def test_a_full_disk_mid_rl_run_is_one_write_error_line_and_the_old_run_survives
         io.verify_unit(dest, need=["policy.pt"])
 
 
+def test_a_full_disk_mid_eval_is_one_write_error_line(tmp_path, monkeypatch):
+    """``idc eval`` writes its figures in worker calls; the first that finds the disk full is one line naming
+    it at its final place, and the unit's temp folder is removed."""
+    from idc import stages
+
+    args = ["eval", "profile=quick", "tracking.enabled=false", "eval.policies=[goal_pd]", "eval.scenes=[corridor]",
+            "eval.repeats=1", "eval.workers=1"]
+    with small_disk(tmp_path / "mnt", "400k") as mnt:
+        code, _, err = invoke_main(*args, f"paths.root={mnt}")
+        assert code == 1 and "not enough free space for the eval outputs" in one_error_line(err)
+        monkeypatch.setattr(stages, "output_bytes", lambda stage, cfg: 0)  # as if the estimate were wrong
+        code, _, err = invoke_main(*args, f"paths.root={mnt}")
+        line = one_error_line(err)
+        assert code == 1
+        assert line.startswith(f"error: {mnt / 'outputs' / 'eval'}/") and line.endswith(
+            ": cannot write (No space left on device)")
+        assert _files(mnt) == []
+
+
 def test_a_read_only_disk_is_refused_before_any_work(tmp_path):
     with small_disk(tmp_path / "mnt", "1m", ro=True) as mnt:
         code, _, err = invoke_main("rl", "train", *RL, f"paths.root={mnt}")
@@ -285,3 +304,17 @@ def test_irl_resume_refuses_a_changed_goed(goed_root, tmp_path):
     line = one_error_line(err)
     assert line.startswith(f"error: {ckpt}: resume refuses a changed config (goed.val_fraction ")
     assert f"and changed input files (goed {goed} {old[:12]} -> {new[:12]})" in line
+
+
+def test_a_full_disk_mid_irl_run_is_one_write_error_line(goed_root, tmp_path, monkeypatch):
+    """The issue's irl case: torch.save of the IRL checkpoint on a full disk was a RuntimeError traceback."""
+    from idc import stages
+
+    monkeypatch.setattr(stages, "output_bytes", lambda stage, cfg: 0)  # as if the estimate were wrong
+    root = _irl_root(goed_root, tmp_path)
+    with small_disk(tmp_path / "mnt", "600k") as mnt:  # the checkpoint (1.4 MB) does not fit
+        code, _, err = invoke_main("irl", "train", *IRL, "irl.rounds=1", f"paths.root={root}",
+                                   f"paths.outputs={mnt}")
+        ckpt = mnt / "irl" / "eth" / "checkpoint.pt"
+        assert code == 1 and one_error_line(err) == f"error: {ckpt}: cannot write (No space left on device)"
+        assert _files(mnt) == []
