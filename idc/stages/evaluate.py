@@ -142,7 +142,7 @@ def _run(cfg: Config, run_, folder: Path | None = None) -> StageResult:
     if e.replay_file and "replay" in e.conditions:  # a bad --replay file: one line (file:line), no folder made
         conditions._read_file(e.replay_file, e.replay_dt)
     final = out_dir(cfg) if folder is None else Path(folder)
-    preflight(final, "eval")
+    preflight(final, "eval", cfg)
     t_plan = time.perf_counter()
     cells = conditions.plan_cells(cfg, sections)  # fair episodes of every (condition, scene)
     plan_wall = time.perf_counter() - t_plan
