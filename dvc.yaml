@@ -6,10 +6,14 @@
 # * deps: the stage's inputs, and its code: the static import closure of its idc/stages/ module (every idc
 #   module it can import), less the plumbing that cannot change a result (CLI, tracking, errors, package
 #   __init__ files, idc/launch: where work runs). tests/test_dvc_pipeline.py recomputes the closure.
-# * params: the conf/ files and keys the stage reads, including its key of conf/profile/${profile}.yaml
-#   (applied last, so it overrides the group files; the RL stages take the whole profile file, since not
-#   every profile has an rl key and a missing key is an error). A launcher (local | ray) is not a param:
-#   every launcher gives the same results.
+# * params: the conf/ files and keys the stage reads, as `python -m idc.stages.dvc_params` derives them from
+#   idc/stages/sections.py STAGE_READS (the config keys each stage reads) and the files Hydra composes for
+#   its command: a file at a section the stage reads is a whole-file param, of the others (conf/config.yaml,
+#   the profile) the keys it reads, and `defaults` (the group choices). Of conf/profile/${profile}.yaml each
+#   stage names only its own keys (irl: irl, RL: algo and rl, eval: eval), so an eval-only change reruns eval
+#   alone; every profile has each of these keys (a missing key is an error). A launcher (local | ray) is not
+#   a param: every launcher gives the same results. tests/test_dvc_pipeline.py checks this list and edits
+#   every key of every param file, in every profile, to see that exactly the stages that read it go stale.
 # * outs: what the stage computes; paths depend on the config alone. Large binary outputs are cached. Every
 #   out is content-stable: the same config and inputs give the same bytes (no timings, dates, paths or git
 #   commit in them), so a committed dvc.lock matches a fresh `make demo`. What is not content is written
@@ -121,25 +125,26 @@ stages:
       - idc/stages/irl.py
       - idc/stages/sections.py
       - idc/stages/social_reward.py
-    # The learner's reward, robot and A2C settings come from irl.* (idc/algos/ciirl.py: learner_config,
-    # learner_algo_config), so conf/reward and conf/algo are not params: a reward weight never reruns IRL.
+    # The learner's reward, robot and A2C settings come from irl.* (idc/algos/irl_envs.py: learner_config),
+    # so conf/reward and conf/algo are not params: a reward weight never reruns IRL. The GOED-replay envs
+    # compose conf/scene/zara0*.yaml and conf/crowd/zara_replay.yaml (idc/stages/sections.py).
     params:
       - conf/config.yaml:
+          - defaults
           - seed
+      - conf/scene/eth.yaml:
+      - conf/crowd/random_walk.yaml:
+      - conf/robot/fmwr.yaml:
+      - conf/env/default.yaml:
       - conf/irl/default.yaml:
-      - conf/profile/${profile}.yaml:
-          - irl
       - conf/goed/default.yaml:
       - conf/data/default.yaml:
           - dt
-      - conf/scene/eth.yaml:
       - conf/scene/zara01.yaml:
-      - conf/scene/zara02.yaml:
-      - conf/crowd/random_walk.yaml:
       - conf/crowd/zara_replay.yaml:
-      - conf/env/default.yaml:
-      - conf/robot/fmwr.yaml:
-      - conf/robot/point_mass.yaml:
+      - conf/scene/zara02.yaml:
+      - conf/profile/${profile}.yaml:
+          - irl
     outs:
       - outputs/irl/eth/reward.pt
       - outputs/irl/eth/curves.csv:
@@ -214,23 +219,31 @@ stages:
         - idc/stages/rl_setup.py
         - idc/stages/sections.py
         - idc/stages/social_reward.py
+      # The DAgger teacher reads sim.kp/kv/v_pref; env.train_scenes composes conf/scene/corridor.yaml. Of the
+      # profile, algo and rl only: an eval-only change (eval.repeats) never retrains a policy.
       params:
         - conf/config.yaml:
+            - defaults
             - seed
             - rl
+            - sim.kp
+            - sim.kv
+            - sim.v_pref
+        - conf/scene/eth.yaml:
+        - conf/crowd/random_walk.yaml:
+        - conf/crowd/social_force.yaml:
+        - conf/robot/fmwr.yaml:
+        - conf/robot/${item.robot}.yaml:
+        - conf/env/default.yaml:
+        - conf/reward/default.yaml:
         - conf/algo/a2c.yaml:
         - conf/algo/ppo.yaml:
         - conf/algo/ppo_fast.yaml:
         - conf/algo/${item.algo}.yaml:
-        # the whole profile file: its algo key, and its rl key where it has one (not every profile does)
+        - conf/scene/corridor.yaml:
         - conf/profile/${profile}.yaml:
-        - conf/reward/default.yaml:
-        - conf/env/default.yaml:
-        - conf/robot/fmwr.yaml:
-        - conf/robot/${item.robot}.yaml:
-        - conf/scene/eth.yaml:
-        - conf/crowd/random_walk.yaml:
-        - conf/crowd/social_force.yaml:
+            - algo
+            - rl
       outs:
         - outputs/rl/${key}-eth-social_force-ppo-fast/policy.pt
         - outputs/rl/${key}-eth-social_force-ppo-fast/curves.csv:
@@ -291,23 +304,33 @@ stages:
       - idc/sim/scene.py
       - idc/stages/evaluate.py
       - idc/stages/sections.py
-    # Learned policies carry their own env settings; the scripted baselines read sim.kp/kv/v_pref.
+    # Learned policies carry their own env settings; the scripted baselines read sim.kp/kv/v_pref; the replay
+    # condition reads data.dt and goed.box_pad; the cells compose the eval.scenes and the crowds of
+    # idc/stages/sections.py eval_sections.
     # The outs are the results without the computation times (those differ between two runs of the same
     # config; they are in timing_*.csv and table.md). table.md, the per-scene folders (figures, GIFs,
     # per-scene tables) and config.yaml are reports: written on every run, not tracked by DVC.
     params:
       - conf/config.yaml:
+          - defaults
           - seed
-          - sim
+          - sim.kp
+          - sim.kv
+          - sim.v_pref
+      - conf/scene/eth.yaml:
+      - conf/crowd/random_walk.yaml:
+      - conf/robot/fmwr.yaml:
+      - conf/env/default.yaml:
+      - conf/goed/default.yaml:
+          - box_pad
+      - conf/data/default.yaml:
+          - dt
       - conf/eval/default.yaml:
+      - conf/crowd/social_force.yaml:
+      - conf/crowd/zara_replay.yaml:
+      - conf/scene/corridor.yaml:
       - conf/profile/${profile}.yaml:
           - eval
-      - conf/scene/eth.yaml:
-      - conf/scene/corridor.yaml:
-      - conf/crowd/random_walk.yaml:
-      - conf/crowd/social_force.yaml:
-      - conf/env/default.yaml:
-      - conf/robot/fmwr.yaml:
     outs:
       - outputs/eval/fairness.csv:
           cache: false

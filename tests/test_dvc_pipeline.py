@@ -164,6 +164,15 @@ def test_code_deps_are_the_import_closure_of_each_stage(stages):
                                       f"drop {sorted(_code_deps(s) - want)}"
 
 
+def _has_key(data: dict, key: str) -> bool:
+    """Whether a YAML mapping has the dotted ``key`` (DVC's params name nested keys so: ``sim.kp``)."""
+    for part in key.split("."):
+        if not isinstance(data, dict) or part not in data:
+            return False
+        data = data[part]
+    return True
+
+
 def test_every_param_file_and_key_exists_in_every_profile(stages):
     """A param key missing from its file makes ``dvc repro`` fail, so the keys of the profile file must be in
     all three profiles, not only in the one params.yaml names now."""
@@ -178,7 +187,7 @@ def test_every_param_file_and_key_exists_in_every_profile(stages):
             for rel in paths:
                 assert (REPO / rel).is_file(), f"{name}: {rel}"
                 data = yaml.safe_load((REPO / rel).read_text()) or {}
-                missing = [k for k in d.params or [] if k not in data]
+                missing = [k for k in d.params or [] if not _has_key(data, k)]
                 assert not missing, f"{name}: {rel} has no key {missing}"
 
 
