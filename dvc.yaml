@@ -7,7 +7,7 @@
 #   module it can import), less the plumbing that cannot change a result (CLI, tracking, errors, package
 #   __init__ files, idc/launch: where work runs). tests/test_dvc_pipeline.py recomputes the closure.
 # * params: the conf/ files and keys the stage reads, as `python -m idc.stages.dvc_params` derives them from
-#   idc/stages/sections.py STAGE_READS (the config keys each stage reads) and the files Hydra composes for
+#   idc/stages/dvc_params.py STAGE_READS (the config keys each stage reads) and the files Hydra composes for
 #   its command: a file at a section the stage reads is a whole-file param, of the others (conf/config.yaml,
 #   the profile) the keys it reads, and `defaults` (the group choices). Of conf/profile/${profile}.yaml each
 #   stage names only its own keys (irl: irl, RL: algo and rl, eval: eval), so an eval-only change reruns eval

@@ -1,6 +1,6 @@
 """Each dvc.yaml stage depends on exactly the params it reads, in every profile.
 
-What a stage reads is declared once (:data:`idc.stages.sections.STAGE_READS`, checked here against what
+What a stage reads is declared once (:data:`idc.stages.dvc_params.STAGE_READS`, checked here against what
 reward.pt and policy.pt record and against the section-composing functions each stage imports); the conf/
 files it reads them from are Hydra's composition of its command (:mod:`idc.stages.dvc_params`). dvc.yaml's
 params must be exactly what follows from both, and in a temp project whose dvc.lock records the current
@@ -20,7 +20,7 @@ from pathlib import Path
 
 import pytest
 
-from idc.stages import dvc_params, irl, pipeline, rl, sections
+from idc.stages import dvc_params, irl, pipeline, rl
 from idc.stages.dvc_params import PROFILES
 
 REPO = Path(__file__).resolve().parent.parent
@@ -36,9 +36,9 @@ def _yaml():
 # ------------------------------------------------------------------------------------- the declaration
 def test_declared_reads_cover_what_the_model_files_record():
     """reward.pt and policy.pt record the config that determines them: all of it is a param of the stage."""
-    assert {*irl.REWARD_CONFIG_KEYS, "data.dt"} == set(sections.STAGE_READS["irl"])
-    assert set(rl.POLICY_CONFIG_KEYS) <= set(sections.STAGE_READS["rl"])
-    assert set(sections.STAGE_READS) == {dvc_params.kind(s) for s in pipeline.STAGES}
+    assert {*irl.REWARD_CONFIG_KEYS, "data.dt"} == set(dvc_params.STAGE_READS["irl"])
+    assert set(rl.POLICY_CONFIG_KEYS) <= set(dvc_params.STAGE_READS["rl"])
+    assert set(dvc_params.STAGE_READS) == {dvc_params.kind(s) for s in pipeline.STAGES}
 
 
 def _composing_functions() -> set[str]:
@@ -79,7 +79,7 @@ def test_each_stage_composes_through_the_declared_function():
     modules = {"fetch": "fetch", "goed": "goed", "irl": "irl", "rl": "rl", "eval": "evaluate"}
     for stage, module in modules.items():
         used = _imported_from_sections(module) & composing
-        declared = {sections.STAGE_COMPOSES[stage]} if stage in sections.STAGE_COMPOSES else set()
+        declared = {dvc_params.STAGE_COMPOSES[stage]} if stage in dvc_params.STAGE_COMPOSES else set()
         assert used == declared, f"{stage}: idc/stages/{module}.py composes through {sorted(used)}"
 
 

@@ -1,6 +1,6 @@
-"""The params of each dvc.yaml stage, derived from what the stage reads (:data:`idc.stages.sections.STAGE_READS`)
+"""The params of each dvc.yaml stage, derived from what the stage reads (:data:`STAGE_READS`, the one declaration)
 and from the conf/ files it composes (Hydra's defaults list of the stage's command, and the files that its
-:data:`idc.stages.sections.STAGE_COMPOSES` function composes while it runs).
+:data:`STAGE_COMPOSES` function of :mod:`idc.stages.sections` composes while it runs).
 
 A file composed at a section the stage reads whole (``conf/algo/ppo.yaml`` at ``algo``) is a whole-file param;
 of any other composed file (``conf/config.yaml``, ``conf/profile/<profile>.yaml``, both at the top level) the
@@ -25,7 +25,29 @@ from idc.errors import ConfigError
 from idc.stages import sections
 from idc.stages.pipeline import STAGES, PipelineStage
 
-__all__ = ["PROFILES", "composed_files", "covers", "dvc_params", "file_keys", "reads_key", "stage_params"]
+__all__ = ["PROFILES", "STAGE_COMPOSES", "STAGE_READS", "composed_files", "covers", "dvc_params", "file_keys",
+           "reads_key", "stage_params"]
+
+#: The config each pipeline stage (idc/stages/<module>.py) reads, by key of its composed config: a whole
+#: section (``algo``) or one key (``data.dt``). Paths, tracking, the launcher and the profile's name are read
+#: by no stage's results. IRL, RL: what reward.pt / policy.pt record (``REWARD_CONFIG_KEYS`` in
+#: idc/stages/irl.py, ``POLICY_CONFIG_KEYS`` in idc/stages/rl.py), and RL's scripted DAgger teacher reads
+#: ``sim.kp``/``kv``/``v_pref``. eval: learned policies carry their own env settings, the scripted baselines
+#: read ``sim.*`` and the simulated cells ``scene``/``crowd``/``env``/``robot``; the replay condition reads
+#: ``data.dt`` and ``goed.box_pad``. (Declared here, outside every stage's imports, so that editing it
+#: changes no stage's code deps.)
+STAGE_READS: dict[str, tuple[str, ...]] = {
+    "fetch": ("data.source",),
+    "goed": ("goed", "data.dt"),
+    "irl": ("seed", "scene", "crowd", "robot", "env", "irl", "goed", "data.dt"),
+    "rl": ("seed", "rl", "algo", "reward", "env", "robot", "scene", "crowd", "sim.kp", "sim.kv", "sim.v_pref"),
+    "eval": ("seed", "sim.kp", "sim.kv", "sim.v_pref", "eval", "scene", "crowd", "env", "robot", "data.dt",
+             "goed.box_pad"),
+}
+
+#: The function of :mod:`idc.stages.sections` each stage calls to compose the sections it reads beyond its own
+#: config (the other scenes and crowds): their conf/ files are the stage's params too.
+STAGE_COMPOSES: dict[str, str] = {"irl": "goed_replay_configs", "rl": "train_scenes", "eval": "eval_sections"}
 
 PROFILES = ("quick", "default", "paper")
 PROFILE_PATH = "conf/profile/${profile}.yaml"
@@ -55,7 +77,7 @@ def stage_overrides(stage: PipelineStage, profile: str) -> list[str]:
 
 
 def kind(stage: PipelineStage) -> str:
-    """The key of a stage in :data:`idc.stages.sections.STAGE_READS` (``rl`` for ``rl@idc``)."""
+    """The key of a stage in :data:`STAGE_READS` (``rl`` for ``rl@idc``)."""
     return stage.name.split("@")[0]
 
 
@@ -82,7 +104,7 @@ def _recording(seen: list[tuple[str, ...]]):
 
 def composed_files(stage: PipelineStage, profile: str) -> tuple[tuple[str, str], ...]:
     """(file, package) of every conf/ file the stage's config comes from: its own composition and the sections
-    its :data:`~idc.stages.sections.STAGE_COMPOSES` function composes (only the files of the groups taken)."""
+    its :data:`STAGE_COMPOSES` function composes (only the files of the groups taken)."""
     return _composed(kind(stage), tuple(stage_overrides(stage, profile)))
 
 
@@ -90,7 +112,7 @@ def composed_files(stage: PipelineStage, profile: str) -> tuple[tuple[str, str],
 def _composed(stage_kind: str, overrides: tuple[str, ...]) -> tuple[tuple[str, str], ...]:
     groups = set(config_groups())
     files = list(_defaults(tuple(o for o in overrides if o.split("=", 1)[0] in groups)))  # the group choices
-    fn = sections.STAGE_COMPOSES.get(stage_kind)
+    fn = STAGE_COMPOSES.get(stage_kind)
     if fn:
         seen: list[tuple[str, ...]] = []
         with _recording(seen):
@@ -143,7 +165,7 @@ def _full(package: str, key: str) -> str:
 
 def reads_key(stage: PipelineStage, profile: str, rel: str, key: str, root: Path | None = None) -> bool:
     """Whether the stage reads leaf ``key`` of conf/ file ``rel`` (``defaults``: any of the file's keys)."""
-    reads = sections.STAGE_READS[kind(stage)]
+    reads = STAGE_READS[kind(stage)]
     packages = [p for f, p in composed_files(stage, profile) if f == rel]
     if key == "defaults":
         return any(reads_key(stage, profile, rel, k, root) for k in file_keys(rel, root) if k != "defaults")
@@ -152,7 +174,7 @@ def reads_key(stage: PipelineStage, profile: str, rel: str, key: str, root: Path
 
 def stage_params(stage: PipelineStage, profile: str) -> dict[str, list[str] | None]:
     """{file: keys, or None for the whole file} of one stage in one profile."""
-    reads = sections.STAGE_READS[kind(stage)]
+    reads = STAGE_READS[kind(stage)]
     out: dict[str, list[str] | None] = {}
     for rel, package in composed_files(stage, profile):
         if package and any(package == r or package.startswith(r + ".") for r in reads):

@@ -3,10 +3,6 @@
 
 The stages call these once, at their boundary, and hand the results (typed sections or whole
 :class:`idc.config.Config` copies) to the algorithms and the evaluator, which compose nothing themselves.
-
-:data:`STAGE_READS` and :data:`STAGE_COMPOSES` declare, once, what config each pipeline stage reads: the params
-of dvc.yaml follow from them (:mod:`idc.stages.dvc_params`; tests/test_dvc_pipeline.py checks dvc.yaml against
-them and edits every key of every param file to see that DVC reruns exactly the stages that read it).
 """
 
 from __future__ import annotations
@@ -16,28 +12,7 @@ import dataclasses
 from idc.config import Config, CrowdConfig, SceneConfig, compose_section, load_config
 from idc.errors import ConfigError
 
-__all__ = ["STAGE_COMPOSES", "STAGE_READS", "eval_scene_config", "goed_replay_config", "goed_replay_configs",
-           "train_scenes"]
-
-#: The config each pipeline stage (idc/stages/<module>.py) reads, by key of its composed config: a whole
-#: section (``algo``) or one key (``data.dt``). Paths, tracking, the launcher and the profile's name are read
-#: by no stage's results. IRL, RL: what reward.pt / policy.pt record (``REWARD_CONFIG_KEYS`` in
-#: idc/stages/irl.py, ``POLICY_CONFIG_KEYS`` in idc/stages/rl.py), and RL's scripted DAgger teacher reads
-#: ``sim.kp``/``kv``/``v_pref``. eval: learned policies carry their own env settings, the scripted baselines
-#: read ``sim.*`` and the simulated cells ``scene``/``crowd``/``env``/``robot``; the replay condition reads
-#: ``data.dt`` and ``goed.box_pad``.
-STAGE_READS: dict[str, tuple[str, ...]] = {
-    "fetch": ("data.source",),
-    "goed": ("goed", "data.dt"),
-    "irl": ("seed", "scene", "crowd", "robot", "env", "irl", "goed", "data.dt"),
-    "rl": ("seed", "rl", "algo", "reward", "env", "robot", "scene", "crowd", "sim.kp", "sim.kv", "sim.v_pref"),
-    "eval": ("seed", "sim.kp", "sim.kv", "sim.v_pref", "eval", "scene", "crowd", "env", "robot", "data.dt",
-             "goed.box_pad"),
-}
-
-#: The function of this module each stage calls to compose the sections it reads beyond its own config (the
-#: other scenes and crowds): their conf/ files are the stage's params too.
-STAGE_COMPOSES: dict[str, str] = {"irl": "goed_replay_configs", "rl": "train_scenes", "eval": "eval_sections"}
+__all__ = ["eval_scene_config", "goed_replay_config", "goed_replay_configs", "train_scenes"]
 
 
 def train_scenes(cfg: Config) -> dict[str, SceneConfig] | None:
