@@ -6,7 +6,9 @@
 * the generator's comment parser reads inline, continued, block and nested comments as documented;
 * every ``idc ...`` command in the README's code blocks names a real command and composes (its ``key=value``
   overrides are valid), and every relative link in README.md and docs/ points at a file that exists;
-* the config errors quoted in docs/TROUBLESHOOTING.md are the messages the code raises today.
+* the config errors quoted in docs/TROUBLESHOOTING.md are the messages the code raises today;
+* docs/PIPELINE.md's "what reruns" table is what dvc.yaml reruns (each row computed from its stages' params,
+  deps and outs), it covers every key of every profile, and the reward input's size is the code's.
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ TOOL = REPO / "tools" / "gen_config_reference.py"
 CONFIG_MD = REPO / "docs" / "CONFIG.md"
 README = REPO / "README.md"
 TROUBLE = REPO / "docs" / "TROUBLESHOOTING.md"
+PIPELINE_MD = REPO / "docs" / "PIPELINE.md"
 
 
 def _tool():
@@ -259,3 +262,89 @@ def test_deviations_commands_exist():
                     assert (REPO / path.split("::")[0]).exists(), cmd
             elif words[0] == "make":
                 assert re.search(rf"^{words[1]}:", (REPO / "Makefile").read_text(), flags=re.MULTILINE), cmd
+
+
+# ------------------------------------------------------------------------------------------ docs/PIPELINE.md
+def _reruns_rows() -> list[tuple[str, str, str]]:
+    text = PIPELINE_MD.read_text()
+    head = text.index("| you change | key | DVC reruns |")
+    rows = []
+    for line in text[head:].splitlines()[2:]:
+        if not line.startswith("|"):
+            break
+        rows.append(tuple(c.strip() for c in line.strip("|").split("|")))
+    return rows
+
+
+def _ticked(cell: str) -> list[str]:
+    return re.findall(r"`([^`]+)`", cell)
+
+
+def _covers(a: str, b: str) -> bool:
+    return a == b or a.startswith(b + ".") or b.startswith(a + ".")
+
+
+def test_pipeline_reruns_table_is_what_dvc_yaml_reruns():
+    """Each row: a file, keys of it (``any``: every key; ``—``: a code file), and the stages `dvc repro` then
+    runs: the stages with a param (or dep) on it and, transitively, those that read their outputs."""
+    import yaml
+    from dvc.dependency.param import ParamsDependency
+    from dvc.repo import Repo
+
+    from idc.stages.dvc_params import PROFILES, file_keys
+
+    profile = yaml.safe_load((REPO / "params.yaml").read_text())["profile"]
+    with Repo(str(REPO)) as repo:
+        stages = {s.addressing: s for s in repo.index.stages}
+    outs = {name: {str(o.def_path) for o in s.outs} for name, s in stages.items()}
+    deps = {name: {str(d.def_path) for d in s.deps if not isinstance(d, ParamsDependency)}
+            for name, s in stages.items()}
+    params = {name: {str(d.def_path): list(d.params or []) for d in s.deps if isinstance(d, ParamsDependency)}
+              for name, s in stages.items()}
+
+    def reruns(rel: str, key: str | None) -> set[str]:
+        todo = {n for n in stages if (rel in deps[n] if key is None else
+                                      rel in params[n] and (not params[n][rel] or
+                                                            any(_covers(key, p) for p in params[n][rel])))}
+        done: set[str] = set()
+        while todo:
+            n = todo.pop()
+            done.add(n)
+            todo |= {m for m in stages if m not in done and any(
+                d == o or d.startswith(o + "/") for d in deps[m] for o in outs[n])}
+        return done
+
+    rl = {n for n in stages if n.startswith("rl@")}
+    rows = _reruns_rows()
+    assert len(rows) >= 10
+    documented: set[str] = set()
+    for change, keys, listed in rows:
+        rel = _ticked(change)[0]
+        want = set().union(*[rl if n == "rl@*" else {n} for n in _ticked(listed)]) if listed != "nothing" else set()
+        assert want <= set(stages), listed
+        files = [rel.replace("<profile>", p) for p in PROFILES] if "<profile>" in rel else [rel]
+        for path in files:
+            assert (REPO / path).is_file(), path
+            locked = path.replace(path, f"conf/profile/{profile}.yaml") if "<profile>" in rel else path
+            if keys == "—":
+                checked = {None}
+            else:
+                named = _ticked(keys) if not keys.startswith("any") else [""]
+                checked = {k for k in file_keys(path) for n in named if n == "" or _covers(k, n)}
+                if "<profile>" in rel:
+                    documented |= {k.split(".")[0] for k in checked}
+                assert checked or "<profile>" in rel, f"{path} has no key {keys}"
+            for key in checked:
+                assert reruns(locked, key) == want, f"{path} {key}: dvc.yaml reruns {sorted(reruns(locked, key))}"
+    for p in PROFILES:
+        missing = {k.split(".")[0] for k in file_keys(f"conf/profile/{p}.yaml")} - documented
+        assert not missing, f"docs/PIPELINE.md's reruns table has no row for conf/profile/{p}.yaml: {missing}"
+
+
+def test_pipeline_reward_input_size_is_the_codes():
+    from idc.envs.observation import reward_input_layout
+
+    text = PIPELINE_MD.read_text()
+    models = text[text.index("* **models**"):].split("\n* ")[0]
+    dims = {reward_input_layout(load_config([f"profile={p}"]).irl.memory).dim for p in ("quick", "default", "paper")}
+    assert re.findall(r"(\d+)-D", models) == [str(d) for d in dims], models

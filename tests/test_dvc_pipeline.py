@@ -3,7 +3,9 @@ write, and depend on exactly the code they can import. On the outputs of one ``i
 ``make demo`` runs; :func:`tests.conftest.pipeline_run`, the quick profile cut to :data:`tests.conftest.TINY`)
 with a lock recording them: ``dvc status`` is clean and ``dvc repro`` runs nothing; an identical rerun of a
 stage gives the same bytes (the lock still holds); one param change reruns exactly the stages that depend on
-it, and reverting it brings back the locked bytes; ``dvc metrics/plots/exp show`` read the results."""
+it, and reverting it brings back the locked bytes; ``dvc metrics/plots/exp show`` read the results; the
+MLflow metric names of docs/PIPELINE.md are the ones the run logged. (Which params each stage names, key by
+key and profile by profile: tests/test_dvc_params.py.)"""
 
 from __future__ import annotations
 
@@ -311,3 +313,31 @@ def test_one_param_reruns_exactly_its_dependants_and_reverting_it_restores_the_l
     assert {r.data.tags["mlflow.parentRunId"] for r in children} == {parents[0].info.run_id}
     assert sorted(r.data.tags["idc.dvc_stage"] for r in children) == ["eval", "rl@adm_rl"]
     assert {r.data.tags["idc.profile"] for r in by_dvc} == {"quick"}
+
+
+@pytest.mark.slow
+def test_pipeline_md_metric_names_are_the_logged_ones(pipeline_run):
+    """docs/PIPELINE.md's table of MLflow metric names against every metric key the pipeline run logged:
+    each pattern (``<x>`` one path segment, ``…`` the rest) names some logged metric, and each logged metric
+    matches a pattern, so a renamed or new metric family fails here until the table says it."""
+    from mlflow.tracking import MlflowClient
+
+    text = (REPO / "docs/PIPELINE.md").read_text()
+    table = text[text.index("| prefix | what | step |"):].split("\n\n")[0].splitlines()[2:]
+    patterns = [p for row in table for p in re.findall(r"`([^`]+)`", row.split("|")[1])]
+    assert len(patterns) >= 8, patterns
+
+    def regex(p: str) -> re.Pattern:
+        parts = re.split(r"(<[^>]+>|…)", p)
+        return re.compile("".join("[^/]+" if s.startswith("<") else ".+" if s == "…" else re.escape(s)
+                                  for s in parts if s) + "$")
+
+    client = MlflowClient(tracking_uri=f"sqlite:///{pipeline_run.root / 'mlflow.db'}")
+    exp = client.get_experiment_by_name("idc")
+    logged = {k for r in client.search_runs([exp.experiment_id]) for k in r.data.metrics}
+    assert logged
+    compiled = {p: regex(p) for p in patterns}
+    unused = [p for p, rx in compiled.items() if not any(rx.match(k) for k in logged)]
+    assert not unused, f"docs/PIPELINE.md names metrics no run logs: {unused}"
+    undocumented = sorted(k for k in logged if not any(rx.match(k) for rx in compiled.values()))
+    assert not undocumented, f"metrics missing from docs/PIPELINE.md's table: {undocumented[:10]}"
