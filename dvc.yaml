@@ -370,5 +370,5 @@ plots:
   - outputs/irl/eth/fig_reward_loss.png
   - outputs/rl/idc_sran-eth-social_force-ppo-fast/fig_tar.png
   - outputs/eval/fig_acc_bars.png
-  - outputs/eval/eth/fig_trajectories.png
-  - outputs/eval/corridor/fig_trajectories.png
+  - outputs/eval/reactive/eth/fig_trajectories.png
+  - outputs/eval/reactive/corridor/fig_trajectories.png

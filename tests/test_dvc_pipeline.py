@@ -341,3 +341,13 @@ def test_pipeline_md_metric_names_are_the_logged_ones(pipeline_run):
     assert not unused, f"docs/PIPELINE.md names metrics no run logs: {unused}"
     undocumented = sorted(k for k in logged if not any(rx.match(k) for rx in compiled.values()))
     assert not undocumented, f"metrics missing from docs/PIPELINE.md's table: {undocumented[:10]}"
+
+
+@pytest.mark.slow
+def test_every_plot_of_dvc_yaml_is_a_file_the_pipeline_wrote(pipeline_run):
+    """`dvc plots show` reads each path of dvc.yaml's plots: each is a file the pipeline run wrote."""
+    plots = yaml.safe_load((REPO / "dvc.yaml").read_text())["plots"]
+    paths = [p if isinstance(p, str) else f for p in plots for f in ([] if isinstance(p, str) else
+                                                                      next(iter(p.values()))["y"])]
+    missing = [p for p in paths if not (pipeline_run.root / p).is_file()]
+    assert not missing, f"dvc.yaml plots name files no stage writes: {missing}"
