@@ -12,7 +12,7 @@
 #   the profile) the keys it reads, and `defaults` (the group choices). Of conf/profile/${profile}.yaml each
 #   stage names only its own keys (irl: irl, RL: algo and rl, eval: eval), so an eval-only change reruns eval
 #   alone; every profile has each of these keys (a missing key is an error). A launcher (local | ray) is not
-#   a param: every launcher gives the same results. tests/test_dvc_pipeline.py checks this list and edits
+#   a param: every launcher gives the same results. tests/test_dvc_params.py checks this list and edits
 #   every key of every param file, in every profile, to see that exactly the stages that read it go stale.
 # * outs: what the stage computes; paths depend on the config alone. Large binary outputs are cached. Every
 #   out is content-stable: the same config and inputs give the same bytes (no timings, dates, paths or git

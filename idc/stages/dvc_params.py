@@ -8,7 +8,7 @@ param is the keys the stage reads, plus ``defaults`` when the file has one (it c
 profile file is written ``conf/profile/${profile}.yaml`` (params.yaml chooses it), so its keys must be the same
 in every profile: a profile without a key that a stage reads in another one is an error naming both.
 
-``python -m idc.stages.dvc_params`` prints the params block of every stage; tests/test_dvc_pipeline.py checks
+``python -m idc.stages.dvc_params`` prints the params block of every stage; tests/test_dvc_params.py checks
 that dvc.yaml has exactly these. Torch-free.
 """
 
