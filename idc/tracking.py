@@ -36,7 +36,6 @@ import os
 import subprocess
 import sys
 import time
-import warnings
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -44,6 +43,7 @@ from typing import Any
 from rich.console import Console
 
 from idc.config import Config, flatten, to_dict
+from idc.tracking_models import ML_WORKFLOW, Run, runs_page, split_by_policy  # noqa: F401 - for the stages
 
 _err = Console(stderr=True, highlight=False, emoji=False, markup=True, soft_wrap=True)
 
@@ -192,120 +192,6 @@ def lineage_tags(prefix: str, path: str | Path) -> dict[str, str]:
     return tags
 
 
-def _dataset(name: str, path: str | Path, sha: str, df=None):
-    """An ``mlflow.data`` dataset of a local file: from ``df`` (schema, rows) or, without it, its source and
-    hash only."""
-    import mlflow.data
-
-    source = str(Path(path).resolve())
-    if df is not None:
-        return mlflow.data.from_pandas(df, source=source, name=name)
-    from mlflow.data.meta_dataset import MetaDataset
-    from mlflow.data.sources import LocalArtifactDatasetSource
-
-    return MetaDataset(LocalArtifactDatasetSource(source), name=name, digest=sha[:16])
-
-
-class Run:
-    """A handle on the active MLflow run; every method is a no-op once tracking is off or has failed."""
-
-    def __init__(self, mlflow_module=None, run_id: str | None = None, experiment_id: str | None = None,
-                 uri: str | None = None):
-        self._mlflow = mlflow_module
-        self.run_id = run_id
-        self.experiment_id = experiment_id
-        self.uri = uri
-        self.failed: str | None = None
-
-    @property
-    def active(self) -> bool:
-        return self._mlflow is not None and self.failed is None
-
-    def _call(self, fn_name: str, *args, **kwargs):
-        if not self.active:
-            return None
-        try:
-            return getattr(self._mlflow, fn_name)(*args, **kwargs)
-        except Exception as exc:  # noqa: BLE001 - tracking must never break a stage
-            self._fail(exc)
-            return None
-
-    def _fail(self, exc: BaseException) -> None:
-        self.failed = " ".join(str(exc).split())[:300]
-        from rich.markup import escape
-
-        _err.print(f"[yellow]warning: MLflow tracking failed ({escape(self.failed)}); results are still written.")
-
-    def log_params(self, params: dict[str, Any]) -> None:
-        clean = {k: (str(v)[:500]) for k, v in params.items()}
-        items = list(clean.items())
-        for i in range(0, len(items), 100):
-            self._call("log_params", dict(items[i : i + 100]))
-
-    def log_metrics(self, metrics: dict[str, float], step: int | None = None) -> None:
-        vals = {}
-        for k, v in metrics.items():
-            try:
-                vals[k] = float(v)
-            except (TypeError, ValueError):
-                continue
-        if vals:
-            self._call("log_metrics", vals, step=step)
-
-    def log_artifact(self, path: str | Path, artifact_path: str | None = None) -> None:
-        if Path(path).exists():
-            self._call("log_artifact", str(path), artifact_path=artifact_path)
-
-    def log_artifacts(self, directory: str | Path, artifact_path: str | None = None) -> None:
-        if Path(directory).is_dir():
-            self._call("log_artifacts", str(directory), artifact_path=artifact_path)
-
-    def log_text(self, text: str, artifact_file: str) -> None:
-        self._call("log_text", text, artifact_file)
-
-    def set_tags(self, tags: dict[str, Any]) -> None:
-        self._call("set_tags", {k: str(v) for k, v in tags.items()})
-
-    def log_dataset(self, name: str, path: str | Path, context: str, df=None) -> None:
-        """Log an input dataset (``mlflow.data``) with the sha256 of its file as the input's ``sha256`` tag and
-        as the run tag ``idc.input.<name>.sha256``. ``df`` (a DataFrame of the file's rows) gives MLflow the
-        schema and row count; without it only the source and the hash are recorded."""
-        if not self.active:
-            return
-        try:
-            sha = file_sha256(path)
-            with warnings.catch_warnings():
-                # "can be interpreted in multiple ways" (both are local files); the schema's integer-column hint
-                warnings.simplefilter("ignore")
-                ds = _dataset(name, path, sha, df)
-                self._mlflow.log_input(ds, context=context, tags={"sha256": sha})
-            self._mlflow.set_tags({f"idc.input.{name}.sha256": sha, f"idc.input.{name}.path": str(path)})
-        except Exception as exc:  # noqa: BLE001
-            self._fail(exc)
-
-    def log_model(self, module, name: str, input_example) -> str | None:
-        """Log a torch module as an MLflow model (``mlflow.pytorch``) with ``input_example`` (which also gives
-        its signature); returns its model URI (also the run tag ``idc.model.<name>``), loadable with
-        ``mlflow.pytorch.load_model``. The requirements are given, not inferred (inference runs the model
-        in a subprocess)."""
-        if not self.active:
-            return None
-        try:
-            import mlflow.pytorch
-            import torch
-
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                info = mlflow.pytorch.log_model(
-                    module, name=name, input_example=input_example, serialization_format="pickle",
-                    pip_requirements=[f"torch=={torch.__version__.split('+')[0]}"])
-            self._mlflow.set_tag(f"idc.model.{name}", info.model_uri)
-            return info.model_uri
-        except Exception as exc:  # noqa: BLE001
-            self._fail(exc)
-            return None
-
-
 def _check_sqlite(uri: str) -> None:
     """Open a ``sqlite:///`` store once with the stdlib before MLflow does: MLflow retries a store it cannot
     open ten times with exponential back-off (about 100 s, hard-coded in mlflow/store/db/utils.py), which
@@ -343,11 +229,16 @@ def _quiet_logs() -> None:
 
 
 def _experiment_id(mlflow, cfg: Config, uri: str) -> str:
+    from idc.tracking_models import EXPERIMENT_KIND
+
     exp = mlflow.get_experiment_by_name(cfg.tracking.experiment)
     if exp is not None:
+        if not all(exp.tags.get(k) for k in EXPERIMENT_KIND):  # a store made before the tag
+            for k, v in EXPERIMENT_KIND.items():
+                mlflow.MlflowClient().set_experiment_tag(exp.experiment_id, k, v)
         return exp.experiment_id
     art = (Path(cfg.paths.root) / "mlartifacts").resolve().as_uri() if uri.startswith("sqlite:") else None
-    return mlflow.create_experiment(cfg.tracking.experiment, artifact_location=art)
+    return mlflow.create_experiment(cfg.tracking.experiment, artifact_location=art, tags=EXPERIMENT_KIND)
 
 
 def _repro_id() -> str | None:
@@ -378,8 +269,11 @@ def _dvc_parent(mlflow, cfg: Config, exp_id: str, repro: str) -> str:
     if found:
         client.update_run(found[0].info.run_id, status="RUNNING")
         return found[0].info.run_id
+    from idc.tracking_models import standard_tags
+
     tags = {"idc.stage": "pipeline", "idc.profile": pipeline_profile(cfg), "idc.runner": "dvc",
-            "idc.dvc_repro": repro, "idc.git.dirty": git_dirty(), "mlflow.source.git.commit": git_commit()}
+            "idc.dvc_repro": repro, "idc.git.dirty": git_dirty(), **standard_tags("dvc repro", git_commit()),
+            "mlflow.source.name": "dvc repro"}
     parent = client.create_run(exp_id, start_time=run_start_ms(), tags=tags,
                                run_name=f"dvc-repro-{pipeline_profile(cfg)}-{time.strftime('%m%d-%H%M%S')}")
     return parent.info.run_id
@@ -433,13 +327,17 @@ def end_child_runs_at(parent: Run, stage: str, end_ms: int) -> None:
 
 
 @contextlib.contextmanager
-def start_run(cfg: Config, stage: str, run_name: str | None = None, tags: dict | None = None) -> Iterator[Run]:
+def start_run(cfg: Config, stage: str, run_name: str | None = None, tags: dict | None = None,
+              system_metrics: bool = False) -> Iterator[Run]:
     """Open one MLflow run for a stage call, from the start of this process; log the flattened resolved config
     as params and ``config.yaml`` as an artifact; tag it (git commit, dirty tree, stage, pipeline profile,
     DVC stage, runner); yield a :class:`Run`. ``run_name`` (default: the stage) is made distinct by
     :func:`run_label`. Nested under ``IDC_PARENT_RUN_ID`` if set, else under the run active in this process
-    (another stage's), else under the run of its ``dvc repro`` call.
-    The run ends FINISHED, or FAILED if the body raises (the exception propagates)."""
+    (another stage's), else under the run of its ``dvc repro`` call. MLflow's standard tags (source, user,
+    commit: :func:`idc.tracking_models.standard_tags`) are set; ``idc.dvc_stage`` only under ``dvc repro`` or
+    ``idc pipeline`` (a run by hand, such as ``make shipped``'s eval, is no DVC stage), and the pipeline's
+    own run says ``idc.runner=pipeline`` as its children do. ``system_metrics``: log MLflow's system
+    metrics (CPU, memory, every 10 s) for the long stages. The run ends FINISHED, or FAILED if the body raises (the exception propagates)."""
     if not cfg.tracking.enabled:
         yield Run()
         return
@@ -457,6 +355,8 @@ def start_run(cfg: Config, stage: str, run_name: str | None = None, tags: dict |
         import mlflow
         from mlflow.tracking import MlflowClient
 
+        _quiet_logs()  # importing mlflow sets its loggers to INFO (mlflow/utils/logging_utils.py)
+
         from idc.config import to_yaml
 
         uri = tracking_uri(cfg)
@@ -466,17 +366,21 @@ def start_run(cfg: Config, stage: str, run_name: str | None = None, tags: dict |
         # a stage run by another stage in this process (idc rl sweep's evaluation on Ray) nests under its run
         enclosing = mlflow.active_run()
         parent = os.environ.get("IDC_PARENT_RUN_ID") or (enclosing.info.run_id if enclosing else None)
+        from idc.tracking_models import standard_tags
+
+        who = runner()
         all_tags = {
+            **standard_tags(stage, git_commit()),
             "idc.stage": stage,
             "idc.profile": pipeline_profile(cfg),
             "idc.stage_profile": cfg.profile_name,
-            "idc.dvc_stage": dvc_stage(stage),
-            "idc.runner": runner(),
+            "idc.runner": "pipeline" if stage == "pipeline" and who == "cli" else who,
             "idc.config_hash": config_hash(cfg),
             "idc.git.dirty": git_dirty(),
-            "mlflow.source.git.commit": git_commit(),
             **(tags or {}),
         }
+        if who != "cli":
+            all_tags["idc.dvc_stage"] = dvc_stage(stage)
         with _store_lock(uri):
             exp_id = _experiment_id(mlflow, cfg, uri)
             repro = None if parent else _repro_id()
@@ -487,7 +391,8 @@ def start_run(cfg: Config, stage: str, run_name: str | None = None, tags: dict |
             created = MlflowClient().create_run(exp_id, start_time=run_start_ms(), tags=all_tags,
                                                 run_name=run_label(cfg, run_name or stage))
         _started.append(created.info.run_id)
-        active = mlflow.start_run(run_id=created.info.run_id, nested=enclosing is not None)
+        active = mlflow.start_run(run_id=created.info.run_id, nested=enclosing is not None,
+                                  log_system_metrics=system_metrics)
         started = True
         run = Run(mlflow, active.info.run_id, exp_id, uri)
         run.log_params(flatten(to_dict(cfg)))

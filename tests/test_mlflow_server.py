@@ -17,6 +17,7 @@ from pathlib import Path
 
 import pytest
 
+from idc import tracking
 from tests.conftest import run_cli
 
 pytestmark = pytest.mark.slow
@@ -104,8 +105,10 @@ def test_a_stage_logs_to_a_real_tracking_server(server, tmp_path, data_source):
     assert run.data.metrics["goed/rows"] == summary["total"]["rows"]
     assert run.data.metrics["goed/pedestrians"] == summary["total"]["pedestrians"]
     tags = run.data.tags
-    assert tags["idc.stage"] == "goed" and tags["idc.dvc_stage"] == "goed" and tags["idc.runner"] == "cli"
-    assert tags["mlflow.source.git.commit"]
+    assert tags["idc.stage"] == "goed" and tags["idc.runner"] == "cli"
+    assert "idc.dvc_stage" not in tags  # run by hand: no DVC stage
+    assert tags["mlflow.source.git.commit"] and tags["mlflow.source.name"] == "idc goed build"
+    assert tags["idc.output.goed.sha256"] == tracking.file_sha256(tmp_path / "data/goed/goed.parquet")
     # artifacts went through the server's artifact proxy
     assert run.info.artifact_uri.startswith("mlflow-artifacts:")
     assert {a.path for a in client.list_artifacts(run.info.run_id)} >= {"goed.parquet", "summary.json",

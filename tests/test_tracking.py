@@ -104,6 +104,61 @@ def test_a_stage_run_nests_under_the_pipeline_parent(cfg_for, monkeypatch):
     assert p.info.experiment_id == child.info.experiment_id == parent.experiment_id
 
 
+def test_a_run_by_hand_has_the_standard_tags_and_no_dvc_stage(cfg_for, monkeypatch):
+    """MLflow's source and user tags (the UI's Source and Created-by columns); ``make shipped``'s eval, run
+    by hand, claims no DVC stage; the pipeline's own run says ``pipeline``, as its children do; the
+    experiment opens on the Runs page of MLflow 3's UI."""
+    import getpass
+
+    cfg = cfg_for()
+    monkeypatch.setattr("sys.argv", ["/venv/bin/idc", "eval", "paths.outputs=outputs/shipped"])
+    with tracking.start_run(cfg, "eval"):
+        pass
+    with tracking.start_run(cfg, "pipeline"):
+        pass
+    runs = {r.data.tags["idc.stage"]: r for r in _runs(cfg)}
+    tags = runs["eval"].data.tags
+    assert tags["mlflow.source.name"] == "idc eval" and tags["mlflow.source.type"] == "LOCAL"
+    assert tags["mlflow.user"] == getpass.getuser() and tags["mlflow.runName"] == runs["eval"].info.run_name
+    assert tags["mlflow.source.git.commit"] == tracking.git_commit() != "unknown"
+    assert tags["idc.runner"] == "cli" and "idc.dvc_stage" not in tags
+    assert runs["pipeline"].data.tags["idc.runner"] == "pipeline"
+    exp = _client(cfg).get_experiment_by_name(cfg.tracking.experiment)
+    assert exp.tags["mlflow.experimentKind"] == "custom_model_development"
+
+
+def test_the_long_stages_run_mlflows_system_metrics_monitor(cfg_for):
+    from mlflow.tracking.fluent import run_id_to_system_metrics_monitor as monitors
+
+    cfg = cfg_for()
+    with tracking.start_run(cfg, "rl", system_metrics=True) as run:
+        assert run.run_id in monitors
+    with tracking.start_run(cfg, "goed") as other:
+        assert other.run_id not in monitors
+    assert run.run_id not in monitors  # stopped with its run
+
+
+def test_non_finite_metrics_are_not_logged(cfg_for):
+    """A NaN the run page would hide and a logged model would store as 0.0 is missing in both places."""
+    cfg = cfg_for()
+    with tracking.start_run(cfg, "rl") as run:
+        run.log_metrics({"summary/rl/a": 1.5, "summary/rl/b": float("nan"), "summary/rl/c": float("inf"),
+                         "summary/rl/d": True, "summary/rl/e": "text"})
+    (r,) = _runs(cfg)
+    assert r.data.metrics == {"summary/rl/a": 1.5}
+
+
+def test_eval_metrics_split_by_policy():
+    flat = {"eval/bare/eth/idc_sran/completion_rate": 0.5, "eval/bare/eth/oracle/completion_rate": 1.0,
+            "eval/bare/eth/peak_acceleration_ratio": 0.7, "eval/wall_time_s": 3.0,
+            "eval/bare/eth/adm_rl/completion_rate": 0.25}
+    rest, per = tracking.split_by_policy(flat, ["idc_sran", "adm_rl", "idc"])
+    assert per == {"idc_sran": {"eval/bare/eth/idc_sran/completion_rate": 0.5},
+                   "adm_rl": {"eval/bare/eth/adm_rl/completion_rate": 0.25}, "idc": {}}
+    assert rest == {"eval/bare/eth/oracle/completion_rate": 1.0, "eval/bare/eth/peak_acceleration_ratio": 0.7,
+                    "eval/wall_time_s": 3.0}
+
+
 def test_a_stage_run_inside_another_in_process_nests_under_it(cfg_for):
     """idc rl sweep on Ray evaluates inside its own open run: the evaluation's run nests under it, and the
     sweep's run is the active one again afterwards (it logs its metrics last)."""

@@ -79,7 +79,7 @@ def run(cfg: Config, folder: Path | None = None) -> StageResult:
     ``<paths.outputs>/eval`` (``idc rl sweep`` puts its evaluation inside its own output unit)."""
     from idc import tracking
 
-    with tracking.start_run(cfg, "eval") as run_:
+    with tracking.start_run(cfg, "eval", system_metrics=True) as run_:
         return _run(cfg, run_, folder)
 
 
@@ -135,10 +135,13 @@ def _run(cfg: Config, run_, folder: Path | None = None) -> StageResult:
     conditions.check_overrides(cfg, sections)
     e = cfg.eval
     specs = policies.resolve_specs(cfg)  # every learned file checked before any work
+    models: dict[str, str] = {}  # policy -> the MLflow model of the run that trained it (this run's inputs)
     for spec in specs:  # a policy.pt beside another run's files (a killed or mixed run folder) is refused
         if spec.path:
             io.verify_unit(Path(spec.path).parent, need=[Path(spec.path).name])
             run_.set_tags(tracking.lineage_tags(f"idc.policy.{spec.name}", spec.path))  # lineage: file, hash, run
+            if (model_id := run_.input_model(spec.path)) is not None:
+                models[spec.name] = model_id
     final = out_dir(cfg) if folder is None else Path(folder)
     preflight(final, "eval")
     t_plan = time.perf_counter()
@@ -222,7 +225,10 @@ def _run(cfg: Config, run_, folder: Path | None = None) -> StageResult:
 
     flat = report.mlflow_metrics(summary, ratio, oracle_sum)
     flat["eval/wall_time_s"] = sim_wall
-    run_.log_metrics(flat)
+    rest, per_policy = tracking.split_by_policy(flat, names)
+    run_.log_metrics(rest)
+    for name, m in per_policy.items():  # each policy's results linked to its model: its page shows them
+        run_.log_metrics(m, model=models.get(name))
     tracking.write_run_record(dest, run_, "eval", timings={"simulation_s": sim_wall, "figures_s": fig_wall},
                               policies={s.name: tracking.lineage_tags("policy", s.path) for s in specs if s.path})
     run_.log_artifacts(dest)

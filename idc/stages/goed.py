@@ -46,6 +46,7 @@ def run(cfg: Config) -> StageResult:
 def _run(cfg: Config, run_) -> StageResult:
     import pandas as pd
 
+    from idc import tracking
     from idc.data.ethucy import SCENE_FILES
     from idc.data.goed import build_goed, fit_walkable_box, goed_summary, plot_goed_frame, split_by_pedestrian
     from idc.sim.scene import make_box_scene
@@ -88,6 +89,8 @@ def _run(cfg: Config, run_) -> StageResult:
 
     metrics = {"goed/rows": len(df), "goed/pedestrians": summary["total"]["pedestrians"]}
     run_.log_metrics(metrics)
+    run_.set_tags({"idc.output.goed.sha256": tracking.file_sha256(dest / "goed.parquet"),  # IRL finds it by this
+                   "idc.output.goed.path": str(dest / "goed.parquet")})
     run_.log_artifacts(dest)
     per = ", ".join(f"{s}: {summary['scenes'][s]['pedestrians']} pedestrians / {summary['scenes'][s]['rows']} steps"
                     for s in g.scenes)

@@ -301,7 +301,7 @@ def run(cfg: Config) -> StageResult:
     """Train, with one MLflow run open for the whole stage."""
     from idc import tracking
 
-    with tracking.start_run(cfg, "irl", run_name=f"irl-{cfg.scene.name}") as mlrun:
+    with tracking.start_run(cfg, "irl", run_name=f"irl-{cfg.scene.name}", system_metrics=True) as mlrun:
         return _run(cfg, mlrun)
 
 
@@ -331,6 +331,7 @@ def _run(cfg: Config, mlrun) -> StageResult:
     goed = load_goed(cfg)
     preflight(dest, "irl")
     mlrun.log_dataset("goed", goed_dir(cfg) / "goed.parquet", "training", df=goed)
+    mlrun.tag_goed_run(goed_dir(cfg) / "goed.parquet")  # lineage: the GOED run that wrote it
     train, val = goed[goed["split"] == "train"], goed[goed["split"] == "val"]
     expert_np, expert_hist = ciirl.expert_arrays(train, max_steps=irl.sample_max_steps)
     layout = reward_input_layout(bool(irl.memory))
@@ -401,8 +402,11 @@ def _run(cfg: Config, mlrun) -> StageResult:
     tracking.write_run_record(dest, mlrun, "irl", reward_sha256=tracking.file_sha256(dest / "reward.pt"),
                               timings=timings)
     fig = dest / "fig_reward_loss.png"
-    mlrun.log_metrics({f"summary/irl/{k}": v for k, v in _finite(metrics).items()})
-    mlrun.log_model(net, "reward", np.zeros((2, layout.dim), np.float32))
+    # logged at its last round, whose curve values MLflow links to the model; the summaries linked after
+    mlrun.log_model(net, f"reward-{cfg.scene.name}", np.zeros((2, layout.dim), np.float32), kind="reward",
+                    step=metrics["rounds"])
+    mlrun.log_metrics({f"summary/irl/{k}": v for k, v in _finite(metrics).items()}, step=metrics["rounds"],
+                      model="reward", dataset="goed")
     mlrun.log_artifacts(dest)
     per_scene = "; ".join(
         f"{sc} {metrics[f'val_{sc}_reward_auc']:.3f} (heuristics {metrics[f'val_{sc}_goal_auc']:.3f} / "

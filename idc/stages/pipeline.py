@@ -104,9 +104,11 @@ def _where(cfg: Config, run) -> list[str]:
     if run.active and run.run_id:
         uri = tracking.tracking_uri(cfg)
         if uri.startswith("sqlite:"):
-            lines.append(f"MLflow    parent run {run.run_id}; browse: mlflow ui --backend-store-uri {uri}")
+            lines.append(f"MLflow    parent run {run.run_id}; browse: mlflow ui --backend-store-uri {uri}, then "
+                         f"http://127.0.0.1:5000/{tracking.runs_page(run.experiment_id)}")
         else:
-            lines.append(f"MLflow    {uri.rstrip('/')}/#/experiments/{run.experiment_id}/runs/{run.run_id}")
+            lines.append(f"MLflow    {uri.rstrip('/')}/#/experiments/{run.experiment_id}/runs/{run.run_id}"
+                         f"?{tracking.ML_WORKFLOW}")
     elif not cfg.tracking.enabled:
         lines.append("MLflow    off (tracking.enabled=false)")
     return lines

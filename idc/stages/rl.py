@@ -25,6 +25,7 @@ Outputs:
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 import time
@@ -242,15 +243,19 @@ def mlflow_curve_name(column: str) -> str:
 def mlflow_run_name(cfg: Config) -> str:
     """``rl-<variant>-<robot>-<algorithm>``, e.g. ``rl-adm_rl-point_mass-ppo`` (the folder names of the
     labelled-deviation recipe end in ``ppo-fast`` for all three variants; the run name says what ran)."""
-    variant = cfg.rl.run_name or run_name(cfg).split("-")[0]
-    return f"rl-{variant}-{cfg.robot.kind.value}-{cfg.algo.name.value}"
+    return f"rl-{variant(cfg)}-{cfg.robot.kind.value}-{cfg.algo.name.value}"
+
+
+def variant(cfg: Config) -> str:
+    """The policy variant, e.g. ``idc_sran``: the MLflow model is ``policy-<variant>``."""
+    return cfg.rl.run_name or run_name(cfg).split("-")[0]
 
 
 def run(cfg: Config) -> StageResult:
     """Train, with one MLflow run open for the whole stage (warm start included)."""
     from idc import tracking
 
-    with tracking.start_run(cfg, "rl", run_name=mlflow_run_name(cfg)) as mlrun:
+    with tracking.start_run(cfg, "rl", run_name=mlflow_run_name(cfg), system_metrics=True) as mlrun:
         return _run(cfg, mlrun)
 
 
@@ -276,6 +281,7 @@ def _run(cfg: Config, mlrun) -> StageResult:
     social_fn = rl_setup.make_social_fn(cfg)
     if social_fn is not None and cfg.rl.constant_social is None:  # lineage: the reward file and its run
         mlrun.set_tags(tracking.lineage_tags("idc.reward", rl_setup.social_path(cfg)))
+        mlrun.input_model(rl_setup.social_path(cfg))  # the reward model, as this run's input
     record = {"config": json.dumps(to_dict(cfg))}  # in every checkpoint, for the resume check
 
     def checkpoint() -> None:
@@ -334,10 +340,14 @@ def _run(cfg: Config, mlrun) -> StageResult:
     metrics, timings, files = _write_outputs(cfg, tr, unit.path, stop, wall, name=dest.name)
     unit.commit()
     outputs = {k: dest / p.relative_to(unit.path) for k, p in files.items()}
-    mlrun.log_metrics({f"summary/rl/{k}": v for k, v in metrics.items()
-                       if isinstance(v, (int, float)) and not isinstance(v, bool)})
-    net = mean_net(tr.nets.actor)
-    mlrun.log_model(net, "policy", np.zeros((2, tr.layout.dim), np.float32))
+    # the model is the iterate policy.pt holds, logged at its iteration (MLflow links that step's metrics)
+    actor, step = tr.nets.actor, int(metrics.get("selected_iteration", tr.iteration))
+    if cfg.rl.keep_best and tr.best is not None:
+        actor = copy.deepcopy(actor)
+        actor.load_state_dict(tr.best["actor"])
+    mlrun.log_model(mean_net(actor), f"policy-{variant(cfg)}", np.zeros((2, tr.layout.dim), np.float32),
+                    kind="policy", step=step)
+    mlrun.log_metrics({f"summary/rl/{k}": v for k, v in metrics.items()}, step=step, model="policy")
     tracking.write_run_record(dest, mlrun, "rl", policy_sha256=tracking.file_sha256(dest / "policy.pt"),
                               timings={**timings, "warm_start_s": warm_seconds})
     mlrun.log_artifacts(dest)
