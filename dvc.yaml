@@ -29,6 +29,7 @@ stages:
     deps:
       - idc/data/eth_ucy.sha256
       - idc/config.py
+      - idc/config_rules.py
       - idc/data/ethucy.py
       - idc/data/fetch.py
       - idc/data/tracks.py
@@ -47,6 +48,7 @@ stages:
     deps:
       - data/raw/eth_ucy
       - idc/config.py
+      - idc/config_rules.py
       - idc/data/ethucy.py
       - idc/data/fetch.py
       - idc/data/goed.py
@@ -94,6 +96,7 @@ stages:
       - idc/algos/rollout.py
       - idc/checkpoint.py
       - idc/config.py
+      - idc/config_rules.py
       - idc/data/ethucy.py
       - idc/data/fetch.py
       - idc/data/goed.py
@@ -111,6 +114,7 @@ stages:
       - idc/models/reward_net.py
       - idc/params.py
       - idc/plots.py
+      - idc/resume.py
       - idc/shipped.py
       - idc/sim/crowd/base.py
       - idc/sim/crowd/random_walk.py
@@ -186,6 +190,7 @@ stages:
         - idc/algos/rollout.py
         - idc/checkpoint.py
         - idc/config.py
+        - idc/config_rules.py
         - idc/data/ethucy.py
         - idc/data/fetch.py
         - idc/data/goed.py
@@ -206,6 +211,7 @@ stages:
         - idc/models/reward_net.py
         - idc/params.py
         - idc/plots.py
+        - idc/resume.py
         - idc/shipped.py
         - idc/sim/crowd/base.py
         - idc/sim/crowd/random_walk.py
@@ -268,6 +274,7 @@ stages:
       - outputs/rl/adm_rl-eth-social_force-ppo-fast/policy.pt
       - idc/checkpoint.py
       - idc/config.py
+      - idc/config_rules.py
       - idc/data/ethucy.py
       - idc/data/fetch.py
       - idc/data/goed.py

@@ -11,7 +11,7 @@
 * :func:`verify_unit`: readers (``idc irl train`` reading GOED, ``idc rl train`` the reward, ``idc eval``
   the policies, and so ``dvc repro``) refuse a folder whose files are not the ones its manifest lists.
 * :func:`preflight`: before any work a stage checks that its output folder is writable and that the disk
-  has room for the stage's estimated output size (:func:`idc.stages.output_bytes`), and reports the free space.
+  has room for the stage's estimated output size (:func:`idc.stages.budget.output_bytes`), and reports the free space.
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """What every stage's ``--resume`` checks, and the one way it refuses (docs/RESUME.md).
 
 A resume checkpoint records the config it was made with and the SHA-256 of every input file the run read
-(:func:`input_record` of :func:`rl_inputs` / :func:`irl_inputs`: the reward of ``idc rl train``, the GOED and
+(:func:`input_record` of each stage's ``inputs(cfg)``: the reward of ``idc rl train``, the GOED and
 the data files of ``idc irl train``, a warm-start policy). :func:`check` compares both with the resuming run's and raises one
 :class:`ResumeRefusedError` line (exit 2, like a bad config value) that names each changed key or file with its
 ``old -> new`` value (files by a 12-digit hash prefix), whichever stage resumes.
@@ -84,24 +84,3 @@ def data_files(cfg, scenes) -> dict[str, Path]:
 
     return {f"data {s}": raw_dir(cfg.paths.data) / SCENE_FILES[s] for s in dict.fromkeys(scenes)
             if s in SCENE_FILES}
-
-
-def rl_inputs(cfg) -> dict[str, Path | None]:
-    """The input files ``idc rl train`` reads with ``cfg`` (``None``: not read): the learned reward, a
-    warm-start policy (``rl.init_policy``), the tracks a ``zara_replay`` crowd replays."""
-    from idc.stages import rl_setup
-
-    learned = cfg.reward.social and cfg.rl.constant_social is None
-    files: dict[str, Path | None] = {"reward": rl_setup.social_path(cfg) if learned else None,
-                                     "init_policy": Path(cfg.rl.init_policy) if cfg.rl.init_policy else None}
-    if cfg.crowd.kind.value == "zara_replay" and cfg.scene.data_scene:
-        split = cfg.crowd.replay_split in ("train", "val")  # the split is drawn over every GOED scene
-        files.update(data_files(cfg, [cfg.scene.data_scene, *(cfg.goed.scenes if split else ())]))
-    return files
-
-
-def irl_inputs(cfg) -> dict[str, Path]:
-    """The input files ``idc irl train`` reads: the GOED and the tracks of its GOED-replay scenes."""
-    from idc.stages.goed import goed_dir
-
-    return {"goed": goed_dir(cfg) / "goed.parquet", **data_files(cfg, cfg.goed.scenes)}

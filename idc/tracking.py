@@ -40,15 +40,17 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from rich.console import Console
-
 from idc.config import Config, flatten, to_dict
-from idc.tracking_models import ML_WORKFLOW, Run, runs_page, split_by_policy  # noqa: F401 - for the stages
-
-_err = Console(stderr=True, highlight=False, emoji=False, markup=True, soft_wrap=True)
-
-#: the sidecar of a stage folder: MLflow run id, git commit, timings (not a DVC dependency of anything)
-RUN_RECORD = "run.json"
+from idc.tracking_models import (  # noqa: F401 - for the stages
+    ML_WORKFLOW,
+    RUN_RECORD,
+    Run,
+    _err,
+    file_sha256,
+    read_run_record,
+    runs_page,
+    split_by_policy,
+)
 
 
 def tracking_uri(cfg: Config) -> str:
@@ -150,13 +152,6 @@ def run_start_ms() -> int:
     return int(time.time() * 1000)
 
 
-def file_sha256(path: str | Path) -> str:
-    """:func:`idc.io.sha256` of ``path``."""
-    from idc.io import sha256
-
-    return sha256(path)
-
-
 def write_run_record(folder: str | Path, run: Run, stage: str, **fields: Any) -> Path:
     """Write ``<folder>/run.json``: the MLflow run (id, experiment, store; null when tracking was off or
     failed), the git commit and dirty flag, the stage and any ``fields`` (timings). Written with the stage's
@@ -169,14 +164,6 @@ def write_run_record(folder: str | Path, run: Run, stage: str, **fields: Any) ->
               "git_commit": git_commit(), "git_dirty": git_dirty(),
               "written": time.strftime("%Y-%m-%dT%H:%M:%S%z"), **fields}
     return io.write_json(Path(folder) / RUN_RECORD, record)
-
-
-def read_run_record(folder: str | Path) -> dict:
-    """The run record of a stage folder, ``{}`` if it has none (a shipped model, an older run)."""
-    try:
-        return json.loads((Path(folder) / RUN_RECORD).read_text())
-    except (OSError, ValueError):
-        return {}
 
 
 def lineage_tags(prefix: str, path: str | Path) -> dict[str, str]:

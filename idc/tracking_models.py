@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import contextlib
 import getpass
+import json
 import logging
 import math
 import os
@@ -29,6 +30,29 @@ import sys
 import warnings
 from pathlib import Path
 from typing import Any
+
+from rich.console import Console
+
+_err = Console(stderr=True, highlight=False, emoji=False, markup=True, soft_wrap=True)
+
+#: the sidecar of a stage folder: MLflow run id, git commit, timings (not a DVC dependency of anything)
+RUN_RECORD = "run.json"
+
+
+def file_sha256(path: str | Path) -> str:
+    """:func:`idc.io.sha256` of ``path``."""
+    from idc.io import sha256
+
+    return sha256(path)
+
+
+def read_run_record(folder: str | Path) -> dict:
+    """The run record of a stage folder, ``{}`` if it has none (a shipped model, an older run)."""
+    try:
+        return json.loads((Path(folder) / RUN_RECORD).read_text())
+    except (OSError, ValueError):
+        return {}
+
 
 #: the tag of the GOED run naming the sha256 of the goed.parquet it wrote (IRL finds its GOED run by it)
 GOED_SHA_TAG = "idc.output.goed.sha256"
@@ -184,7 +208,6 @@ class Run:
         self.failed = " ".join(str(exc).split())[:300]
         from rich.markup import escape
 
-        from idc.tracking import _err
 
         _err.print(f"[yellow]warning: MLflow tracking failed ({escape(self.failed)}); results are still written.")
 
@@ -229,7 +252,6 @@ class Run:
         schema and row count; without it only the source and the hash are recorded."""
         if not self.active:
             return
-        from idc.tracking import file_sha256
 
         try:
             sha = file_sha256(path)
@@ -289,7 +311,6 @@ class Run:
         another store, or not at all (a shipped model)."""
         if not self.active:
             return None
-        from idc.tracking import read_run_record
 
         rec = read_run_record(Path(path).parent)
         if not rec.get("mlflow_run_id") or rec.get("tracking_uri") != self.uri:
@@ -308,7 +329,6 @@ class Run:
         ``idc.goed.run_id`` (``none`` if not in this store), with ``idc.goed.sha256`` and ``idc.goed.path``."""
         if not self.active:
             return
-        from idc.tracking import file_sha256
 
         try:
             sha = file_sha256(path)

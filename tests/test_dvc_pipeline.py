@@ -31,7 +31,10 @@ BIN = Path(sys.executable).parent
 ALL = [s.name for s in pipeline.STAGES]
 RL_AND_EVAL = ["rl@idc_sran", "rl@idc", "rl@adm_rl", "eval"]
 #: modules a stage imports that cannot change its results: CLI plumbing, tracking, errors, where work runs
-PLUMBING = {"idc.errors", "idc.tracking", "idc.launch", "idc.launch.ray_backend"}
+#: modules that cannot change a result (errors, tracking, the launcher, the preflight's size estimate): no code
+#: dep, and what only they import is none either
+PLUMBING = {"idc.errors", "idc.tracking", "idc.tracking_models", "idc.launch", "idc.launch.ray_backend",
+            "idc.stages.budget"}
 STAGE_MODULE = {"fetch": "fetch", "goed": "goed", "irl": "irl", "rl": "rl", "eval": "evaluate"}
 
 
@@ -93,7 +96,8 @@ def import_closure(module: str) -> set[str]:
         m = todo.pop()
         if m not in seen:
             seen.add(m)
-            todo.extend(_imports(_module_file(m), m))
+            if m not in PLUMBING:
+                todo.extend(_imports(_module_file(m), m))
     return seen
 
 

@@ -112,6 +112,14 @@ def _join_state(tensors: dict, rest: dict) -> dict:
     return st
 
 
+def inputs(cfg) -> dict[str, Path]:
+    """The input files ``idc irl train`` reads: the GOED and the tracks of its GOED-replay scenes."""
+    from idc import resume
+    from idc.stages.goed import goed_dir
+
+    return {"goed": goed_dir(cfg) / "goed.parquet", **resume.data_files(cfg, cfg.goed.scenes)}
+
+
 def _save_checkpoint(path: Path, state, rows: list[dict], cfg: Config, record: dict | None = None) -> None:
     """``checkpoint.pt``: an :mod:`idc.checkpoint` of kind ``irl_state`` (the IrlState's networks as tensors,
     the rest of its state, the curve rows and the input files' record (:func:`idc.resume.input_record`) as
@@ -149,7 +157,7 @@ def _load_checkpoint(path: Path, state, cfg: Config) -> list[dict]:
         diff = [k for k in changed_keys(run_saved, run_now)
                 if any(fnmatch.fnmatchcase(k, pat) for pat in _RESUME_COMPARED)]
         changes += resume.describe_keys(diff, run_saved, run_now)
-    files = resume.changed_inputs(c.state["inputs"], resume.input_record(resume.irl_inputs(cfg))) \
+    files = resume.changed_inputs(c.state["inputs"], resume.input_record(inputs(cfg))) \
         if isinstance(c.state.get("inputs"), dict) else []
     resume.check(path, config_changes=changes, input_changes=files,
                  may_change="irl.rounds, irl.checkpoint_every and the keys of other stages")
@@ -337,7 +345,7 @@ def _run(cfg: Config, mlrun) -> StageResult:
     goed = load_goed(cfg)
     from idc import resume
 
-    record = resume.input_record(resume.irl_inputs(cfg))  # the files this run reads, for the resume check
+    record = resume.input_record(inputs(cfg))  # the files this run reads, for the resume check
     preflight(dest, "irl", cfg)
     mlrun.log_dataset("goed", goed_dir(cfg) / "goed.parquet", "training", df=goed)
     mlrun.tag_goed_run(goed_dir(cfg) / "goed.parquet")  # lineage: the GOED run that wrote it

@@ -154,9 +154,24 @@ def tar_figure(path: Path, runs: dict[str, list[dict]]) -> Path:
                        ylims=(None, (-0.02, 1.02)))
 
 
+def inputs(cfg) -> dict[str, Path | None]:
+    """The input files ``idc rl train`` reads with ``cfg`` (``None``: not read): the learned reward, a
+    warm-start policy (``rl.init_policy``), the tracks a ``zara_replay`` crowd replays."""
+    from idc import resume
+    from idc.stages import rl_setup
+
+    learned = cfg.reward.social and cfg.rl.constant_social is None
+    files: dict[str, Path | None] = {"reward": rl_setup.social_path(cfg) if learned else None,
+                                     "init_policy": Path(cfg.rl.init_policy) if cfg.rl.init_policy else None}
+    if cfg.crowd.kind.value == "zara_replay" and cfg.scene.data_scene:
+        split = cfg.crowd.replay_split in ("train", "val")  # the split is drawn over every GOED scene
+        files.update(resume.data_files(cfg, [cfg.scene.data_scene, *(cfg.goed.scenes if split else ())]))
+    return files
+
+
 def check_resume(ckpt: Path, cfg: Config) -> None:
     """Refuse to resume ``ckpt`` with a config that differs from the one it was made with, except in the keys
-    of :data:`RESUME_MAY_CHANGE`, or with input files (:func:`idc.resume.rl_inputs`) other than those it recorded; one
+    of :data:`RESUME_MAY_CHANGE`, or with input files (:func:`inputs`) other than those it recorded; one
     :class:`idc.resume.ResumeRefusedError` line (a wrong-kind file is refused by
     :func:`idc.algos.rl.read_checkpoint`)."""
     from rich.console import Console
@@ -176,7 +191,7 @@ def check_resume(ckpt: Path, cfg: Config) -> None:
             f"rl: {ckpt} predates the config key(s) {', '.join(added)}; resuming with their defaults", markup=False,
             soft_wrap=True)
     diff = changed_keys(saved, now, RESUME_MAY_CHANGE)
-    files = resume.changed_inputs(p["inputs"], resume.input_record(resume.rl_inputs(cfg))) \
+    files = resume.changed_inputs(p["inputs"], resume.input_record(inputs(cfg))) \
         if "inputs" in p else []  # checkpoints before the input record: not checked
     resume.check(ckpt, config_changes=resume.describe_keys(diff, saved, now), input_changes=files,
                  may_change="the budget, the stopping rules and bookkeeping keys such as algo.max_iterations")
@@ -293,7 +308,7 @@ def _run(cfg: Config, mlrun) -> StageResult:
     from idc import resume
 
     # in every checkpoint, for the resume check: the config and the input files' SHA-256
-    record = {"config": json.dumps(to_dict(cfg)), "inputs": resume.input_record(resume.rl_inputs(cfg))}
+    record = {"config": json.dumps(to_dict(cfg)), "inputs": resume.input_record(inputs(cfg))}
 
     def checkpoint() -> None:
         tr.checkpoint(ckpt, extra=record)

@@ -86,9 +86,9 @@ def test_a_full_disk_mid_rl_run_is_one_write_error_line_and_the_old_run_survives
     """The preflight's estimate is overruled (as if it were wrong), so the disk fills during the run: the
     failing torch.save of checkpoint.pt is one line naming the file, exit 1, nothing half-written; a first run
     that filled the disk keeps its outputs, file for file."""
-    from idc import stages
+    from idc.stages import budget
 
-    monkeypatch.setattr(stages, "output_bytes", lambda stage, cfg: 0)
+    monkeypatch.setattr(budget, "output_bytes", lambda stage, cfg: 0)
     with small_disk(tmp_path / "fresh", "600k") as mnt:  # the first checkpoint (0.95 MB) does not fit
         code, _, err = invoke_main("rl", "train", *RL, "algo.max_iterations=1", f"paths.root={mnt}")
         ckpt = mnt / "outputs" / "rl" / "x" / "checkpoint.pt"
@@ -110,14 +110,14 @@ def test_a_full_disk_mid_rl_run_is_one_write_error_line_and_the_old_run_survives
 def test_a_full_disk_mid_eval_is_one_write_error_line(tmp_path, monkeypatch):
     """``idc eval`` writes its figures in worker calls; the first that finds the disk full is one line naming
     it at its final place, and the unit's temp folder is removed."""
-    from idc import stages
+    from idc.stages import budget
 
     args = ["eval", "profile=quick", "tracking.enabled=false", "eval.policies=[goal_pd]", "eval.scenes=[corridor]",
             "eval.repeats=1", "eval.workers=1"]
     with small_disk(tmp_path / "mnt", "400k") as mnt:
         code, _, err = invoke_main(*args, f"paths.root={mnt}")
         assert code == 1 and "not enough free space for the eval outputs" in one_error_line(err)
-        monkeypatch.setattr(stages, "output_bytes", lambda stage, cfg: 0)  # as if the estimate were wrong
+        monkeypatch.setattr(budget, "output_bytes", lambda stage, cfg: 0)  # as if the estimate were wrong
         code, _, err = invoke_main(*args, f"paths.root={mnt}")
         line = one_error_line(err)
         assert code == 1
@@ -188,7 +188,7 @@ def test_a_file_without_the_checksum_loads_unchecked(tmp_path):
 # ------------------------------------------------------------------------------------------------ resume
 def _estimate(stage: str, args: list[str], root: Path) -> int:
     from idc.config import load_config
-    from idc.stages import output_bytes
+    from idc.stages.budget import output_bytes
 
     return output_bytes(stage, load_config([*args, f"paths.root={root}"]))
 
@@ -308,9 +308,9 @@ def test_irl_resume_refuses_a_changed_goed(goed_root, tmp_path):
 
 def test_a_full_disk_mid_irl_run_is_one_write_error_line(goed_root, tmp_path, monkeypatch):
     """The issue's irl case: torch.save of the IRL checkpoint on a full disk was a RuntimeError traceback."""
-    from idc import stages
+    from idc.stages import budget
 
-    monkeypatch.setattr(stages, "output_bytes", lambda stage, cfg: 0)  # as if the estimate were wrong
+    monkeypatch.setattr(budget, "output_bytes", lambda stage, cfg: 0)  # as if the estimate were wrong
     root = _irl_root(goed_root, tmp_path)
     with small_disk(tmp_path / "mnt", "600k") as mnt:  # the checkpoint (1.4 MB) does not fit
         code, _, err = invoke_main("irl", "train", *IRL, "irl.rounds=1", f"paths.root={root}",

@@ -10,6 +10,7 @@ import torch
 from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
+from idc.checkpoint import tensors_sha256
 from idc.envs.observation import ADM_LAYOUT, IDC_HEADING_LAYOUT, IDC_LAYOUT, SOCIAL_LAYOUT
 from idc.models import policy as pol
 from idc.models.reward_net import RewardNet, save_reward
@@ -116,12 +117,14 @@ def test_truncated_and_tampered_checkpoints(tmp_path):
         pol.load_policy(cut)
     p = torch.load(path, weights_only=True)
     p["tensors"]["actor"] = {k: v[..., :1] if v.ndim else v for k, v in p["tensors"]["actor"].items()}
+    p["tensors_sha256"] = tensors_sha256(p["tensors"], p["state"])  # consistent, so the shape check answers
     torch.save(p, tmp_path / "shapes.pt")
     with pytest.raises(pol.CheckpointError, match="do not fit"):
         pol.load_policy(tmp_path / "shapes.pt")
     p = torch.load(path, weights_only=True)
     key = next(iter(p["tensors"]["critic"]))
     p["tensors"]["critic"][key] = torch.full_like(p["tensors"]["critic"][key], float("nan"))
+    p["tensors_sha256"] = tensors_sha256(p["tensors"], p["state"])
     torch.save(p, tmp_path / "nan.pt")
     with pytest.raises(pol.CheckpointError, match="non-finite"):
         pol.load_policy(tmp_path / "nan.pt")
