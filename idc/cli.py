@@ -4,13 +4,22 @@ Every command takes Hydra-style ``key=value`` overrides after its name, e.g.
 ``idc sim scene=corridor crowd=social_force seed=3``. Options such as ``--episodes 3`` are sugar for the
 matching override (``sim.episodes=3``), so the saved config is the single truth.
 
-Start-up is fast: no torch, torchrl or mlflow import happens before a command runs.
+Start-up is fast: no torch, torchrl or mlflow import happens before a command runs. Ctrl-C and SIGTERM are
+handled from this module's first lines on (:mod:`idc.interrupts`), so one that arrives during the imports is
+not lost.
 """
 
 from __future__ import annotations
 
-import errno
+import os
 import sys
+
+from idc import interrupts
+
+if os.path.basename(sys.argv[0] if sys.argv else "") == "idc":  # the console script, before its imports
+    interrupts.install()
+
+import errno
 from typing import List, Optional
 
 import typer
@@ -254,29 +263,48 @@ def pipeline(overrides: Optional[List[str]] = OVERRIDES) -> None:
 _ENV_ERRNOS = {errno.ENOSPC, errno.EACCES, errno.EPERM, errno.EROFS, errno.EDQUOT, errno.ENOENT, errno.EIO}
 
 
-def _interrupted(exc: BaseException) -> bool:
-    """Whether ``exc`` is Ctrl-C (typer turns KeyboardInterrupt into a silent exit 130)."""
+def _interrupted(exc: BaseException) -> KeyboardInterrupt | None:
+    """The Ctrl-C or SIGTERM (:class:`idc.interrupts.Interrupted`) in ``exc``'s chain, if any (typer turns a
+    KeyboardInterrupt into a silent exit 130)."""
     seen = 0
     while exc is not None and seen < 10:
         if isinstance(exc, KeyboardInterrupt):
-            return True
+            return exc
         exc, seen = exc.__cause__ or exc.__context__, seen + 1
-    return False
+    return None
 
 
 def _interrupt_line() -> str:
-    """One line saying what Ctrl-C kept: the last checkpoint a stage wrote, the output folders left as they
-    were (this run's unfinished files removed)."""
+    """One line saying what Ctrl-C or SIGTERM kept: the last checkpoint a stage wrote, the output folders
+    left as they were (this run's unfinished files removed)."""
     from idc import io
 
     kept, untouched = io.kept(), io.discard_pending()
     parts = [f"kept {kept}"] if kept else []
     parts += [f"{d} left as it was" for d in untouched]
-    return "interrupted: " + ("; ".join(parts) if parts else "nothing was written")
+    what = "terminated" if interrupts.exit_code() == 143 else "interrupted"
+    return f"{what}: " + ("; ".join(parts) if parts else "nothing was written")
+
+
+def _stop(exc: BaseException) -> None:
+    """The end of an interrupted command: the one line, exit 130 (SIGINT) or 143 (SIGTERM)."""
+    interrupts.seen()
+    err.print(_interrupt_line(), markup=False, highlight=False)
+    sys.exit(interrupts.exit_code(exc))
 
 
 def main() -> None:
-    """Console entry point: user errors become one line on stderr and a non-zero exit, no traceback."""
+    """Console entry point: user errors become one line on stderr and a non-zero exit, no traceback; Ctrl-C
+    and SIGTERM one line and exit 130 / 143 (:mod:`idc.interrupts`)."""
+    here = interrupts.install()  # a no-op in the console script; in-process callers get theirs back below
+    try:
+        _main()
+    finally:
+        if here:
+            interrupts.restore()
+
+
+def _main() -> None:
     import rich
 
     rich.reconfigure(emoji=False)  # the progress bars' console
@@ -286,12 +314,11 @@ def main() -> None:
         _discard()
         err.print(f"[red]error:[/red] {escape(str(exc))}", highlight=False)
         sys.exit(exc.exit_code)
-    except KeyboardInterrupt:
-        err.print(_interrupt_line(), markup=False, highlight=False)
-        sys.exit(130)
+    except KeyboardInterrupt as exc:
+        _stop(exc)
     except SystemExit as exc:
         if exc.code == 130 and _interrupted(exc):
-            err.print(_interrupt_line(), markup=False, highlight=False)
+            _stop(_interrupted(exc))
         raise
     except OSError as exc:
         if exc.errno not in _ENV_ERRNOS:
@@ -305,8 +332,7 @@ def main() -> None:
         # as "ImportError: initialization failed" raised from the KeyboardInterrupt
         if not _interrupted(exc):
             raise
-        err.print(_interrupt_line(), markup=False, highlight=False)
-        sys.exit(130)
+        _stop(_interrupted(exc))
 
 
 def _discard() -> None:

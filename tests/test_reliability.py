@@ -552,7 +552,9 @@ def test_ctrl_c_inside_an_import_is_an_interrupt(tmp_path, monkeypatch):
 
 
 def test_ctrl_c_prints_one_line(tmp_path):
-    """A real SIGINT during `idc sim`: exit 130, one line, the unfinished unit removed."""
+    """A real SIGINT during `idc sim`: exit 130, one line, the unfinished unit removed. Sent once the sim has
+    opened its output unit; wherever it lands then (a lazy import included, where Python's own handler lost
+    it, issue 38), idc's handler stops the run (tests/faults/test_signals.py delivers one mid-import)."""
     env = {**os.environ, "MPLBACKEND": "Agg", "IDC_DATA_SOURCE": str(DATA_SOURCE)}
     # Python's Ctrl-C handler set explicitly: a test run from a background shell starts with SIGINT ignored
     boot = ("import runpy, signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
@@ -563,10 +565,12 @@ def test_ctrl_c_prints_one_line(tmp_path):
     sim_root = tmp_path / "outputs" / "sim"
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and not (sim_root.is_dir() and any(sim_root.iterdir())):
+        if proc.poll() is not None:
+            break
         time.sleep(0.2)
-    time.sleep(1.0)
+    assert proc.poll() is None, proc.communicate()[1]
     proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=60)
+    _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, (shlex.join(cmd), err)
     lines = [ln for ln in err.strip().splitlines() if ln.strip()]
     assert "Traceback" not in err
