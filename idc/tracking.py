@@ -17,8 +17,12 @@ A SQLite store is opened under a file lock (``mlflow.db.lock``), so that two sta
 fresh store do not both create its tables.
 
 Tracking never costs a result: if MLflow fails (server down, store locked, bad URI), the stage goes on, its
-files are still written, and one line says that tracking failed. A server that does not answer is tried once,
-for 10 s (``MLFLOW_HTTP_REQUEST_MAX_RETRIES=0``, ``MLFLOW_HTTP_REQUEST_TIMEOUT=10`` unless set).
+files are still written, and one line says that tracking failed. No wait of tracking lasts more than
+:data:`WAIT_S` (10 s): a server that does not answer is tried once, for 10 s (``MLFLOW_HTTP_REQUEST_MAX_RETRIES=0``,
+``MLFLOW_HTTP_REQUEST_TIMEOUT=10`` unless set); the store lock ``mlflow.db.lock`` is given up on after 10 s in
+which its holder showed no sign of work (:func:`_store_lock`); a SQLite store locked by another writer is
+waited for 10 s per statement (MLflow's own busy timeout of 20 s is cut to 10 s, :func:`_bound_sqlite_waits`).
+The first wait that runs out ends tracking for the stage, with the one line.
 
 Lineage lives in small run records (``run.json``, :func:`write_run_record`) beside a stage's model file: the
 MLflow run id, the git commit and the stage's timings. They are sidecars: no later stage depends on them,
@@ -49,6 +53,8 @@ _err = Console(stderr=True, highlight=False, emoji=False, markup=True, soft_wrap
 
 #: the sidecar of a stage folder: MLflow run id, git commit, timings (not a DVC dependency of anything)
 RUN_RECORD = "run.json"
+#: the longest any one wait of tracking lasts (s): the store lock, SQLite's busy wait, one HTTP request
+WAIT_S = 10
 
 
 def tracking_uri(cfg: Config) -> str:
@@ -315,7 +321,7 @@ def _check_sqlite(uri: str) -> None:
     path = uri[len("sqlite:///"):]
     if not path or path == ":memory:" or not Path(path).parent.is_dir():
         return  # MLflow creates missing parent directories itself
-    con = sqlite3.connect(path, timeout=5)
+    con = sqlite3.connect(path, timeout=WAIT_S)
     try:
         con.execute("PRAGMA schema_version").fetchone()
     finally:
@@ -326,20 +332,79 @@ def _check_sqlite(uri: str) -> None:
 def _store_lock(uri: str) -> Iterator[None]:
     """Hold ``<db>.lock`` while a SQLite store is opened: MLflow creates and migrates the tables of a fresh
     store on first use, and two processes doing it at once fail (``duplicate column name: step``). A server
-    store (http) serialises this itself."""
+    store (http) serialises this itself.
+
+    The lock is waited for :data:`WAIT_S` at a time, again only while its holder is at work: the holder touches
+    the lock file every ``WAIT_S / 5`` (creating a fresh store's tables takes 5-15 s on a loaded machine). A
+    lock whose holder shows no sign of work for :data:`WAIT_S` (a hung or stopped process) is given up on."""
     path = uri[len("sqlite:///"):] if uri.startswith("sqlite:///") else ""
     if not path or path == ":memory:" or not Path(path).parent.is_dir():
         yield
         return
-    from filelock import FileLock
+    import threading
 
-    with FileLock(f"{path}.lock", timeout=120):
+    from filelock import FileLock, Timeout
+
+    lock_path = f"{path}.lock"
+    lock = FileLock(lock_path, timeout=WAIT_S)
+    while True:
+        try:
+            lock.acquire()
+            break
+        except Timeout:
+            try:
+                idle = time.time() - os.stat(lock_path).st_mtime
+            except OSError:
+                idle = 0.0  # released and removed meanwhile: try again
+            if idle >= WAIT_S:
+                raise TimeoutError(f"{lock_path} is held by another process; gave up after {WAIT_S} s") from None
+    stop = threading.Event()
+
+    def beat() -> None:
+        while True:
+            with contextlib.suppress(OSError):
+                os.utime(lock_path)
+            if stop.wait(WAIT_S / 5):
+                return
+
+    beater = threading.Thread(target=beat, name="idc-store-lock", daemon=True)
+    beater.start()
+    try:
         yield
+    finally:
+        stop.set()
+        beater.join()
+        lock.release()
+
+
+_bounded: list[bool] = []  # whether _bound_sqlite_waits is registered
+
+
+def _bound_sqlite_waits() -> None:
+    """Cut SQLite's busy wait to :data:`WAIT_S`: MLflow sets ``PRAGMA busy_timeout = 20000`` (20 s) at the start
+    of every session on a SQLite store (mlflow/store/db/utils.py), so a store locked by another writer would
+    stall each statement for 20 s. A SQLAlchemy ``before_cursor_execute`` listener on every engine rewrites that
+    statement; sqlite3's own connect timeout (5 s) is below the bound already."""
+    if _bounded:
+        return
+    from sqlalchemy import event
+    from sqlalchemy.engine import Engine
+
+    event.listen(Engine, "before_cursor_execute", _busy_timeout, retval=True)
+    _bounded.append(True)
+
+
+def _busy_timeout(conn, cursor, statement, parameters, context, executemany):
+    if conn.dialect.name == "sqlite" and statement.lstrip()[:19].upper() == "PRAGMA BUSY_TIMEOUT":
+        statement = f"PRAGMA busy_timeout = {int(WAIT_S * 1000)};"
+    return statement, parameters
 
 
 def _quiet_logs() -> None:
     for name in ("alembic", "mlflow", "urllib3", "git"):
         logging.getLogger(name).setLevel(logging.WARNING)
+    # it logs a locked store's error with a traceback before raising it; the one warning line says it
+    logging.getLogger("mlflow.store.db.utils").setLevel(logging.CRITICAL)
 
 
 def _experiment_id(mlflow, cfg: Config, uri: str) -> str:
@@ -445,7 +510,7 @@ def start_run(cfg: Config, stage: str, run_name: str | None = None, tags: dict |
         return
     # Fail fast instead of retrying for minutes when a tracking server is down: one try of at most 10 s.
     os.environ.setdefault("MLFLOW_HTTP_REQUEST_MAX_RETRIES", "0")
-    os.environ.setdefault("MLFLOW_HTTP_REQUEST_TIMEOUT", "10")
+    os.environ.setdefault("MLFLOW_HTTP_REQUEST_TIMEOUT", str(WAIT_S))
     run = Run()
     started = False
     dvc_parent = None
@@ -460,6 +525,8 @@ def start_run(cfg: Config, stage: str, run_name: str | None = None, tags: dict |
         from idc.config import to_yaml
 
         uri = tracking_uri(cfg)
+        if uri.startswith("sqlite:"):
+            _bound_sqlite_waits()
         if uri.startswith("sqlite:///"):
             _check_sqlite(uri)
         _set_uri(mlflow, uri)
