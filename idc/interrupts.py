@@ -49,10 +49,14 @@ class _State:
 
 
 def install() -> bool:
-    """Handle SIGINT and SIGTERM in this process as described above, if this is the main thread; whether it
-    installed them now (``False``: already installed, or not the main thread). :func:`restore` undoes it."""
+    """Handle SIGINT and SIGTERM in this process as described above, if this is the main thread of a command;
+    whether it installed them now (``False``: already installed, not the main thread, or a multiprocessing
+    worker). :func:`restore` undoes it."""
     if _State.pid == os.getpid() or threading.current_thread() is not threading.main_thread():
         return False
+    mp = sys.modules.get("multiprocessing")
+    if mp is not None and mp.parent_process() is not None:
+        return False  # a worker process (spawn, forkserver) re-running the idc script: its parent handles them
     _State.saved = {s: signal.getsignal(s) for s in STOP_SIGNALS}
     _State.saved_hook = sys.unraisablehook
     _State.pid, _State.pending, _State.seen = os.getpid(), None, False
