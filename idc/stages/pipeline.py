@@ -112,6 +112,21 @@ def _where(cfg: Config, run) -> list[str]:
     return lines
 
 
+def wait_stage(child: subprocess.Popen) -> int:
+    """The exit code of a stage's process. On Ctrl-C or SIGTERM the signal is passed on to it (a terminal's
+    Ctrl-C has reached it already; it ignores the repeat) and it is waited for, so that it keeps its checkpoint
+    and prints its line (``subprocess.call`` would kill it)."""
+    try:
+        return child.wait()
+    except KeyboardInterrupt as exc:
+        import signal
+
+        if child.poll() is None:
+            child.send_signal(getattr(exc, "signum", signal.SIGINT))
+        child.wait()
+        raise
+
+
 def run(cfg: Config, overrides: list[str]) -> StageResult:
     """Run every stage of :data:`STAGES` with ``overrides``; stop at the first failing stage."""
     from rich.console import Console
@@ -129,8 +144,9 @@ def run(cfg: Config, overrides: list[str]) -> StageResult:
             console.rule(f"[bold]\\[{i}/{len(STAGES)}] {stage.name}[/bold]: {escape('idc ' + ' '.join(args))}",
                          align="left")
             t0 = time.perf_counter()
-            code = subprocess.call([sys.executable, "-m", "idc", *args],
-                                   env=_child_env(parent.run_id if parent.active else None, stage, profile))
+            with subprocess.Popen([sys.executable, "-m", "idc", *args],
+                                  env=_child_env(parent.run_id if parent.active else None, stage, profile)) as child:
+                code = wait_stage(child)
             seconds[stage.name] = time.perf_counter() - t0
             tracking.end_child_runs_at(parent, stage.name, int(time.time() * 1000))
             parent.log_metrics({_metric(stage.name): seconds[stage.name]}, step=i)

@@ -146,3 +146,47 @@ def test_a_signal_mid_rl_keeps_the_checkpoint_and_the_run_resumes(tmp_path, monk
     iteration = curves[0].split(",").index("iteration")
     assert [int(float(r.split(",")[iteration])) for r in curves[1:]] == list(range(1, done + 1))
     assert not _leftovers(tmp_path)
+
+
+#: a stage's process for :func:`test_idc_pipeline_passes_sigterm_on_to_the_stage_and_waits_for_it`: stops
+#: like an idc command, after a clean-up that takes a while
+STAGE = """
+import sys, time
+from idc import interrupts
+interrupts.install()
+print("ready", flush=True)
+try:
+    time.sleep(300)
+except KeyboardInterrupt as exc:
+    time.sleep(1)  # the checkpoint being written
+    print(f"stage stopped by {exc}", flush=True)
+    sys.exit(interrupts.exit_code(exc))
+"""
+PIPELINE = """
+import subprocess, sys
+from idc import interrupts
+from idc.stages.pipeline import wait_stage
+interrupts.install()
+with subprocess.Popen([sys.executable, "-c", sys.argv[1]], stdout=subprocess.PIPE, text=True) as child:
+    print(child.stdout.readline().strip(), flush=True)
+    try:
+        wait_stage(child)
+    except KeyboardInterrupt as exc:
+        print(child.stdout.read().strip(), f"exit {child.returncode}", flush=True)
+        sys.exit(interrupts.exit_code(exc))
+"""
+
+
+def test_idc_pipeline_passes_sigterm_on_to_the_stage_and_waits_for_it():
+    proc = subprocess.Popen([sys.executable, "-c", PIPELINE, STAGE], cwd=REPO, env=_env(), stdout=subprocess.PIPE,
+                            text=True)
+    try:
+        assert proc.stdout.readline().strip() == "ready"
+        proc.send_signal(signal.SIGTERM)  # to the pipeline only, as `kill <pid>` does
+        out, _ = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 143
+    assert out.strip() == "stage stopped by SIGTERM exit 143"  # not killed (-9) mid-way
