@@ -112,18 +112,20 @@ def _where(cfg: Config, run) -> list[str]:
     return lines
 
 
-def wait_stage(child: subprocess.Popen) -> int:
-    """The exit code of a stage's process. On Ctrl-C or SIGTERM the signal is passed on to it (a terminal's
+def run_stage(cmd: list[str], env: dict[str, str] | None) -> int:
+    """Run a stage's process; its exit code. On Ctrl-C or SIGTERM the signal is passed on to it (a terminal's
     Ctrl-C has reached it already; it ignores the repeat) and it is waited for, so that it keeps its checkpoint
     and prints its line (``subprocess.call`` would kill it)."""
+    child = None
     try:
+        child = subprocess.Popen(cmd, env=env)
         return child.wait()
     except KeyboardInterrupt as exc:
         import signal
 
-        if child.poll() is None:
+        if child is not None and child.poll() is None:
             child.send_signal(getattr(exc, "signum", signal.SIGINT))
-        child.wait()
+            child.wait()
         raise
 
 
@@ -144,9 +146,8 @@ def run(cfg: Config, overrides: list[str]) -> StageResult:
             console.rule(f"[bold]\\[{i}/{len(STAGES)}] {stage.name}[/bold]: {escape('idc ' + ' '.join(args))}",
                          align="left")
             t0 = time.perf_counter()
-            with subprocess.Popen([sys.executable, "-m", "idc", *args],
-                                  env=_child_env(parent.run_id if parent.active else None, stage, profile)) as child:
-                code = wait_stage(child)
+            code = run_stage([sys.executable, "-m", "idc", *args],
+                             _child_env(parent.run_id if parent.active else None, stage, profile))
             seconds[stage.name] = time.perf_counter() - t0
             tracking.end_child_runs_at(parent, stage.name, int(time.time() * 1000))
             parent.log_metrics({_metric(stage.name): seconds[stage.name]}, step=i)

@@ -149,7 +149,8 @@ def test_a_signal_mid_rl_keeps_the_checkpoint_and_the_run_resumes(tmp_path, monk
 
 
 #: a stage's process for :func:`test_idc_pipeline_passes_sigterm_on_to_the_stage_and_waits_for_it`: stops
-#: like an idc command, after a clean-up that takes a while
+#: like an idc command, after a clean-up that takes a while. It says ``ready`` once the pipeline waits for it
+#: (the pipeline's ``Popen`` returned long before: the stage is an interpreter starting up)
 STAGE = """
 import sys, time
 from idc import interrupts
@@ -163,17 +164,15 @@ except KeyboardInterrupt as exc:
     sys.exit(interrupts.exit_code(exc))
 """
 PIPELINE = """
-import subprocess, sys
+import sys
 from idc import interrupts
-from idc.stages.pipeline import wait_stage
+from idc.stages.pipeline import run_stage
 interrupts.install()
-with subprocess.Popen([sys.executable, "-c", sys.argv[1]], stdout=subprocess.PIPE, text=True) as child:
-    print(child.stdout.readline().strip(), flush=True)
-    try:
-        wait_stage(child)
-    except KeyboardInterrupt as exc:
-        print(child.stdout.read().strip(), f"exit {child.returncode}", flush=True)
-        sys.exit(interrupts.exit_code(exc))
+try:
+    run_stage([sys.executable, "-c", sys.argv[1]], None)
+except KeyboardInterrupt as exc:
+    print("pipeline stopped", flush=True)
+    sys.exit(interrupts.exit_code(exc))
 """
 
 
@@ -189,4 +188,4 @@ def test_idc_pipeline_passes_sigterm_on_to_the_stage_and_waits_for_it():
             proc.kill()
             proc.wait()
     assert proc.returncode == 143
-    assert out.strip() == "stage stopped by SIGTERM exit 143"  # not killed (-9) mid-way
+    assert out.split("\n")[:2] == ["stage stopped by SIGTERM", "pipeline stopped"]  # not killed (-9) mid-way
