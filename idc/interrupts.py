@@ -57,10 +57,11 @@ def install() -> bool:
     mp = sys.modules.get("multiprocessing")
     if mp is not None and mp.parent_process() is not None:
         return False  # a worker process (spawn, forkserver) re-running the idc script: its parent handles them
-    _State.saved = {s: signal.getsignal(s) for s in STOP_SIGNALS}
+    # a signal ignored from the start stays ignored (SIGINT in a job a script started in the background)
+    _State.saved = {s: h for s in STOP_SIGNALS if (h := signal.getsignal(s)) is not signal.SIG_IGN}
     _State.saved_hook = sys.unraisablehook
     _State.pid, _State.pending, _State.seen = os.getpid(), None, False
-    for s in STOP_SIGNALS:
+    for s in _State.saved:
         signal.signal(s, _handle)
     sys.unraisablehook = _unraisable
     return True

@@ -57,6 +57,10 @@ else:
     sys.exit(main())
 """
 
+#: ``python -c IDC <idc args...>``: ``python -m idc`` with SIGINT as a terminal leaves it (a test run from a
+#: background shell starts with SIGINT ignored, which idc keeps)
+IDC = ("import runpy, signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
+       "sys.argv = ['idc', *sys.argv[1:]]; runpy.run_module('idc', run_name='__main__')")
 RL_ARGS = ["tracking.enabled=false", "profile=quick", "reward.social=false", "rl.bc_frames=0",
            "algo.eval_episodes=1", "env.t_max=4", "algo.checkpoint_every=1", "algo.stop_at_convergence=false"]
 EXIT = {"SIGINT": 130, "SIGTERM": 143}
@@ -113,7 +117,7 @@ def _start_and_signal(cmd: list[str], sig: str, ready) -> subprocess.CompletedPr
 
 def test_sigterm_mid_sim_is_one_line_and_writes_nothing_half(tmp_path):
     sim_root = tmp_path / "outputs" / "sim"
-    cmd = [sys.executable, "-m", "idc", "sim", "sim.episodes=500", "sim.batch_size=1", f"paths.root={tmp_path}",
+    cmd = [sys.executable, "-c", IDC, "sim", "sim.episodes=500", "sim.batch_size=1", f"paths.root={tmp_path}",
            "tracking.enabled=false"]
     proc = _start_and_signal(cmd, "SIGTERM", lambda: sim_root.is_dir() and any(sim_root.iterdir()))
     assert proc.returncode == 143, proc.stderr
@@ -129,7 +133,7 @@ def test_a_signal_mid_rl_keeps_the_checkpoint_and_the_run_resumes(tmp_path, monk
 
     dest = stage.out_dir(load_config([*args, "algo.max_iterations=200"]))
     ckpt = dest / "checkpoint.pt"
-    cmd = [sys.executable, "-m", "idc", "rl", "train", *args, "algo.max_iterations=200"]
+    cmd = [sys.executable, "-c", IDC, "rl", "train", *args, "algo.max_iterations=200"]
     proc = _start_and_signal(cmd, sig, ckpt.is_file)
     assert proc.returncode == EXIT[sig], proc.stderr
     line = _last_line(proc.stderr, sig)
