@@ -114,6 +114,23 @@ def _where(cfg: Config, run) -> list[str]:
     return lines
 
 
+def run_stage(cmd: list[str], env: dict[str, str] | None) -> int:
+    """Run a stage's process; its exit code. On Ctrl-C or SIGTERM the signal is passed on to it (a terminal's
+    Ctrl-C has reached it already; it ignores the repeat) and it is waited for, so that it keeps its checkpoint
+    and prints its line (``subprocess.call`` would kill it)."""
+    child = None
+    try:
+        child = subprocess.Popen(cmd, env=env)
+        return child.wait()
+    except KeyboardInterrupt as exc:
+        import signal
+
+        if child is not None and child.poll() is None:
+            child.send_signal(getattr(exc, "signum", signal.SIGINT))
+            child.wait()
+        raise
+
+
 def run(cfg: Config, overrides: list[str]) -> StageResult:
     """Run every stage of :data:`STAGES` with ``overrides``; stop at the first failing stage."""
     from rich.console import Console
@@ -131,8 +148,8 @@ def run(cfg: Config, overrides: list[str]) -> StageResult:
             console.rule(f"[bold]\\[{i}/{len(STAGES)}] {stage.name}[/bold]: {escape('idc ' + ' '.join(args))}",
                          align="left")
             t0 = time.perf_counter()
-            code = subprocess.call([sys.executable, "-m", "idc", *args],
-                                   env=_child_env(parent.run_id if parent.active else None, stage, profile))
+            code = run_stage([sys.executable, "-m", "idc", *args],
+                             _child_env(parent.run_id if parent.active else None, stage, profile))
             seconds[stage.name] = time.perf_counter() - t0
             tracking.end_child_runs_at(parent, stage.name, int(time.time() * 1000))
             parent.log_metrics({_metric(stage.name): seconds[stage.name]}, step=i)
