@@ -362,7 +362,9 @@ def _restore_torch_runtime():
 #: pipeline_run users come after a few minutes of other work: the shared pipeline run starts in the background
 #: at collection and is usually done by then.
 SLOW_FIRST = ("tests/test_ray.py", "tests/stages/test_irl_stage.py", "tests/test_reliability.py",
-              "tests/stages/test_rl_stage.py", "tests/test_cli.py", "tests/test_dvc_pipeline.py",
+              "tests/stages/test_rl_stage.py", "tests/faults/test_tracking_outage.py", "tests/test_cli.py",
+              "tests/test_dvc_pipeline.py", "tests/test_dvc_params.py", "tests/faults/test_disk_and_resume.py",
+              "tests/faults/test_signals.py", "tests/faults/test_values.py",
               "tests/test_tracking_pipeline.py", "tests/eval/test_conditions.py", "tests/envs/test_replay.py",
               "tests/eval/test_runner.py", "tests/test_docs.py", "tests/test_config.py", "tests/algos/test_maxent.py",
               "tests/algos/test_reproducible.py", "tests/test_mlflow_server.py", "tests/test_tracking.py",
