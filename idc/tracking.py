@@ -58,6 +58,8 @@ from idc.tracking_models import (  # noqa: F401 - for the stages
 
 #: the longest any one wait of tracking lasts (s): the store lock, SQLite's busy wait, one HTTP request
 WAIT_S = 10
+#: the longest the store lock is waited for while its holder is visibly at work (creating a fresh store)
+LOCK_CAP_S = 60
 
 
 def tracking_uri(cfg: Config) -> str:
@@ -210,7 +212,8 @@ def _store_lock(uri: str) -> Iterator[None]:
 
     The lock is waited for :data:`WAIT_S` at a time, again only while its holder is at work: the holder touches
     the lock file every ``WAIT_S / 5`` (creating a fresh store's tables takes 5-15 s on a loaded machine). A
-    lock whose holder shows no sign of work for :data:`WAIT_S` (a hung or stopped process) is given up on."""
+    lock whose holder shows no sign of work for :data:`WAIT_S` (a hung or stopped process) is given up on, and
+    a busy holder after :data:`LOCK_CAP_S` in all."""
     path = uri[len("sqlite:///"):] if uri.startswith("sqlite:///") else ""
     if not path or path == ":memory:" or not Path(path).parent.is_dir():
         yield
@@ -221,6 +224,7 @@ def _store_lock(uri: str) -> Iterator[None]:
 
     lock_path = f"{path}.lock"
     lock = FileLock(lock_path, timeout=WAIT_S)
+    t0 = time.monotonic()
     while True:
         try:
             lock.acquire()
@@ -232,6 +236,9 @@ def _store_lock(uri: str) -> Iterator[None]:
                 idle = 0.0  # released and removed meanwhile: try again
             if idle >= WAIT_S:
                 raise TimeoutError(f"{lock_path} is held by another process; gave up after {WAIT_S} s") from None
+            if time.monotonic() - t0 >= LOCK_CAP_S:
+                raise TimeoutError(f"{lock_path} is held by another process at work; gave up after {LOCK_CAP_S} s"
+                                   ) from None
     stop = threading.Event()
 
     def beat() -> None:

@@ -61,6 +61,15 @@ def cli(tmp_path):
     return _run
 
 
+def one_error_line(err: str) -> str:
+    """The one ``error:`` line a failed command printed last on stderr (no traceback, nothing after it)."""
+    assert "Traceback" not in err, err
+    lines = [ln for ln in err.strip().splitlines() if ln.strip()]
+    errors = [ln for ln in lines if ln.startswith("error:")]
+    assert len(errors) == 1 and lines[-1] == errors[0], err
+    return errors[0]
+
+
 def invoke_main(*args: str) -> tuple[int, str, str]:
     """Run ``idc <args>`` through :func:`idc.cli.main` in this process: (exit code, stdout, stderr)."""
     from typer.testing import CliRunner

@@ -25,15 +25,7 @@ from typer.testing import CliRunner
 from idc import io
 from idc.config import RULES, Config, ConfigError, load_config, numeric_leaves, to_dict, validate_values
 from idc.errors import IdcError
-from tests.conftest import DATA_SOURCE, REPO, invoke_main
-
-
-def one_error_line(err: str) -> str:
-    assert "Traceback" not in err, err
-    lines = [ln for ln in err.strip().splitlines() if ln.strip()]
-    errors = [ln for ln in lines if ln.startswith("error:")]
-    assert len(errors) == 1 and lines[-1] == errors[0], err
-    return errors[0]
+from tests.conftest import DATA_SOURCE, REPO, invoke_main, one_error_line
 
 
 # --------------------------------------------------------------------------------------------- value rules

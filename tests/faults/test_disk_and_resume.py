@@ -18,7 +18,7 @@ from pathlib import Path
 import pytest
 
 from idc import checkpoint, io
-from tests.conftest import DATA_SOURCE, REPO, invoke_main
+from tests.conftest import DATA_SOURCE, REPO, invoke_main, one_error_line
 from tests.test_checkpoint import flip_weight_byte
 
 pytestmark = pytest.mark.faults
@@ -28,14 +28,6 @@ RL = ["tracking.enabled=false", "profile=quick", "reward.social=false", "rl.bc_f
 #: the content files of a unit (the manifest lists them); checkpoint.pt and the sidecars differ by design
 RL_CONTENT = ("policy.pt", "curves.csv", "metrics.json", "headline.json", "fig_losses.png", "fig_tar.png",
               "manifest.json")
-
-
-def one_error_line(err: str) -> str:
-    assert "Traceback" not in err, err
-    lines = [ln for ln in err.strip().splitlines() if ln.strip()]
-    errors = [ln for ln in lines if ln.startswith("error:")]
-    assert len(errors) == 1 and lines[-1] == errors[0], err
-    return errors[0]
 
 
 @contextlib.contextmanager

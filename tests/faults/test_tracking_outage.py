@@ -163,3 +163,23 @@ def test_the_store_lock_is_waited_for_while_its_holder_works_and_given_up_when_i
     finally:
         idle.kill()
         idle.wait()
+
+
+def test_a_store_lock_whose_holder_works_forever_is_given_up_after_the_cap(tmp_path, env):
+    """A holder at work (touching the lock file) is waited for at most ``LOCK_CAP_S`` in all (cut to 3 s here,
+    with ``WAIT_S`` 1 s), so no tracking wait is unbounded."""
+    env.setattr(tracking, "WAIT_S", 1)
+    env.setattr(tracking, "LOCK_CAP_S", 3)
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    busy = _holder("from idc import tracking\ntracking.WAIT_S = 1\n"
+                   f"lock = tracking._store_lock({uri!r})\nlock.__enter__()\nprint('held', flush=True)\n"
+                   "import time\ntime.sleep(120)")
+    try:
+        t0 = time.monotonic()
+        with pytest.raises(TimeoutError, match="held by another process at work; gave up after 3 s"):  # noqa: SIM117
+            with tracking._store_lock(uri):
+                pass
+        assert time.monotonic() - t0 < 30
+    finally:
+        busy.kill()
+        busy.wait()

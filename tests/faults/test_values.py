@@ -27,17 +27,9 @@ from idc.data.ethucy import (
     read_scene,
     read_trajectories,
 )
-from tests.conftest import DATA_SOURCE, invoke_main
+from tests.conftest import DATA_SOURCE, invoke_main, one_error_line
 
 pytestmark = pytest.mark.faults
-
-
-def one_error_line(err: str) -> str:
-    assert "Traceback" not in err, err
-    lines = [ln for ln in err.strip().splitlines() if ln.strip()]
-    errors = [ln for ln in lines if ln.startswith("error:")]
-    assert len(errors) == 1 and lines[-1] == errors[0], err
-    return errors[0]
 
 
 # --------------------------------------------------------------------------------------------- declarations
