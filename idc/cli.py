@@ -144,9 +144,9 @@ def irl_score(
     path: str = typer.Argument(..., help="ETH/UCY trajectory file: 4 columns (frame, ped, x, y) or the 8 of "
                                          "obsmat.txt (frame, ped, x, z, y, vx, vz, vy)."),
     overrides: Optional[List[str]] = OVERRIDES,
-    reward: Optional[str] = typer.Option(None, help="Reward checkpoint (irl.reward_path; "
-                                                    "default outputs/irl/<scene>/reward.pt, else the "
-                                                    "shipped models/irl/<scene>/reward.pt)."),
+    reward: Optional[str] = typer.Option(None, help="Reward checkpoint (irl.reward_path), or 'shipped' for "
+                                                    "models/irl/<scene>/reward.pt; default "
+                                                    "outputs/irl/<scene>/reward.pt, else the shipped one."),
     dt: Optional[float] = typer.Option(None, help="Seconds per frame step (irl.score_dt; default: data.dt of "
                                                   "the scene named in the path)."),
 ) -> None:

@@ -50,7 +50,7 @@ monitor_estimator: unbiased # L_sq estimator: plugin (Eq. (10) on the pooled his
 checkpoint_every: 10      # rounds between atomic checkpoints (resume)
 resume: false             # continue from outputs/irl/<scene>/checkpoint.pt
 auc_max_rows: 0           # held-out AUC on at most this many validation steps (0 = all)
-reward_path: null         # idc irl score: reward checkpoint (null: outputs/irl/<scene>/reward.pt)
+reward_path: null         # idc irl score: reward checkpoint, or shipped (models/irl/<scene>/reward.pt); null: outputs/irl/<scene>/reward.pt
 score_dt: null            # idc irl score: seconds per frame step (null: data.dt of the scene named in the file path)
 # warm start of the learner by imitation [P]: DAgger of a tracking controller on the replaced GOED experts' recorded
 # tracks (GOED-replay, train split), after round 0's measurement (the untrained baseline) and before round 1;

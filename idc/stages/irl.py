@@ -515,7 +515,9 @@ def score(cfg: Config, path: str | Path) -> StageResult:
     no-learning heuristics rank the same pairs. Prints the comparison (overall, per perturbation and kind,
     the margin over the better heuristic) and writes ``outputs/irl/<scene>/scores/<file stem>.json`` (the
     comparison) and ``<file stem>.csv`` (per pedestrian: steps, mean/min/max R_θ). Without
-    ``irl.reward_path`` the reward is ``outputs/irl/<scene>/reward.pt``, or the shipped one under ``models/``.
+    ``irl.reward_path`` the reward is ``outputs/irl/<scene>/reward.pt``, or the shipped one under ``models/``;
+    ``irl.reward_path=shipped`` (``--reward shipped``) takes the shipped one. A reward trained at
+    ``profile=quick`` gets a one-line note that names the shipped reward.
     """
     from rich.console import Console
     from rich.markup import escape
@@ -530,13 +532,24 @@ def score(cfg: Config, path: str | Path) -> StageResult:
         raise IdcError(f"{path}: no such trajectory file")
     dt = _score_dt(cfg, path)
     tracks = read_tracks(path, dt)  # a bad file is reported before anything else
-    if cfg.irl.reward_path:
+    shipped_path = Path(cfg.paths.models) / "irl" / cfg.scene.name / "reward.pt"
+    if cfg.irl.reward_path == "shipped" and not Path("shipped").exists():  # --reward shipped
+        if not shipped_path.is_file():
+            raise IdcError(f"{shipped_path}: no shipped reward for scene {cfg.scene.name} (--reward shipped)")
+        shipped.verify(Path(cfg.paths.models), shipped_path.relative_to(cfg.paths.models))
+        reward_path = shipped_path
+    elif cfg.irl.reward_path:
         reward_path = Path(cfg.irl.reward_path)
     else:
         reward_path = shipped.fallback(cfg, irl_dir(cfg) / "reward.pt", "reward")
-    from idc.stages.social_reward import load_social_reward
+    from idc.stages.social_reward import load_social_reward, quick_budget
 
     net, _ = load_social_reward(reward_path)
+    if quick_budget(reward_path):  # the demo's plumbing-only reward: say so, and name the usable one
+        hint = f"; the shipped reward is {shipped_path}: pass --reward shipped" if shipped_path.is_file() else ""
+        Console(stderr=True, emoji=False, highlight=False, soft_wrap=True).print(
+            f"note: {reward_path} was trained at profile=quick, a plumbing check of seconds, not a usable "
+            f"walking reward{hint}", markup=False)
     box = fit_walkable_box(tracks, cfg.goed.box_pad)
     scene = make_box_scene(*box, name=path.stem)
     try:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -16,6 +17,7 @@ from idc.envs.observation import SOCIAL_MEMORY_LAYOUT, FeatureLayout
 from idc.errors import IdcError
 from idc.models.reward_net import CheckpointError, RewardNet, read_reward_checkpoint, save_reward
 from idc.stages.sections import goed_replay_configs
+from tests.conftest import REPO
 
 pytestmark = pytest.mark.slow
 
@@ -116,12 +118,17 @@ def test_reward_round_trip_and_layout_error(trained, tmp_path):
                                f"irl.reward_path={other}"]), track)
 
 
-def test_score_a_trajectory_file(trained, tmp_path):
+def test_score_a_trajectory_file(trained, tmp_path, capsys):
     from idc.stages import irl
 
     cfg, _ = trained
     track = f"{cfg.paths.data}/raw/eth_ucy/eth/biwi_eth.txt"  # a scene the reward never saw
+    capsys.readouterr()
     out = irl.score(cfg, track)
+    err = capsys.readouterr().err  # the quick-profile reward says what it is, in one line
+    assert [ln for ln in err.splitlines() if "profile=quick" in ln] == [
+        ln for ln in err.splitlines() if ln.startswith("note: ") and "reward.pt was trained at profile=quick" in ln]
+    assert sum("profile=quick" in ln for ln in err.splitlines()) == 1
     per = pd.read_csv(out.outputs["scores"])
     assert len(per) == out.metrics["irl/score/pedestrians"] > 50
     cmp = json.loads(out.outputs["comparison"].read_text())
@@ -348,3 +355,23 @@ def test_score_falls_back_to_the_shipped_reward_and_bad_files_are_one_line(train
     assert code == 1 and "no such reward checkpoint" in err
     code, out, err = run("irl", "train", f"paths.root={root}", "irl.estimator=nope")
     assert code == 2 and "irl.estimator" in err
+
+
+def test_score_with_the_shipped_reward(trained, capsys):
+    """``--reward shipped`` (``irl.reward_path=shipped``) scores with ``models/irl/<scene>/reward.pt``, which was
+    trained at the paper profile: no quick-profile note."""
+    from idc.stages import irl
+
+    cfg, _ = trained
+    track = f"{cfg.paths.data}/raw/eth_ucy/zara01/crowds_zara01.txt"
+    base = [f"paths.root={cfg.paths.root}", f"paths.models={REPO / 'models'}", "tracking.enabled=false"]
+    capsys.readouterr()
+    irl.score(load_config(base), track)  # the quick-profile reward of outputs/ names the shipped one
+    note = " ".join(capsys.readouterr().err.split())
+    assert f"the shipped reward is {REPO / 'models' / 'irl' / 'eth' / 'reward.pt'}: pass --reward shipped" in note
+    shipped_cfg = load_config([*base, "irl.reward_path=shipped"])
+    out = irl.score(shipped_cfg, track)
+    assert "profile=quick" not in capsys.readouterr().err
+    cmp = json.loads(out.outputs["comparison"].read_text())
+    assert cmp["reward"] == str(Path(shipped_cfg.paths.models) / "irl" / "eth" / "reward.pt")
+    assert cmp["margin/auc"] > 0  # the shipped reward beats both heuristics on zara01
