@@ -79,21 +79,21 @@ stages:
     deps:
       - data/goed/goed.parquet
       - data/raw/eth_ucy
-      - idc/algos/actor_critic.py
-      - idc/algos/ciirl.py
-      - idc/algos/conditional.py
-      - idc/algos/dagger.py
-      - idc/algos/forward_rl.py
-      - idc/algos/irl_bc.py
-      - idc/algos/irl_envs.py
-      - idc/algos/irl_eval.py
-      - idc/algos/irl_expert.py
-      - idc/algos/irl_sampling.py
-      - idc/algos/irl_workers.py
-      - idc/algos/maxent.py
-      - idc/algos/reward_loss.py
-      - idc/algos/rl.py
-      - idc/algos/rollout.py
+      - idc/algos/irl/bc.py
+      - idc/algos/irl/ciirl.py
+      - idc/algos/irl/conditional.py
+      - idc/algos/irl/envs.py
+      - idc/algos/irl/eval.py
+      - idc/algos/irl/expert.py
+      - idc/algos/irl/forward_rl.py
+      - idc/algos/irl/maxent.py
+      - idc/algos/irl/reward_loss.py
+      - idc/algos/irl/sampling.py
+      - idc/algos/irl/workers.py
+      - idc/algos/rl/actor_critic.py
+      - idc/algos/rl/dagger.py
+      - idc/algos/rl/rollout.py
+      - idc/algos/rl/trainer.py
       - idc/checkpoint.py
       - idc/config.py
       - idc/config_rules.py
@@ -129,7 +129,7 @@ stages:
       - idc/stages/irl.py
       - idc/stages/sections.py
       - idc/stages/social_reward.py
-    # The learner's reward, robot and A2C settings come from irl.* (idc/algos/irl_envs.py: learner_config),
+    # The learner's reward, robot and A2C settings come from irl.* (idc/algos/irl/envs.py: learner_config),
     # so conf/reward and conf/algo are not params: a reward weight never reruns IRL. The GOED-replay envs
     # compose conf/scene/zara0*.yaml and conf/crowd/zara_replay.yaml (idc/stages/sections.py).
     params:
@@ -184,10 +184,10 @@ stages:
       cmd: python -m idc rl train algo=${item.algo} ${item.args} profile=${profile}
       deps:
         - outputs/irl/eth/reward.pt
-        - idc/algos/actor_critic.py
-        - idc/algos/dagger.py
-        - idc/algos/rl.py
-        - idc/algos/rollout.py
+        - idc/algos/rl/actor_critic.py
+        - idc/algos/rl/dagger.py
+        - idc/algos/rl/rollout.py
+        - idc/algos/rl/trainer.py
         - idc/checkpoint.py
         - idc/config.py
         - idc/config_rules.py

@@ -32,7 +32,7 @@ from idc.config import load_config
 
 
 def bench_adm_step(root: Path, steps: int) -> None:
-    from idc.algos import ciirl
+    from idc.algos.irl import ciirl
     from idc.stages.sections import goed_replay_config
 
     cfg = load_config(["profile=paper", f"paths.root={root}", "tracking.enabled=false"])

@@ -11,7 +11,7 @@ What is measured, all in this process, interleaved so that each sees the same ma
   ``algo.frames_per_batch`` frames per batch) with a uniform random policy (``RandomPolicy`` of the action
   spec): simulator + collector cost only;
 * ``policy``: the same collector with the real actor (tanh-MLP 3x128 + Gaussian), no update;
-* ``train``: full training iterations (:meth:`idc.algos.rl.Trainer.iterate`: collect, GAE, the loss's
+* ``train``: full training iterations (:meth:`idc.algos.rl.trainer.Trainer.iterate`: collect, GAE, the loss's
   epochs x minibatches Adam steps) with evaluation switched off (``algo.eval_every`` beyond the run);
 * ``multisync`` (with ``--multisync``): ``MultiSyncCollector`` with 2 worker processes (``num_envs // 2``
   envs each) and the random policy, to decide whether multi-process collection pays on this box.
@@ -84,10 +84,10 @@ def main() -> None:
     from torchrl.envs.utils import ExplorationType
     from torchrl.modules import RandomPolicy
 
-    from idc.algos import rl
+    from idc.algos.rl import trainer as rl
     from idc.config import load_config
 
-    try:  # the config-reading set-up moved out of idc.algos.rl into idc.stages.rl_setup (after ae33dbb)
+    try:  # the config-reading set-up moved out of idc.algos.rl.trainer into idc.stages.rl_setup (after ae33dbb)
         from idc.stages import rl_setup
     except ImportError:
         rl_setup = rl

@@ -1,6 +1,6 @@
-"""Benchmark: the actor-critic update alone, on one real training batch: ``idc.algos.actor_critic.update`` (plain
+"""Benchmark: the actor-critic update alone, on one real training batch: ``idc.algos.rl.actor_critic.update`` (plain
 tensors) against the torchrl-loss path it replaced (``A2CLoss`` / ``ClipPPOLoss`` on TensorDict minibatches,
-the update loop of idc/algos/rl.py up to ae33dbb, reproduced here as :func:`torchrl_update`).
+the update loop of idc/algos/rl/trainer.py up to ae33dbb, reproduced here as :func:`torchrl_update`).
 
 Run:  .venv/bin/python bench/bench_update.py [--algo ppo_fast] [--repeats 7] [overrides ...]
 
@@ -20,7 +20,7 @@ import time
 
 
 def torchrl_update(params, actor, critic, optim, gae, data) -> None:
-    """The update of idc/algos/rl.py at ae33dbb: torchrl's losses on TensorDict minibatches."""
+    """The update of idc/algos/rl/trainer.py at ae33dbb: torchrl's losses on TensorDict minibatches."""
     import torch
     from torchrl.objectives import A2CLoss, ClipPPOLoss
 
@@ -60,7 +60,7 @@ def main() -> None:
 
     import torch
 
-    from idc.algos import actor_critic as ac
+    from idc.algos.rl import actor_critic as ac
     from idc.config import load_config
     from idc.stages import rl_setup
     from idc.stages.sections import train_scenes

@@ -296,7 +296,7 @@ class IrlConfig:
     reward_init_bias: float = num(REAL, 1.0)  # initial bias of g_theta's output: R_theta starts near -0.12 everywhere
     torch_threads: int = num(COUNT0, 1)  # intra-op threads during training (small MLPs; 0 = leave torch's default)
     workers: int = num(Rule(lo=0, hi=1, integer=True), 1)  # 1: the TE's envs (and one GOED sampling env) step in a second process; 0: all in one
-    bc_rounds: int = num(COUNT0, 4)  # DAgger warm start of the learner before round 1 (idc.algos.irl_bc); 0 = off
+    bc_rounds: int = num(COUNT0, 4)  # DAgger warm start of the learner before round 1 (idc.algos.irl.bc); 0 = off
     bc_frames: int = num(COUNT0, 6000)  # decisions per DAgger round (GOED-replay envs, train split)
     bc_epochs: int = num(COUNT0, 30)  # passes over the DAgger labels after each DAgger round
     bc_lr: float = num(POS, 1.0e-3)  # Adam lr of the warm start

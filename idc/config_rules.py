@@ -140,7 +140,7 @@ def validate_cross(cfg) -> None:
     first broken one is a one-line :class:`ConfigError` naming the keys, their values and what is valid."""
     a, r = cfg.algo, cfg.rl
     # idc rl train: torchrl's Collector gives (B, frames_per_batch / B) batches of the algo.num_envs envs
-    # (idc.algos.rl.make_collector); the multisync collector runs 2 workers of num_envs // 2 envs each
+    # (idc.algos.rl.trainer.make_collector); the multisync collector runs 2 workers of num_envs // 2 envs each
     unit = a.num_envs if r.collector != "multisync" else 2 * max(1, a.num_envs // 2)
     what = f"algo.num_envs={a.num_envs}" if r.collector != "multisync" else \
         f"2 x {unit // 2} worker envs (rl.collector=multisync, algo.num_envs={a.num_envs})"
@@ -159,7 +159,7 @@ def validate_cross(cfg) -> None:
         raise ConfigError(f"crowd.v_init_min={cfg.crowd.v_init_min} must be <= crowd.v_init_max="
                           f"{cfg.crowd.v_init_max} (initial speeds are drawn in between)")
     irl = cfg.irl
-    # the IRL learner updates on every env's (B_i, rl_steps) batch at once (idc.algos.forward_rl.forward_rl)
+    # the IRL learner updates on every env's (B_i, rl_steps) batch at once (idc.algos.irl.forward_rl.forward_rl)
     frames = irl.rl_steps * (len(cfg.goed.scenes) * irl.goed_envs + irl.te_envs)
     if irl.rl_minibatches > frames:
         raise ConfigError(f"irl.rl_minibatches={irl.rl_minibatches} must be <= the {frames} frames of one IRL "

@@ -375,8 +375,8 @@ SLOW_FIRST = ("tests/test_ray.py", "tests/stages/test_irl_stage.py", "tests/test
               "tests/test_dvc_pipeline.py", "tests/test_dvc_params.py", "tests/faults/test_disk_and_resume.py",
               "tests/faults/test_signals.py", "tests/faults/test_values.py",
               "tests/test_tracking_pipeline.py", "tests/eval/test_conditions.py", "tests/envs/test_replay.py",
-              "tests/eval/test_runner.py", "tests/test_docs.py", "tests/test_config.py", "tests/algos/test_maxent.py",
-              "tests/algos/test_reproducible.py", "tests/test_mlflow_server.py", "tests/test_tracking.py",
+              "tests/eval/test_runner.py", "tests/test_docs.py", "tests/test_config.py", "tests/algos/irl/test_maxent.py",
+              "tests/algos/rl/test_reproducible.py", "tests/test_mlflow_server.py", "tests/test_tracking.py",
               "tests/eval/test_stage.py", "tests/envs/test_nav_env.py")
 
 

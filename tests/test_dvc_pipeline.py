@@ -283,7 +283,7 @@ def test_one_param_reruns_exactly_its_dependants_and_reverting_it_restores_the_l
     policy changed), nothing else. Changing it back, `dvc repro` finds the locked state in DVC's run cache
     and restores the outputs of the first run without running anything: dvc.lock is again the committed
     one. (That a rerun of a stage gives the same bytes is test_an_identical_irl_rerun_gives_the_same_bytes,
-    and for RL tests/algos/test_reproducible.py.) Each `dvc repro` that runs stages opens one parent run in
+    and for RL tests/algos/rl/test_reproducible.py.) Each `dvc repro` that runs stages opens one parent run in
     MLflow."""
     root, env = project
     t_start = int(time.time() * 1000)

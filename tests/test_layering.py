@@ -21,10 +21,9 @@ PHYSICS_IN_ENVS = ("idc.envs.replay", "idc.envs.sf_robot", "idc.envs.controllers
 CONFIG_SIDE = ("idc.config", "idc.params", "idc.tracking", "idc.stages")
 #: the modules of idc.algos that still build simulators with idc.params.make_sim from config sections: the IRL
 #: loop's env set-up (its envs are built in a worker process too, from the config the worker receives)
-ALGOS_READING_PARAMS = ("idc.algos.irl_envs", "idc.algos.irl_bc")
-ALGOS_FROM_PARAMS = ("idc.algos.actor_critic", "idc.algos.rl", "idc.algos.forward_rl", "idc.algos.rollout",
-                     "idc.algos.dagger", "idc.algos.irl_sampling", "idc.algos.irl_expert", "idc.algos.ciirl",
-                     "idc.algos.irl_workers")
+ALGOS_READING_PARAMS = ("idc.algos.irl.envs", "idc.algos.irl.bc")
+ALGOS_FROM_PARAMS = ("idc.algos.rl", "idc.algos.irl.forward_rl", "idc.algos.irl.sampling", "idc.algos.irl.expert",
+                     "idc.algos.irl.ciirl", "idc.algos.irl.workers")
 
 #: (who, must not import) — module-name prefixes
 RULES: tuple[tuple[tuple[str, ...], tuple[str, ...]], ...] = (
@@ -35,6 +34,8 @@ RULES: tuple[tuple[tuple[str, ...], tuple[str, ...]], ...] = (
     (("idc.data",), ("idc.config", "idc.params", "idc.tracking", "idc.stages", "idc.algos", "idc.eval")),
     # algorithms receive typed parameters built at the stage boundary (idc.stages.algo_params), not the Config
     (("idc.algos",), ("idc.config", "idc.tracking", "idc.stages")),
+    # the RL room is below the IRL room: IRL's learner uses RL's update and collectors, never the reverse
+    (("idc.algos.rl",), ("idc.algos.irl",)),
     # ... and build no simulator from a config either, except the IRL loop's env set-up (ALGOS_READING_PARAMS)
     (ALGOS_FROM_PARAMS, ("idc.params",)),
 )

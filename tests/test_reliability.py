@@ -458,7 +458,7 @@ def test_irl_resume_refuses_a_changed_learner_env(tmp_path):
 
 def test_resume_names_what_a_wrong_file_is(tmp_path):
     from idc import checkpoint
-    from idc.algos import rl
+    from idc.algos.rl import trainer as rl
     from idc.models.policy import CheckpointError
 
     ckpt = tmp_path / "checkpoint.pt"

@@ -101,7 +101,7 @@ def main() -> None:
             print(name, seed, sim_fingerprint(ov, seed=seed, **kw), flush=True)
 
     # the RL training env and the IRL loop's forward-RL envs, through the algos' own builders
-    from idc.algos import ciirl
+    from idc.algos.irl import ciirl
     from idc.config import load_config
     from idc.stages import rl_setup
 

@@ -1,5 +1,5 @@
 """The conditional estimator's reward updates alone (no env phase): val-split paired AUC per ZARA scene as the
-updates go, for choosing its lr / step budget / sampler settings quickly (idc/algos/conditional.py).
+updates go, for choosing its lr / step budget / sampler settings quickly (idc/algos/irl/conditional.py).
 
 Run from the repository root after ``idc data fetch`` and ``idc goed build``::
 
@@ -47,7 +47,8 @@ def main(argv=None) -> int:
     import pandas as pd
     import torch
 
-    from idc.algos import conditional, irl_eval
+    from idc.algos.irl import conditional
+    from idc.algos.irl import eval as irl_eval
     from idc.config import load_config
     from idc.envs.observation import SOCIAL_LAYOUT
     from idc.models.reward_net import RewardNet, make_reward_optimizer

@@ -6,7 +6,7 @@ Loads ``outputs/irl/<scene>/checkpoint.pt`` (or ``--checkpoint``) with the confi
 run's own, e.g. ``scene=eth profile=paper``) and rolls out, from the same seeded GOED-replay start states of
 every ``goed.scenes`` entry (``--episodes`` per scene, train split):
 
-* the **teacher** of the warm start (:func:`idc.algos.irl_bc.tracking_action`: the replaced expert's own
+* the **teacher** of the warm start (:func:`idc.algos.irl.bc.tracking_action`: the replaced expert's own
   recorded track, i.e. a learner that walks like the expert), and
 * the **learner** (the checkpoint's actor, stochastic as in the loop's sampling step; with ``--mean-action``
   also acting with the mean of its action distribution, which the loop's monitor never does),
@@ -39,7 +39,7 @@ def _rollout(env, act_fn, seed: int, gamma: float, penalty: float, max_steps: in
     """One episode per env of ``env`` from seeds ``seed·1000 + i``; ``act_fn(td) -> td`` with an action."""
     import torch
 
-    from idc.algos import ciirl
+    from idc.algos.irl import ciirl
 
     sim = env.sim
     B = sim.B
@@ -106,9 +106,9 @@ def main(argv: list[str] | None = None) -> int:
     import torch
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-    from idc.algos import ciirl
-    from idc.algos.irl_bc import tracking_action
-    from idc.algos.reward_loss import RewardLossMonitor
+    from idc.algos.irl import ciirl
+    from idc.algos.irl.bc import tracking_action
+    from idc.algos.irl.reward_loss import RewardLossMonitor
     from idc.config import load_config
     from idc.envs.observation import reward_input_layout
     from idc.errors import IdcError
@@ -159,7 +159,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.mean_action:
         actors.append(("learner, mean action", acting(learner, mean), True))
     if args.student:  # the loop's DAgger warm start, redone on a fresh learner under this reward
-        from idc.algos.irl_bc import warm_start
+        from idc.algos.irl.bc import warm_start
 
         student_rl = ciirl.make_forward_rl(learner_params(cfg), seed=cfg.seed + 1)
         try:

@@ -30,7 +30,7 @@ def _actor_state(run: Path) -> dict:
 
         return pol.read_checkpoint(run / "policy.pt")["actor"]
     if (run / "checkpoint.pt").is_file():
-        from idc.algos.rl import read_checkpoint
+        from idc.algos.rl.trainer import read_checkpoint
 
         return read_checkpoint(run / "checkpoint.pt")["actor"]
     raise FileNotFoundError(f"{run}: neither policy.pt nor checkpoint.pt")

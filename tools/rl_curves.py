@@ -36,7 +36,7 @@ def read_curves(run: Path) -> tuple[list[dict], str]:
         return pd.read_csv(csv).to_dict("records"), str(csv)
     if not ckpt.is_file():
         raise FileNotFoundError(f"{run}: neither curves.csv nor checkpoint.pt (is it an `idc rl train` run?)")
-    from idc.algos.rl import read_checkpoint
+    from idc.algos.rl.trainer import read_checkpoint
 
     curves = read_checkpoint(ckpt)["curves"]
     return (json.loads(curves) if isinstance(curves, str) else list(curves)), str(ckpt)

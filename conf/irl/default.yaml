@@ -11,7 +11,7 @@ batch: 256                # expert states (conditional: transitions) and policy 
 reward_init_bias: 1.0     # initial output bias of g_theta [P]: R starts at 0.5(tanh(1)-1) = -0.12, so that an
                           # expert-length walk to the goal costs less than the -10 of a collision
 torch_threads: 1          # intra-op threads while training (the nets are small; 0 = torch's default)
-workers: 1                # [P] 1: the TE's envs and one GOED sampling env step in a second process (idc.algos.irl_workers),
+workers: 1                # [P] 1: the TE's envs and one GOED sampling env step in a second process (idc.algos.irl.workers),
                           # so two cores simulate at once; 0: every env in this process (not the same run: the worker
                           # draws its actions from its own seeded stream)
 # step 1, forward RL: warm-started PPO (or A2C) of the ADM point mass on the current reward
@@ -45,7 +45,7 @@ sample_te: 8              # TE episodes
 te_t_max: 40.0            # s, TE time-out for the learner
 sample_max_steps: 150     # sampled episodes are cut after this many decisions (60 s; a few GOED tracks are longer)
 monitor_estimator: unbiased # L_sq estimator: plugin (Eq. (10) on the pooled histogram) | unbiased (cross-cluster
-                          # terms only, no sampling floor: idc.algos.reward_loss.squared_error_unbiased)
+                          # terms only, no sampling floor: idc.algos.irl.reward_loss.squared_error_unbiased)
 # bookkeeping
 checkpoint_every: 10      # rounds between atomic checkpoints (resume)
 resume: false             # continue from outputs/irl/<scene>/checkpoint.pt
@@ -54,7 +54,7 @@ reward_path: null         # idc irl score: reward checkpoint, or shipped (models
 score_dt: null            # idc irl score: seconds per frame step (null: data.dt of the scene named in the file path)
 # warm start of the learner by imitation [P]: DAgger of a tracking controller on the replaced GOED experts' recorded
 # tracks (GOED-replay, train split), after round 0's measurement (the untrained baseline) and before round 1;
-# idc.algos.irl_bc, docs/DEVIATIONS.md
+# idc.algos.irl.bc, docs/DEVIATIONS.md
 bc_rounds: 4              # DAgger rounds (0 = off): round 0 rolls out the teacher, later the student
 bc_frames: 6000           # decisions per DAgger round (2 scenes x irl.goed_envs envs)
 bc_epochs: 30             # passes over all labels so far after each DAgger round
@@ -64,8 +64,8 @@ bc_log_std: -2.302585092994046  # actor log sigma after the warm start, log 0.1 
 bc_hold_rounds: 0         # rounds 1 ... bc_hold_rounds update the critic only
 # step 3, the reward update's estimator and its learner sample B_pi (docs/DEVIATIONS.md)
 estimator: conditional    # [P] conditional: one-step MaxEnt with GCL's importance-sampled partition function and a learned
-                          # sampling policy (idc.algos.conditional) | maxent: the linear surrogate of MODEL.md §8.4 |
-                          # logistic: its discriminator form (idc.algos.maxent). docs/DEVIATIONS.md
+                          # sampling policy (idc.algos.irl.conditional) | maxent: the linear surrogate of MODEL.md §8.4 |
+                          # logistic: its discriminator form (idc.algos.irl.maxent). docs/DEVIATIONS.md
 env_every: 20             # conditional: rounds between env phases (the learner's forward RL on R_theta, sampling, the GOED-loss
                           # monitor); round 0 and the last round always have one. maxent/logistic: every round
 cond_samples: 32          # conditional: sampling-policy draws per expert transition (K)

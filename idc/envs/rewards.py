@@ -596,7 +596,7 @@ class RewardTerm:
     * ``available``: a predicate on the batch (e.g. a learned reward is loaded); when false the term is 0.
     * ``scale``: an extra factor of the batch (the social term's Δt_c/Δt_E).
     * ``learner``: part of the IRL learner's forward-RL reward (with its configured weight); every other
-      term is computed and logged there with weight 0 (:func:`idc.algos.ciirl.learner_config`).
+      term is computed and logged there with weight 0 (:func:`idc.algos.irl.ciirl.learner_config`).
     """
 
     name: str

@@ -2,16 +2,16 @@
 
 :mod:`idc.algos` receives these dataclasses, never the :class:`idc.config.Config`:
 
-* :func:`update_params`: ``algo.*`` -> :class:`idc.algos.actor_critic.UpdateParams` (``idc rl train``);
-* :func:`learner_params`: ``irl.rl_*`` -> :class:`idc.algos.actor_critic.LearnerParams` (the IRL loop's
+* :func:`update_params`: ``algo.*`` -> :class:`idc.algos.rl.actor_critic.UpdateParams` (``idc rl train``);
+* :func:`learner_params`: ``irl.rl_*`` -> :class:`idc.algos.rl.actor_critic.LearnerParams` (the IRL loop's
   forward RL, the same update function);
-* :func:`trainer_params`: ``algo.*`` / ``rl.*`` -> :class:`idc.algos.rl.TrainerParams` (the iteration loop).
+* :func:`trainer_params`: ``algo.*`` / ``rl.*`` -> :class:`idc.algos.rl.trainer.TrainerParams` (the iteration loop).
 """
 
 from __future__ import annotations
 
-from idc.algos.actor_critic import LearnerParams, UpdateParams
-from idc.algos.rl import TrainerParams
+from idc.algos.rl.actor_critic import LearnerParams, UpdateParams
+from idc.algos.rl.trainer import TrainerParams
 from idc.config import Config
 from idc.errors import ConfigError
 

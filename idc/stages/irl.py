@@ -10,7 +10,7 @@ Outputs under ``outputs/irl/<scene>/`` (``<scene>`` = the TE scene, ``scene=eth`
   both normalised reward losses, raw L_sq, mean expert and policy reward, learner success/collision rates,
   A2C losses, the MaxEnt surrogate loss, held-out AUC, seconds spent in forward RL / sampling / reward update;
   row 1 also carries the DAgger warm start's figures (``bc_*``, ``time_bc``; ``irl.bc_rounds`` > 0,
-  :mod:`idc.algos.irl_bc`), which runs once after round 0 (the untrained baseline) and before round 1;
+  :mod:`idc.algos.irl.bc`), which runs once after round 0 (the untrained baseline) and before round 1;
 * ``metrics.json`` — final and best losses, held-out AUC (overall and per perturbation), timings, and per
   val scene (and pooled, ``all``) the paired AUC of R_θ beside the two no-learning heuristics and the margin
   over the better one (``val_<scene>_<reward|goal|goal_walk|margin>_<auc key>``, :func:`val_comparison`);
@@ -40,7 +40,7 @@ CHECKPOINT_KIND = "irl_state"  # the idc.checkpoint kind of checkpoint.pt
 #: IRL keys that may differ between a checkpoint and the run resuming it
 _RESUME_FREE = {"rounds", "resume", "checkpoint_every", "auc_max_rows", "reward_path", "score_dt"}
 #: The sections of the whole config a resume compares besides :func:`_irl_settings` (docs/RESUME.md): the
-#: learner's scene, crowd, env, robot and reward (:func:`idc.algos.ciirl.learner_config` starts from them), and
+#: learner's scene, crowd, env, robot and reward (:func:`idc.algos.irl.ciirl.learner_config` starts from them), and
 #: the sampling intervals of the data
 _RESUME_COMPARED = ("scene.*", "crowd.*", "env.*", "robot.*", "reward.*", "data.dt.*")
 
@@ -250,8 +250,9 @@ def _train(cfg: Config, state, envs, expert_feats, expert_hist, val, rows: list[
     """The round loop with its progress bar, per-round MLflow metrics and atomic checkpoints."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
-    from idc.algos import ciirl, irl_eval
-    from idc.algos.maxent import NonFiniteError
+    from idc.algos.irl import ciirl
+    from idc.algos.irl import eval as irl_eval
+    from idc.algos.irl.maxent import NonFiniteError
 
     irl, net = cfg.irl, state.net
     last_good = rows[-1]["round"] if rows else None
@@ -263,7 +264,7 @@ def _train(cfg: Config, state, envs, expert_feats, expert_hist, val, rows: list[
             k = state.round
             bc: dict = {}
             if k == 1 and irl.bc_rounds > 0:  # warm start after round 0's baseline, before round 1's RL
-                from idc.algos import irl_bc
+                from idc.algos.irl import bc as irl_bc
 
                 t_bc = time.perf_counter()
                 bc = irl_bc.warm_start(state.frl, cfg, ciirl.reward_fn(net), progress=lambda r, ok, mse: progress.update(
@@ -323,9 +324,10 @@ def _run(cfg: Config, mlrun) -> StageResult:
     import torch
 
     from idc import tracking
-    from idc.algos import ciirl, irl_eval
-    from idc.algos.reward_loss import RewardLossMonitor
-    from idc.algos.rl import setup_runtime
+    from idc.algos.irl import ciirl
+    from idc.algos.irl import eval as irl_eval
+    from idc.algos.irl.reward_loss import RewardLossMonitor
+    from idc.algos.rl.trainer import setup_runtime
     from idc.envs.observation import normalise_reward_input, reward_input_layout
     from idc.models.reward_net import RewardNet, make_reward_optimizer, save_reward
     from idc.stages.algo_params import learner_params
@@ -334,7 +336,7 @@ def _run(cfg: Config, mlrun) -> StageResult:
     irl = cfg.irl
     if irl.rounds < 1:
         raise IdcError(f"irl.rounds must be >= 1, got {irl.rounds}")
-    from idc.algos.irl_bc import check_bc_config
+    from idc.algos.irl.bc import check_bc_config
     from idc.stages.sections import goed_replay_configs
 
     check_bc_config(irl)
@@ -353,7 +355,7 @@ def _run(cfg: Config, mlrun) -> StageResult:
     expert_np, expert_hist = ciirl.expert_arrays(train, max_steps=irl.sample_max_steps)
     layout = reward_input_layout(bool(irl.memory))
     if irl.memory:  # B_E as the reward reads it: every expert successor σ_{t+1} with its v_t (conditional only)
-        from idc.algos.conditional import expert_transitions
+        from idc.algos.irl.conditional import expert_transitions
 
         tr_all = expert_transitions(train, cfg.data.dt, memory=True)
         expert_np = normalise_reward_input(tr_all.next_input(np.arange(len(tr_all))), layout)
@@ -369,7 +371,7 @@ def _run(cfg: Config, mlrun) -> StageResult:
                            generator=torch.Generator().manual_seed(int(cfg.seed)))
     transitions = None
     if irl.estimator == "conditional":  # one-step GCL: expert transitions and the sampling policy q_phi
-        from idc.algos.conditional import SamplingPolicy, expert_transitions
+        from idc.algos.irl.conditional import SamplingPolicy, expert_transitions
 
         transitions = expert_transitions(train, cfg.data.dt, memory=bool(irl.memory))
         state.sampler = SamplingPolicy(init_std=irl.sampler_init_std, min_std=irl.sampler_min_std,
@@ -458,11 +460,11 @@ _ROWS = (("all pairs", "auc"), ("rotations", "auc/rotation"), ("speed changes", 
 
 
 def comparison_table(title: str, cmp: dict):
-    """A rich table of :func:`idc.algos.irl_eval.compare_aucs`: the reward, both heuristics and the margin
+    """A rich table of :func:`idc.algos.irl.eval.compare_aucs`: the reward, both heuristics and the margin
     over the better one, per perturbation, per kind and overall."""
     from rich.table import Table
 
-    from idc.algos.irl_eval import HEURISTICS, PERTURBATIONS
+    from idc.algos.irl.eval import HEURISTICS, PERTURBATIONS
 
     has_reward = "reward/auc" in cmp
     table = Table(title=title)
@@ -480,9 +482,9 @@ def comparison_table(title: str, cmp: dict):
 
 
 def val_comparison(net, val, dt) -> dict[str, float]:
-    """:func:`idc.algos.irl_eval.compare_aucs` on each scene of the validation rows ``val`` and on all of
+    """:func:`idc.algos.irl.eval.compare_aucs` on each scene of the validation rows ``val`` and on all of
     them: flat keys ``val_<scene>_<scorer>_<auc key>`` (``/`` → ``_``; scene ``all`` pools the scenes)."""
-    from idc.algos import irl_eval
+    from idc.algos.irl import eval as irl_eval
 
     out: dict[str, float] = {}
     scenes = sorted(val["scene"].unique())
@@ -507,7 +509,7 @@ def read_tracks(path: Path, dt: float):
 
 
 def score(cfg: Config, path: str | Path) -> StageResult:
-    """Score an ETH/UCY trajectory file with a saved reward: the paired AUC of :mod:`idc.algos.irl_eval`.
+    """Score an ETH/UCY trajectory file with a saved reward: the paired AUC of :mod:`idc.algos.irl.eval`.
 
     Every pedestrian with at least two rows becomes a goal-oriented episode (goal = its last position), with
     the GOED builder (:func:`idc.data.goed.build_goed`, walkable box fitted to the file, ``goed.box_pad``).
@@ -523,7 +525,7 @@ def score(cfg: Config, path: str | Path) -> StageResult:
     from rich.markup import escape
 
     from idc import shipped
-    from idc.algos import irl_eval
+    from idc.algos.irl import eval as irl_eval
     from idc.data.goed import FEATURE_COLUMNS, build_goed, fit_walkable_box
     from idc.sim.scene import make_box_scene
 

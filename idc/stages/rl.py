@@ -173,11 +173,11 @@ def check_resume(ckpt: Path, cfg: Config) -> None:
     """Refuse to resume ``ckpt`` with a config that differs from the one it was made with, except in the keys
     of :data:`RESUME_MAY_CHANGE`, or with input files (:func:`inputs`) other than those it recorded; one
     :class:`idc.resume.ResumeRefusedError` line (a wrong-kind file is refused by
-    :func:`idc.algos.rl.read_checkpoint`)."""
+    :func:`idc.algos.rl.trainer.read_checkpoint`)."""
     from rich.console import Console
 
     from idc import resume
-    from idc.algos.rl import read_checkpoint
+    from idc.algos.rl.trainer import read_checkpoint
 
     p = read_checkpoint(ckpt)
     if "config" not in p:  # a checkpoint of an idc that did not record it
@@ -288,7 +288,7 @@ def _run(cfg: Config, mlrun) -> StageResult:
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
     from idc import tracking
-    from idc.algos import rl
+    from idc.algos.rl import trainer as rl
     from idc.models.policy import mean_net
     from idc.stages import rl_setup
     from idc.stages.sections import train_scenes

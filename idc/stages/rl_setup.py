@@ -3,8 +3,8 @@
 The config is read here and nowhere below: the env (:func:`make_train_env`, :func:`make_batch_sim`, the
 collector workers' :func:`worker_env`), the learned social reward R_s (:func:`make_social_fn`), the
 imitation warm start (:func:`pretrain_bc`, a labelled deviation: DAgger of a scripted controller,
-:func:`idc.algos.dagger.dagger`) and the :class:`idc.algos.rl.Trainer` with its typed
-:class:`idc.algos.rl.TrainerParams` (:func:`make_trainer`).
+:func:`idc.algos.rl.dagger.dagger`) and the :class:`idc.algos.rl.trainer.Trainer` with its typed
+:class:`idc.algos.rl.trainer.TrainerParams` (:func:`make_trainer`).
 """
 
 from __future__ import annotations
@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from idc.algos import actor_critic as ac
-from idc.algos.rl import ResumableNavEnv, Trainer, WorkerEnv, setup_runtime
+from idc.algos.rl import actor_critic as ac
+from idc.algos.rl.trainer import ResumableNavEnv, Trainer, WorkerEnv, setup_runtime
 from idc.config import TaskMode
 from idc.errors import ConfigError, IdcError
 from idc.models import policy as pol
@@ -174,11 +174,11 @@ def pretrain_bc(cfg, nets: pol.PolicyNets, social_fn=None, progress=None, scenes
     (plain behaviour cloning drifts off the teacher's states: measured, see docs/DEVIATIONS.md). After each
     round the actor mean tanh(MLP(s)) is fitted to all labels so far (MSE) and the critic to the discounted
     returns of the rollouts (gamma = ``algo.gamma``; unfinished tails bootstrapped with 0), ``rl.bc_epochs``
-    passes of Adam (lr 1e-3) over minibatches of 512 (the loop is :func:`idc.algos.dagger.dagger`, shared with
+    passes of Adam (lr 1e-3) over minibatches of 512 (the loop is :func:`idc.algos.rl.dagger.dagger`, shared with
     the IRL learner's warm start). With ``rl.bc_launch_time`` > 0 the states of each episode's first
     ``rl.bc_launch_time`` seconds (the launch from rest) weigh ``rl.bc_launch_weight`` times as much in the
     actor's loss. Returns the final losses and per-round completion."""
-    from idc.algos.dagger import dagger
+    from idc.algos.rl.dagger import dagger
 
     lt, lw = float(cfg.rl.bc_launch_time), float(cfg.rl.bc_launch_weight)  # checked by idc.config._validate
     weight = None
@@ -203,7 +203,7 @@ def pretrain_bc(cfg, nets: pol.PolicyNets, social_fn=None, progress=None, scenes
 
 def make_trainer(cfg, social_fn=None, bc_progress=None, warm_start: bool = True, scenes=None) -> Trainer:
     """Build env, eval sim, networks (seeded by ``cfg.seed``), GAE and Adam from the config, and the trainer's
-    :class:`idc.algos.rl.TrainerParams` (:func:`idc.stages.algo_params.trainer_params`); ``scenes``: the
+    :class:`idc.algos.rl.trainer.TrainerParams` (:func:`idc.stages.algo_params.trainer_params`); ``scenes``: the
     sections of ``env.train_scenes`` (:func:`idc.stages.sections.train_scenes`).
 
     The global torch RNG is seeded with ``cfg.seed`` (exploration noise and minibatch order draw from it)."""
@@ -244,7 +244,7 @@ def make_trainer(cfg, social_fn=None, bc_progress=None, warm_start: bool = True,
         B = max(1, cfg.algo.num_envs // 2)
         if params.frames_per_batch % (2 * B):
             raise IdcError(f"algo.frames_per_batch={params.frames_per_batch} is not a multiple of 2 x {B} worker envs")
-        # each worker's exploration noise from its own torch seed (idc.algos.rl.WorkerEnv), like its envs
+        # each worker's exploration noise from its own torch seed (idc.algos.rl.trainer.WorkerEnv), like its envs
         workers = tuple(WorkerEnv(functools.partial(worker_env, cfg, w, scenes), torch_seed=worker_seed(cfg, w))
                         for w in range(2))
     return Trainer(params, env, eval_sim, nets, gae, optim, worker_envs=workers, bc_stats=bc)

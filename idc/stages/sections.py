@@ -71,7 +71,7 @@ def eval_scene_config(cfg: Config, scene: str, condition: str = "reactive") -> C
 def goed_replay_config(cfg: Config, scene: str) -> Config:
     """``cfg`` with the GOED-replay env E_G of ``scene``: the scene and crowd sections of
     ``scene=<scene> crowd=zara_replay``, targets from the GOED train split (validation pedestrians stay held
-    out for :mod:`idc.algos.irl_eval`)."""
+    out for :mod:`idc.algos.irl.eval`)."""
     sub = load_config([f"scene={scene}", "crowd=zara_replay"])
     crowd = dataclasses.replace(sub.crowd, replay_split="train")
     return dataclasses.replace(cfg, scene=sub.scene, crowd=crowd)

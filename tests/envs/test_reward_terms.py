@@ -8,7 +8,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from idc.algos import ciirl
+from idc.algos.irl import ciirl
 from idc.config import RewardConfig, load_config
 from idc.envs import rewards
 from idc.envs.nav_core import TERMS

@@ -157,7 +157,7 @@ def test_score_a_trajectory_file(trained, tmp_path, capsys):
 
 def test_resume_repeats_the_uninterrupted_run_and_nan_keeps_checkpoint(trained, goed_root, tmp_path,
                                                                        monkeypatch):
-    from idc.algos import conditional, maxent
+    from idc.algos.irl import conditional, maxent
     from idc.stages import irl
 
     cfg, full = trained
@@ -236,8 +236,8 @@ def test_missing_goed_is_a_clear_error(tmp_path):
 def test_env_worker_runs_are_a_function_of_the_seed_and_resume(goed_root, tmp_path):
     """irl.workers=1 (the TE and one GOED sampling env in a child process): the worker holds the envs of
     REMOTE_ENVS, and a run interrupted after round 1 and resumed repeats the uninterrupted run."""
-    from idc.algos import ciirl
-    from idc.algos.irl_workers import RemoteEnv
+    from idc.algos.irl import ciirl
+    from idc.algos.irl.workers import RemoteEnv
     from idc.stages import irl
 
     cfg = _cfg(goed_root, "irl.workers=1")
@@ -266,8 +266,8 @@ def test_env_worker_runs_are_a_function_of_the_seed_and_resume(goed_root, tmp_pa
 
 
 def test_env_worker_errors_are_one_line(goed_root):
-    from idc.algos.ciirl import worker_setup
-    from idc.algos.irl_workers import EnvWorker, WorkerError
+    from idc.algos.irl.ciirl import worker_setup
+    from idc.algos.irl.workers import EnvWorker, WorkerError
 
     cfg = _cfg(goed_root)
     with pytest.raises(WorkerError, match=r"building the envs: ValueError: unknown IRL env 'nope'"):

@@ -11,8 +11,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from idc.algos import reward_loss as rl_
-from idc.algos.reward_loss import (
+from idc.algos.irl import reward_loss as rl_
+from idc.algos.irl.reward_loss import (
     CMIN_EDGES,
     GRID_SHAPE,
     KAPPA_EDGES,

@@ -1,4 +1,4 @@
-"""DAgger warm start of the CIIRL learner (idc/algos/irl_bc.py) on hand-made tracks and a toy task."""
+"""DAgger warm start of the CIIRL learner (idc/algos/irl/bc.py) on hand-made tracks and a toy task."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ import pandas as pd
 import pytest
 import torch
 
-from idc.algos import irl_bc
-from idc.algos.dagger import dagger
+from idc.algos.irl import bc as irl_bc
+from idc.algos.rl.dagger import dagger
 from idc.config import load_config
 from idc.envs import replay
 from idc.envs.nav_core import NavSettings, NavSim
@@ -213,7 +213,7 @@ def test_bc_off_is_valid_whatever_the_other_keys():
 def test_goed_contact_off_lets_the_learner_pass_through_pedestrians():
     """``irl.goed_contact=false``: the tracking teacher walks through a pedestrian standing on its track and
     reaches the goal; with contact (the default) the same walk ends in a collision."""
-    from idc.algos.ciirl import goed_contact
+    from idc.algos.irl.ciirl import goed_contact
 
     tracks, xy = _tracks()
     tracks.loc[tracks["ped"] == 1, ["x", "y"]] = xy[4]  # pedestrian 1 stands on the target's track

@@ -1,4 +1,4 @@
-"""Training machinery (idc.algos.rl): losses + GAE wiring, action limits through the env, exact resume,
+"""Training machinery (idc.algos.rl.trainer): losses + GAE wiring, action limits through the env, exact resume,
 social reward pick-up, non-finite losses, the §9 convergence criterion."""
 
 from __future__ import annotations
@@ -14,8 +14,8 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from idc.algos import actor_critic as ac
-from idc.algos import rl
+from idc.algos.rl import actor_critic as ac
+from idc.algos.rl import trainer as rl
 from idc.config import load_config
 from idc.envs.nav_env import unpack
 from idc.envs.observation import SOCIAL_LAYOUT

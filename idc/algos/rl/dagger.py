@@ -2,9 +2,9 @@
 
 The one loop behind both warm starts of the project (labelled deviations, docs/DEVIATIONS.md):
 
-* the robot's, :func:`idc.algos.rl.pretrain_bc`: a scripted controller (goal-PD or the social-force robot)
+* the robot's, :func:`idc.algos.rl.trainer.pretrain_bc`: a scripted controller (goal-PD or the social-force robot)
   labels the training scenes' states with torque increments or velocity commands;
-* the IRL learner's, :func:`idc.algos.irl_bc.warm_start`: a tracking controller on the replaced GOED
+* the IRL learner's, :func:`idc.algos.irl.bc.warm_start`: a tracking controller on the replaced GOED
   experts' recorded tracks labels GOED-replay states with velocity commands.
 
 Round 0 rolls out the labeller itself; every later round rolls out the student's mean action and labels

@@ -1,4 +1,4 @@
-"""The CIIRL loop pieces (idc/algos/ciirl.py) on the random-walk TE (no data needed)."""
+"""The CIIRL loop pieces (idc/algos/irl/ciirl.py) on the random-walk TE (no data needed)."""
 
 from __future__ import annotations
 
@@ -7,9 +7,9 @@ import pandas as pd
 import pytest
 import torch
 
-from idc.algos import ciirl, reward_loss
-from idc.algos.maxent import NonFiniteError
-from idc.algos.reward_loss import RewardLossMonitor
+from idc.algos.irl import ciirl, reward_loss
+from idc.algos.irl.maxent import NonFiniteError
+from idc.algos.irl.reward_loss import RewardLossMonitor
 from idc.config import load_config
 from idc.envs import observation
 from idc.models.reward_net import RewardNet, make_reward_optimizer
@@ -221,7 +221,7 @@ def test_forward_rl_critic_only_holds_the_actor(cfg):
 
 
 def test_reward_lr_schedule():
-    from idc.algos.ciirl import reward_lr
+    from idc.algos.irl.ciirl import reward_lr
     from idc.errors import ConfigError
 
     assert load_config([]).irl.lr_schedule == "cosine"

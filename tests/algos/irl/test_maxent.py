@@ -8,7 +8,7 @@ import math
 import pytest
 import torch
 
-from idc.algos.maxent import (
+from idc.algos.irl.maxent import (
     NonFiniteError,
     chain_adjacency,
     exact_log_likelihood,
@@ -340,7 +340,7 @@ def test_reward_update_with_weights_resamples_and_never_draws_zero_weight_rows()
 
 
 def test_logistic_loss_known_value_and_gradient_direction():
-    from idc.algos.maxent import logistic_loss
+    from idc.algos.irl.maxent import logistic_loss
 
     net = RewardNet([f"f{i}" for i in range(24)], "v1", hidden_sizes=(), seed=0)
     with torch.no_grad():

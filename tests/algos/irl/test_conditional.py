@@ -1,4 +1,4 @@
-"""One-step MaxEnt IRL with an importance-sampled partition function (idc/algos/conditional.py)."""
+"""One-step MaxEnt IRL with an importance-sampled partition function (idc/algos/irl/conditional.py)."""
 
 from __future__ import annotations
 
@@ -9,14 +9,14 @@ import numpy as np
 import pytest
 import torch
 
-from idc.algos import conditional as C
-from idc.algos import irl_eval
-from idc.algos.ciirl import check_estimator_config, env_round
-from idc.algos.maxent import NonFiniteError
+from idc.algos.irl import conditional as C
+from idc.algos.irl import eval as irl_eval
+from idc.algos.irl.ciirl import check_estimator_config, env_round
+from idc.algos.irl.maxent import NonFiniteError
 from idc.config import IrlConfig
 from idc.errors import ConfigError
 from idc.models.reward_net import RewardNet, make_reward_optimizer
-from tests.algos.test_irl_eval import _straight_walk
+from tests.algos.irl.test_eval import _straight_walk
 
 
 def _walks():

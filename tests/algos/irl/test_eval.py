@@ -1,4 +1,4 @@
-"""Held-out ranking check of a learned reward (idc/algos/irl_eval.py) on hand-made data with known answers."""
+"""Held-out ranking check of a learned reward (idc/algos/irl/eval.py) on hand-made data with known answers."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import pandas as pd
 import pytest
 import torch
 
-from idc.algos import irl_eval
+from idc.algos.irl import eval as irl_eval
 from idc.data.goed import box_boundary
 from idc.envs.observation import DIST_SCALE, social_features
 

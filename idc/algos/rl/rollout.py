@@ -1,10 +1,10 @@
 """Rollouts of a torchrl actor in a batched :class:`idc.envs.nav_env.NavEnv`, for RL training and the IRL loop.
 
 * :func:`batch_collector`: the torchrl ``Collector`` of (B, T) training batches (stochastic actions), used
-  by :class:`idc.algos.rl.Trainer` (``rl.collector=single``), by the IRL loop's forward RL
-  (:func:`idc.algos.forward_rl.forward_rl`) and by its worker process (:mod:`idc.algos.irl_workers`);
+  by :class:`idc.algos.rl.trainer.Trainer` (``rl.collector=single``), by the IRL loop's forward RL
+  (:func:`idc.algos.irl.forward_rl.forward_rl`) and by its worker process (:mod:`idc.algos.irl.workers`);
 * :func:`first_episodes`: one stochastic episode per env from seeded resets, cut at a horizon (the IRL
-  loop's sampling step, :func:`idc.algos.irl_sampling.sample_episodes`). A collector cannot do this one: it
+  loop's sampling step, :func:`idc.algos.irl.sampling.sample_episodes`). A collector cannot do this one: it
   resets finished envs into new episodes and has no seeded reset, so it is batched ``env.rollout`` calls.
 """
 

@@ -1,7 +1,7 @@
 """The IRL loop's sampling step (MODEL.md §8.7, step 2) and the learner-side statistics of its monitor (step 4).
 
 :func:`sample_episodes` rolls out one stochastic episode per env of a batched
-:class:`idc.algos.irl_envs.TaskNavEnv` (:func:`idc.algos.rollout.first_episodes`); its states σ_0 … σ_{T−1}
+:class:`idc.algos.irl.envs.TaskNavEnv` (:func:`idc.algos.rl.rollout.first_episodes`); its states σ_0 … σ_{T−1}
 (the decision states, like the GOED rows, which drop the terminal frame) form B_π, normalised exactly as
 RewardNet expects (:data:`idc.envs.observation.SOCIAL_LAYOUT`). :func:`sample_stats` scores a sample's
 visitation against the expert histogram (§8.5). The 24-D normalised σ of a learner state is read off the
@@ -18,8 +18,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from idc.algos import reward_loss
-from idc.algos.rollout import first_episodes
+from idc.algos.irl import reward_loss
+from idc.algos.rl.rollout import first_episodes
 from idc.envs.nav_env import unpack
 from idc.envs.observation import VEL_SCALE
 from idc.envs.task import Outcome
@@ -92,8 +92,8 @@ def psi_from_td(td) -> np.ndarray:
 
 
 def sample_episodes(env, actor, seed: int, chunk: int = 25, max_steps: int | None = None) -> Sample:
-    """Step 2: one stochastic episode per env of the batched ``env`` (a :class:`idc.algos.irl_envs.TaskNavEnv`,
-    reset with seeds ``seed·1000 + i``), by :func:`idc.algos.rollout.first_episodes` (batched ``env.rollout``
+    """Step 2: one stochastic episode per env of the batched ``env`` (a :class:`idc.algos.irl.envs.TaskNavEnv`,
+    reset with seeds ``seed·1000 + i``), by :func:`idc.algos.rl.rollout.first_episodes` (batched ``env.rollout``
     calls of ``chunk`` steps up to the longest time-out, at most ``max_steps``); keeps each env's first
     episode (outcome 0 if it was still running when cut).
     """
@@ -133,7 +133,7 @@ def sample_stats(sample: Sample, expert_hist: np.ndarray, net: nn.Module,
     episodes drawn at random score L̃ ≈ 0.47 against the full expert histogram (128 episodes: 0.08).
 
     ``estimator``: ``"plugin"`` is Eq. (10) on the pooled histogram; ``"unbiased"`` is
-    :func:`idc.algos.reward_loss.squared_error_unbiased` with one cluster per sampled episode and per
+    :func:`idc.algos.irl.reward_loss.squared_error_unbiased` with one cluster per sampled episode and per
     forward-RL env, clipped at 0 (``l_sq``; the unclipped value is ``l_sq_u``, the plug-in ``l_sq_plugin``).
     """
     if estimator not in ("plugin", "unbiased"):

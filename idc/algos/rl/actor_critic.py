@@ -1,7 +1,7 @@
 """The one actor-critic update of the project (MODEL.md §9): A2C and clipped PPO as options of :func:`update`.
 
-Used by RL training (:meth:`idc.algos.rl.Trainer.iterate`) and by the IRL loop's forward RL
-(:func:`idc.algos.forward_rl.forward_rl`), with the options of :class:`UpdateParams`:
+Used by RL training (:meth:`idc.algos.rl.trainer.Trainer.iterate`) and by the IRL loop's forward RL
+(:func:`idc.algos.irl.forward_rl.forward_rl`), with the options of :class:`UpdateParams`:
 
 * advantages and value targets from torchrl's ``GAE(gamma, lmbda, vectorized=True)``, recomputed with the
   current critic at the start of every epoch, one call per collected (B, T) batch; time-outs are
@@ -20,7 +20,7 @@ Used by RL training (:meth:`idc.algos.rl.Trainer.iterate`) and by the IRL loop's
 Hand-written on plain tensors, not torchrl's ``A2CLoss`` / ``ClipPPOLoss``: those index a TensorDict per
 minibatch, clone it and rebuild the distribution through the ``ProbabilisticActor`` on every call, which was
 most of the update's time. :func:`torchrl_loss_terms` computes the same terms with torchrl's losses, and
-tests/algos/test_actor_critic.py checks that both agree (A2C and PPO) to float32 rounding.
+tests/algos/rl/test_actor_critic.py checks that both agree (A2C and PPO) to float32 rounding.
 """
 
 from __future__ import annotations
@@ -70,7 +70,7 @@ class UpdateParams:
 class LearnerParams:
     """An actor-critic learner: its update, networks (:func:`idc.models.policy.make_actor` /
     ``make_critic``: hidden sizes, initial log sigma) and Adam (lr, weight decay). The IRL loop's forward RL
-    is built from one (:func:`idc.algos.forward_rl.make_forward_rl`; ``irl.rl_*``, ``irl.policy_hidden``,
+    is built from one (:func:`idc.algos.irl.forward_rl.make_forward_rl`; ``irl.rl_*``, ``irl.policy_hidden``,
     ``irl.init_log_std``)."""
 
     update: UpdateParams

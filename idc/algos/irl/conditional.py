@@ -24,7 +24,7 @@ which keeps q_φ covering p_θ, what the estimate of Z needs). Its standard devi
 that is flat far from the experts' steps they would widen q without bound, leaving no draws near them). It starts broad (mean 0, std ``init_std``), like an untrained walker.
 
 The successor σ'(s_t, a) of taking velocity a instead of the expert's a_t is the expert's σ_{t+1} moved by
-Δ = (a − a_t)·Δt, with own velocity a (:func:`idc.algos.irl_eval.shift_next_features`, exact in a box scene
+Δ = (a − a_t)·Δt, with own velocity a (:func:`idc.algos.irl.eval.shift_next_features`, exact in a box scene
 with at most 4 neighbours; the neighbours are where they are at t+1 whatever the walker does). Training sees
 only the draws of q_φ, never the rotated or re-speeded steps the held-out AUC scores.
 
@@ -135,7 +135,7 @@ class SamplingPolicy(nn.Module):
 def _successors(tr: Transitions, idx: np.ndarray, actions: np.ndarray) -> np.ndarray:
     """Normalised σ' (n, K, D) of taking ``actions`` (n, K, 2) at the states ``idx`` of ``tr`` (D = 24, or
     26 with ``tr.memory``: the previous velocity v_t is the same for every action)."""
-    from idc.algos.irl_eval import shift_next_features
+    from idc.algos.irl.eval import shift_next_features
 
     delta = (actions - tr.action[idx, None, :]) * tr.dt[idx, None, None]
     raw = shift_next_features(tr.next_input(idx), delta, actions)
@@ -156,10 +156,10 @@ def conditional_update(net: nn.Module, opt: torch.optim.Optimizer, policy: Sampl
     sample size of the weights (1 … K + 1), the policy's mean std [m/s] and the mean expert logit
     ``g_expert`` (``anchor`` > 0 adds ``anchor · (mean g_expert − level)²`` to the loss, module docstring).
 
-    Raises :class:`idc.algos.maxent.NonFiniteError` on a NaN/inf loss or gradient (parameters restored)."""
+    Raises :class:`idc.algos.irl.maxent.NonFiniteError` on a NaN/inf loss or gradient (parameters restored)."""
     import copy
 
-    from idc.algos.maxent import NonFiniteError
+    from idc.algos.irl.maxent import NonFiniteError
 
     backup = (copy.deepcopy(net.state_dict()), copy.deepcopy(opt.state_dict()),
               copy.deepcopy(policy.state_dict()), copy.deepcopy(policy_opt.state_dict()))

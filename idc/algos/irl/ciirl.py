@@ -2,11 +2,11 @@
 
 One IRL round k ≥ 1 (A23: 480 outer rounds, each with a warm-started forward-RL phase):
 
-1. **Forward RL** (:func:`idc.algos.forward_rl.forward_rl`): a warm-started learner on the current reward,
-   updated by :func:`idc.algos.actor_critic.update` (the update of ``idc rl train``): clipped PPO
+1. **Forward RL** (:func:`idc.algos.irl.forward_rl.forward_rl`): a warm-started learner on the current reward,
+   updated by :func:`idc.algos.rl.actor_critic.update` (the update of ``idc rl train``): clipped PPO
    (``irl.rl_algo = ppo``, ``irl.rl_epochs`` passes per batch; [P]) or the §8.7 A2C (``a2c``), with
    ``GAE(vectorized=True)`` and one torchrl ``Collector`` per environment over its batched
-   :class:`idc.algos.irl_envs.TaskNavEnv`.
+   :class:`idc.algos.irl.envs.TaskNavEnv`.
    The learner is the ADM point mass (mode ``adm``: 24-D state of §5.2, velocity actions every 0.4 s).
    Per-step reward R_θ(σ(s_{t+1})) (NavSim's ``social`` term with c_s = 1; the scale Δt/0.4 is 1 at 0.4 s),
    −10 on collision (terminal), the goal absorbing with zero reward (terminal, c_com = 0, no bootstrap),
@@ -20,23 +20,23 @@ One IRL round k ≥ 1 (A23: 480 outer rounds, each with a warm-started forward-R
    rounds; at 10⁻³ its tanh mean saturated within 5 rounds). R_θ's output bias starts at
    ``irl.reward_init_bias`` = 1 (R ≈ −0.12 everywhere) for the same reason. The learner is warm-started once,
    after round 0 and before round 1, by DAgger imitation of the GOED experts (``irl.bc_rounds``,
-   :func:`idc.algos.irl_bc.warm_start`, called by :mod:`idc.stages.irl`); for ``irl.bc_hold_rounds`` rounds
+   :func:`idc.algos.irl.bc.warm_start`, called by :mod:`idc.stages.irl`); for ``irl.bc_hold_rounds`` rounds
    after it only the critic learns (``forward_rl(critic_only=True)``).
-2. **Sampling** (:func:`idc.algos.irl_sampling.sample_episodes`): stochastic rollouts of π_k from ``irl.sample_goed`` GOED start
+2. **Sampling** (:func:`idc.algos.irl.sampling.sample_episodes`): stochastic rollouts of π_k from ``irl.sample_goed`` GOED start
    states per E_G batch and ``irl.sample_te`` TE episodes (one batched ``env.rollout`` each; only the first
    episode of every env is kept). Their states σ_0 … σ_{T−1} (the decision states, like the GOED rows,
    which drop the terminal frame) form B_π, normalised exactly as RewardNet expects
    (:data:`idc.envs.observation.SOCIAL_LAYOUT`).
-3. **Reward update**: ``irl.reward_steps`` Adam steps of :func:`idc.algos.maxent.reward_update`
+3. **Reward update**: ``irl.reward_steps`` Adam steps of :func:`idc.algos.irl.maxent.reward_update`
    (``irl.estimator = maxent`` or ``logistic``; batches of ``irl.batch`` expert and policy states, the
    policy states optionally pooled over rounds, ``irl.replay``), or, with ``irl.estimator = conditional``
-   (the default), of :func:`idc.algos.conditional.conditional_update`: the one-step MaxEnt likelihood of the
+   (the default), of :func:`idc.algos.irl.conditional.conditional_update`: the one-step MaxEnt likelihood of the
    expert transitions with a learned sampling policy (no learner states needed; the env phase, steps 1, 2
    and 4, then runs only every ``irl.env_every`` rounds, :func:`env_round`). docs/DEVIATIONS.md.
 4. **Monitor**: the §8.5 reward loss (``irl.monitor_estimator``: the cross-cluster estimate without the
-   sampling floor, :func:`idc.algos.reward_loss.squared_error_unbiased`, or the plug-in Eq. (10)) of the E_G
+   sampling floor, :func:`idc.algos.irl.reward_loss.squared_error_unbiased`, or the plug-in Eq. (10)) of the E_G
    and TE visitation against the expert histogram (each GOED episode's first ``irl.sample_max_steps`` rows),
-   normalised to 1 at the first report (:class:`idc.algos.reward_loss.RewardLossMonitor`), and the learner's
+   normalised to 1 at the first report (:class:`idc.algos.irl.reward_loss.RewardLossMonitor`), and the learner's
    success rates. The visitation pools the sampled episodes and the round's forward-RL decision states of
    the same environment (:func:`sample_stats` says why); round 0 collects the same amount with the
    untrained policy (no update) and is the baseline.
@@ -49,11 +49,11 @@ goal distance and the episode's initial distance; :class:`TaskNavEnv` adds the e
 minibatches and environments.
 
 Modules: this one holds the round (:func:`irl_round`) and its state (:class:`IrlState`); the steps live in
-:mod:`idc.algos.forward_rl` (1), :mod:`idc.algos.irl_sampling` (2, 4), :mod:`idc.algos.irl_expert` (the
-expert side) and :mod:`idc.algos.irl_envs` (the envs); their public names are importable from here too.
+:mod:`idc.algos.irl.forward_rl` (1), :mod:`idc.algos.irl.sampling` (2, 4), :mod:`idc.algos.irl.expert` (the
+expert side) and :mod:`idc.algos.irl.envs` (the envs); their public names are importable from here too.
 
 With ``irl.workers = 1`` (the default) the envs of :data:`REMOTE_ENVS` step in a worker process
-(:mod:`idc.algos.irl_workers`) while this process steps the others, so steps 1 and 2 use two cores; the
+(:mod:`idc.algos.irl.workers`) while this process steps the others, so steps 1 and 2 use two cores; the
 updates, the monitor and the reward stay here.
 """
 
@@ -68,10 +68,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from idc.algos import reward_loss
-from idc.algos.actor_critic import LearnerParams
-from idc.algos.forward_rl import ForwardRL, draw_seed, forward_rl, is_remote, make_forward_rl
-from idc.algos.irl_envs import (
+from idc.algos.irl import reward_loss
+from idc.algos.irl.envs import (
     REMOTE_ENVS,
     IrlEnvs,
     TaskNavEnv,
@@ -84,8 +82,9 @@ from idc.algos.irl_envs import (
     reward_fn,
     worker_setup,
 )
-from idc.algos.irl_expert import expert_arrays, expert_reference_l_sq
-from idc.algos.irl_sampling import (
+from idc.algos.irl.expert import expert_arrays, expert_reference_l_sq
+from idc.algos.irl.forward_rl import ForwardRL, draw_seed, forward_rl, is_remote, make_forward_rl
+from idc.algos.irl.sampling import (
     Sample,
     merge,
     prev_velocity_from_td,
@@ -94,6 +93,7 @@ from idc.algos.irl_sampling import (
     sample_stats,
     social_from_td,
 )
+from idc.algos.rl.actor_critic import LearnerParams
 
 #: the loop's public names; the ones defined in the modules of its steps are re-exported from here
 __all__ = [
@@ -163,7 +163,7 @@ def reward_lr(irl, k: int) -> float:
 def check_estimator_config(irl) -> None:
     """ConfigError (exit 2) for bad estimator settings (``irl.estimator``, ``irl.replay*``, ``irl.env_every``,
     ``irl.cond_samples``, ``irl.sampler_*``)."""
-    from idc.algos.maxent import LOSSES
+    from idc.algos.irl.maxent import LOSSES
     from idc.errors import ConfigError
 
     if irl.estimator not in (*LOSSES, "conditional"):
@@ -225,15 +225,15 @@ def irl_round(state: IrlState, envs: IrlEnvs, expert_feats: torch.Tensor, expert
     """One CIIRL round (module docstring); round 0 collects without learning (the untrained policy sets the
     monitor's baseline). Seeds of every env are functions of (``seed``, round), so a resumed run repeats an
     uninterrupted one. Returns the curve row; raises :class:`NonFiniteError` (state of the reward net
-    restored by :func:`idc.algos.maxent.reward_update`).
+    restored by :func:`idc.algos.irl.maxent.reward_update`).
 
-    ``irl.estimator = conditional`` updates the reward by :func:`idc.algos.conditional.conditional_update` on
-    the expert ``transitions`` (:func:`idc.algos.conditional.expert_transitions`) with the sampling policy
+    ``irl.estimator = conditional`` updates the reward by :func:`idc.algos.irl.conditional.conditional_update` on
+    the expert ``transitions`` (:func:`idc.algos.irl.conditional.expert_transitions`) with the sampling policy
     ``state.sampler``; its env phase (the learner in the envs, trained on the current R_θ, and the monitor)
     runs only in the rounds of :func:`env_round`, the others' monitor columns are NaN."""
     import time
 
-    from idc.algos.maxent import reward_update
+    from idc.algos.irl.maxent import reward_update
 
     k = state.round
     row: dict[str, float] = {"round": k}
@@ -249,7 +249,7 @@ def irl_round(state: IrlState, envs: IrlEnvs, expert_feats: torch.Tensor, expert
     for group in state.opt.param_groups:
         group["lr"] = row["reward_lr"]
     if conditional:
-        from idc.algos.conditional import conditional_update
+        from idc.algos.irl.conditional import conditional_update
 
         if transitions is None or state.sampler is None:
             raise ValueError("irl.estimator=conditional needs the expert transitions and state.sampler")
@@ -289,7 +289,7 @@ def _env_phase(state: IrlState, envs: IrlEnvs, expert_hist: np.ndarray, irl, see
     if envs.worker is not None:  # the worker's envs compute R_θ(σ) with its copy of the net
         envs.worker.load_reward(state.net)
     # after a DAgger warm start (irl.bc_rounds > 0) the actor is held for irl.bc_hold_rounds rounds while the
-    # reward adapts to the cloned learner (the critic keeps learning); idc.algos.irl_bc
+    # reward adapts to the cloned learner (the critic keeps learning); idc.algos.irl.bc
     rl = forward_rl(state.frl, envs.train, irl.rl_steps, irl.rl_iterations, state.generator, visits,
                     learn=k > 0, critic_only=irl.bc_rounds > 0 and 1 <= k <= irl.bc_hold_rounds)
     row.update({f"rl_{n}": v for n, v in rl.items()})

@@ -23,8 +23,8 @@ from the experts'. As in GAIL/GCL-style IRL, the learner is first cloned from th
 
 Round 0 of the IRL loop (the monitor's baseline) is still the untrained learner; the warm start runs after
 its measurement and before round 1's forward RL (:func:`idc.stages.irl._train`). Hand-written: torchrl has no
-DAgger; the loop is :func:`idc.algos.dagger.dagger`, shared with the robot's warm start
-:func:`idc.algos.rl.pretrain_bc` (a scripted teacher there, the experts' tracks here).
+DAgger; the loop is :func:`idc.algos.rl.dagger.dagger`, shared with the robot's warm start
+:func:`idc.algos.rl.trainer.pretrain_bc` (a scripted teacher there, the experts' tracks here).
 """
 
 from __future__ import annotations
@@ -73,12 +73,12 @@ def check_bc_config(irl) -> None:
 
 
 def warm_start(frl, cfg, social_fn, progress=None, goed=None) -> dict[str, float]:
-    """DAgger warm start (module docstring) of the learner ``frl`` (:class:`idc.algos.forward_rl.ForwardRL`) in
+    """DAgger warm start (module docstring) of the learner ``frl`` (:class:`idc.algos.irl.forward_rl.ForwardRL`) in
     fresh GOED-replay sims (train split, one per ``goed.scenes`` entry, ``irl.goed_envs`` envs each, seeds
     ``cfg.seed + 7919 + j``) with reward ``social_fn``. Sets the actor's log σ to ``irl.bc_log_std`` if given.
     Returns ``bc_*`` figures for the curve row."""
-    from idc.algos.dagger import dagger
-    from idc.algos.irl_envs import goed_config, goed_contact, learner_config
+    from idc.algos.irl.envs import goed_config, goed_contact, learner_config
+    from idc.algos.rl.dagger import dagger
     from idc.models.policy import log_std, mean_net
     from idc.params import make_sim
 

@@ -14,8 +14,8 @@ functions of (seed, round) as in the main process. A run is therefore a function
 run repeats an uninterrupted one. It is not the same run as ``irl.workers = 0``, because the actions are drawn
 from another stream.
 
-A :class:`RemoteEnv` stands in for a :class:`idc.algos.irl_envs.TaskNavEnv` in :class:`idc.algos.irl_envs.IrlEnvs`.
-:func:`idc.algos.forward_rl.forward_rl` and :func:`idc.algos.ciirl.irl_round` send requests to it (``begin_*``)
+A :class:`RemoteEnv` stands in for a :class:`idc.algos.irl.envs.TaskNavEnv` in :class:`idc.algos.irl.envs.IrlEnvs`.
+:func:`idc.algos.irl.forward_rl.forward_rl` and :func:`idc.algos.irl.ciirl.irl_round` send requests to it (``begin_*``)
 before stepping their local envs and collect the answers (``end_*``) afterwards.
 """
 
@@ -40,13 +40,13 @@ class WorkerError(IdcError):
 # ------------------------------------------------------------------------------------------ child side
 def _serve(conn, cfg, names: list[str], setup) -> None:  # pragma: no cover - runs in the child process
     """The child's loop: build the reward net, actor, envs ``names`` of ``cfg`` and the episode sampler with
-    ``setup(cfg, names)`` (a picklable callable, :func:`idc.algos.irl_envs.worker_setup`: this module imports
+    ``setup(cfg, names)`` (a picklable callable, :func:`idc.algos.irl.envs.worker_setup`: this module imports
     no IRL code), then
     answer requests until ``close``. Errors are sent back as one line; the child keeps serving. Ctrl-C is
     the main process's to handle (it closes the child), so the child ignores SIGINT."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     torch.set_num_threads(1)
-    from idc.algos.rollout import batch_collector
+    from idc.algos.rl.rollout import batch_collector
 
     try:
         net, actor, envs, sample_episodes = setup(cfg, names)

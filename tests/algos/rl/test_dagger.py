@@ -1,4 +1,4 @@
-"""DAgger's per-state loss weights (idc.algos.dagger; rl.bc_launch_time / rl.bc_launch_weight)."""
+"""DAgger's per-state loss weights (idc.algos.rl.dagger; rl.bc_launch_time / rl.bc_launch_weight)."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from idc.algos.dagger import dagger
+from idc.algos.rl.dagger import dagger
 from idc.config import load_config
 from idc.errors import IdcError
 

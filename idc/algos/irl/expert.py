@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from idc.algos import reward_loss
+from idc.algos.irl import reward_loss
 
 __all__ = ["expert_arrays", "expert_reference_l_sq"]
 

@@ -1,6 +1,6 @@
 """The IRL loop's environments (MODEL.md §8.7): the learner's reward and robot, the batched
 :class:`TaskNavEnv`, and the set of envs of one loop (:class:`IrlEnvs`: forward RL and sampling, E_G per GOED
-scene and the TE), some of them in a worker process (:mod:`idc.algos.irl_workers`, ``irl.workers = 1``).
+scene and the TE), some of them in a worker process (:mod:`idc.algos.irl.workers`, ``irl.workers = 1``).
 
 The learner's reward is R_θ(σ(s_{t+1})) (NavSim's ``social`` term with c_s = 1), −``irl.collision_penalty``
 on collision (terminal) and the goal absorbing with zero reward; :func:`learner_config` derives it from the
@@ -95,14 +95,14 @@ def reward_fn(net: nn.Module) -> Callable[[np.ndarray], np.ndarray]:
 @dataclass
 class IrlEnvs:
     """Batched envs of the loop: training (forward RL) and sampling, E_G per GOED scene and the TE. With
-    ``irl.workers = 1`` some of them are :class:`idc.algos.irl_workers.RemoteEnv` stand-ins for envs in
+    ``irl.workers = 1`` some of them are :class:`idc.algos.irl.workers.RemoteEnv` stand-ins for envs in
     ``worker`` (:data:`REMOTE_ENVS`)."""
 
     train_goed: list
     train_te: object
     sample_goed: list
     sample_te: object
-    worker: object | None = None  # idc.algos.irl_workers.EnvWorker
+    worker: object | None = None  # idc.algos.irl.workers.EnvWorker
     goed: tuple = ()  # the GOED-replay configs the envs were built from (idc.stages.sections.goed_replay_configs)
 
     @property
@@ -171,12 +171,12 @@ def build_irl_env(cfg, name: str, social_fn, goed=None) -> TaskNavEnv:
 
 
 def worker_setup(cfg, names, goed=None):
-    """What the env worker process builds (:class:`idc.algos.irl_workers.EnvWorker`): a reward net of
+    """What the env worker process builds (:class:`idc.algos.irl.workers.EnvWorker`): a reward net of
     ``cfg.irl`` (its weights are sent every round), the learner's actor (``irl.policy_hidden``; the weights
     of the main process's actor are sent with every request, these initial ones are the same as
-    :func:`idc.algos.forward_rl.make_forward_rl` draws with seed ``seed + 1``), the envs ``names`` and the
-    episode sampler (:func:`idc.algos.irl_sampling.sample_episodes`)."""
-    from idc.algos.irl_sampling import sample_episodes
+    :func:`idc.algos.irl.forward_rl.make_forward_rl` draws with seed ``seed + 1``), the envs ``names`` and the
+    episode sampler (:func:`idc.algos.irl.sampling.sample_episodes`)."""
+    from idc.algos.irl.sampling import sample_episodes
     from idc.envs.observation import SOCIAL_LAYOUT, reward_input_layout
     from idc.models.policy import make_actor
     from idc.models.reward_net import RewardNet
@@ -194,7 +194,7 @@ def worker_setup(cfg, names, goed=None):
 def make_irl_envs(cfg, social_fn, workers: int = 0, goed=None) -> IrlEnvs:
     """All envs of the loop for ``cfg`` (:func:`build_irl_env`; ``goed`` the GOED-replay configs,
     :func:`idc.stages.sections.goed_replay_configs`). ``workers = 1`` starts one
-    :class:`idc.algos.irl_workers.EnvWorker` holding the envs of :data:`REMOTE_ENVS` (call
+    :class:`idc.algos.irl.workers.EnvWorker` holding the envs of :data:`REMOTE_ENVS` (call
     :meth:`IrlEnvs.close` when done); 0 keeps every env in this process."""
     if workers not in (0, 1):
         raise ValueError(f"irl.workers must be 0 or 1, got {workers}")
@@ -203,7 +203,7 @@ def make_irl_envs(cfg, social_fn, workers: int = 0, goed=None) -> IrlEnvs:
     remote = {_env_name(cfg, n) for n in REMOTE_ENVS} if workers else set()
     worker = None
     if remote:
-        from idc.algos.irl_workers import EnvWorker, RemoteEnv
+        from idc.algos.irl.workers import EnvWorker, RemoteEnv
 
         worker = EnvWorker(cfg, sorted(remote), functools.partial(worker_setup, goed=goed))
 

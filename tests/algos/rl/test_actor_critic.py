@@ -1,4 +1,4 @@
-"""The one actor-critic update (idc.algos.actor_critic): A2C has no ratio and no clip, both options agree with
+"""The one actor-critic update (idc.algos.rl.actor_critic): A2C has no ratio and no clip, both options agree with
 torchrl's losses, and RL training and the IRL loop's forward RL both call it."""
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from idc.algos import actor_critic as ac
+from idc.algos.rl import actor_critic as ac
 from idc.models import policy as pol
 
 
@@ -96,10 +96,10 @@ def test_bad_options_are_one_line_errors():
 
 def test_rl_training_and_the_irl_forward_rl_call_the_same_update(tmp_path, monkeypatch):
     """Trainer.iterate (idc rl train) and forward_rl (the IRL loop's learner) both go through
-    idc.algos.actor_critic.update, with the typed parameters the stages build from the config."""
+    idc.algos.rl.actor_critic.update, with the typed parameters the stages build from the config."""
     import numpy as np
 
-    from idc.algos import ciirl
+    from idc.algos.irl import ciirl
     from idc.config import load_config
     from idc.stages import rl_setup
     from idc.stages.algo_params import learner_params, update_params

@@ -1,12 +1,12 @@
 """Forward RL of the CIIRL loop (MODEL.md §8.7, step 1): the warm-started learner on the current reward.
 
 The learner (ADM point mass, 24-D state of §5.2, velocity actions every 0.4 s) has the actor and critic of
-:mod:`idc.models.policy` and is updated by :func:`idc.algos.actor_critic.update`, the same function as
+:mod:`idc.models.policy` and is updated by :func:`idc.algos.rl.actor_critic.update`, the same function as
 ``idc rl train`` (A2C or clipped PPO, ``irl.rl_algo``; GAE; ``irl.rl_epochs`` x ``irl.rl_minibatches`` Adam
 steps). Its options arrive as a :class:`LearnerParams` built by the stage
 (:func:`idc.stages.algo_params.learner_params`). Batches come from one torchrl ``Collector`` per batched env
-(:func:`idc.algos.rollout.batch_collector`); envs held by the worker process
-(:class:`idc.algos.irl_workers.RemoteEnv`) collect there with the current actor's weights.
+(:func:`idc.algos.rl.rollout.batch_collector`); envs held by the worker process
+(:class:`idc.algos.irl.workers.RemoteEnv`) collect there with the current actor's weights.
 """
 
 from __future__ import annotations
@@ -19,10 +19,10 @@ import numpy as np
 import torch
 from torch import nn
 
-from idc.algos import actor_critic as ac
-from idc.algos.actor_critic import LearnerParams
-from idc.algos.maxent import NonFiniteError
-from idc.algos.rollout import batch_collector
+from idc.algos.irl.maxent import NonFiniteError
+from idc.algos.rl import actor_critic as ac
+from idc.algos.rl.actor_critic import LearnerParams
+from idc.algos.rl.rollout import batch_collector
 from idc.models import policy as pol
 
 __all__ = ["ForwardRL", "LearnerParams", "forward_rl", "make_forward_rl"]
@@ -70,7 +70,7 @@ def make_forward_rl(params: LearnerParams, seed: int = 0) -> ForwardRL:
 
 def is_remote(env) -> bool:
     """Whether ``env`` is a stand-in for an env of the worker process (it has no batch to step here)."""
-    return hasattr(env, "begin_collect")  # an idc.algos.irl_workers.RemoteEnv
+    return hasattr(env, "begin_collect")  # an idc.algos.irl.workers.RemoteEnv
 
 
 def draw_seed(generator: torch.Generator) -> int:
@@ -85,10 +85,10 @@ def forward_rl(frl: ForwardRL, envs: Sequence, steps: int, iterations: int,
 
     One torchrl ``Collector`` per batched env (B_i x ``steps`` frames per batch; collectors are made here,
     so every round starts fresh episodes and a resumed run repeats an uninterrupted one). Each update is
-    :func:`idc.algos.actor_critic.update` on the list of (B_i, steps) batches: per epoch GAE along time on
+    :func:`idc.algos.rl.actor_critic.update` on the list of (B_i, steps) batches: per epoch GAE along time on
     each with the current critic, the batches flattened, concatenated, shuffled with ``generator`` and split
     into minibatch steps. Returns the mean losses and entropy over the updates and the mean per-decision
-    reward. Raises :class:`idc.algos.maxent.NonFiniteError` on a NaN/inf loss or gradient.
+    reward. Raises :class:`idc.algos.irl.maxent.NonFiniteError` on a NaN/inf loss or gradient.
 
     ``visits``: if given (one list per env), the §8.5 descriptors psi (B_i, steps, 4) of every collected
     decision state of batched env i are appended to ``visits[i]`` (the visitation of the policy being
@@ -96,11 +96,11 @@ def forward_rl(frl: ForwardRL, envs: Sequence, steps: int, iterations: int,
     ``learn=False`` only collects (round 0: the untrained policy's visitation, same sample size);
     ``critic_only=True`` optimises the critic alone, the actor held (right after a warm start).
 
-    Entries of ``envs`` may be :class:`idc.algos.irl_workers.RemoteEnv` (``irl.workers = 1``): their batches
+    Entries of ``envs`` may be :class:`idc.algos.irl.workers.RemoteEnv` (``irl.workers = 1``): their batches
     are collected in the worker process, with the current actor's weights, while this process collects the
     others; the update is the same.
     """
-    from idc.algos.irl_sampling import psi_from_td
+    from idc.algos.irl.sampling import psi_from_td
 
     remote = [i for i, env in enumerate(envs) if is_remote(env)]
     collectors = {i: batch_collector(env, frl.actor, env.batch_size[0] * steps,

@@ -8,12 +8,12 @@ Pieces (all torchrl / tensordict unless noted):
   env's internal state. After :meth:`restore` the next full ``reset()`` (the one a collector does when it
   starts) returns the restored state instead of starting new episodes, so a resumed run continues the
   episodes that were running when it stopped.
-* collector: ``torchrl.collectors.Collector`` (one process, :func:`idc.algos.rollout.batch_collector`;
+* collector: ``torchrl.collectors.Collector`` (one process, :func:`idc.algos.rl.rollout.batch_collector`;
   ``rl.collector=single``, the default) or
   ``MultiSyncCollector`` with 2 workers (``rl.collector=multisync``). ``bench/bench_rl.py`` measures both; on
   the 2-core box the single process pays (see the report in the docstring of that script). Resume is exact
   with the single-process collector only (worker env state is not checkpointed).
-* update: :func:`idc.algos.actor_critic.update` (the one update of the project, also the IRL loop's): A2C
+* update: :func:`idc.algos.rl.actor_critic.update` (the one update of the project, also the IRL loop's): A2C
   (``algo.name=a2c``) or clipped PPO (``ppo``), L_V = mean (G - V)^2 of §9, advantages from
   ``GAE(gamma, lmbda, vectorized=True)`` (time-outs are truncations: GAE bootstraps them, §9, Eq. 26),
   ``epochs`` x ``minibatches`` Adam steps per iteration (one Adam over actor and critic, ``lr``,
@@ -52,9 +52,9 @@ import torch
 from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType
 
-from idc.algos import actor_critic as ac
-from idc.algos.actor_critic import NonFiniteLossError, UpdateParams
-from idc.algos.rollout import batch_collector
+from idc.algos.rl import actor_critic as ac
+from idc.algos.rl.actor_critic import NonFiniteLossError, UpdateParams
+from idc.algos.rl.rollout import batch_collector
 from idc.envs.nav_env import NavEnv
 from idc.envs.task import Outcome
 from idc.errors import IdcError
@@ -176,7 +176,7 @@ class WorkerEnv:
 
 
 def make_collector(env: ResumableNavEnv, actor, frames_per_batch: int, kind: str = "single", worker_envs=()):
-    """``kind`` (``rl.collector``): ``single`` -> :func:`idc.algos.rollout.batch_collector` over ``env``;
+    """``kind`` (``rl.collector``): ``single`` -> :func:`idc.algos.rl.rollout.batch_collector` over ``env``;
     ``multisync`` -> ``MultiSyncCollector`` over the env factories ``worker_envs`` (one worker process each,
     picklable callables returning a :class:`ResumableNavEnv`)."""
     fpb = int(frames_per_batch)
