@@ -113,7 +113,7 @@ stages:
       - idc/models/policy.py
       - idc/models/reward_net.py
       - idc/params.py
-      - idc/plots.py
+      - idc/report/plots.py
       - idc/resume.py
       - idc/shipped.py
       - idc/sim/crowd/base.py
@@ -210,7 +210,7 @@ stages:
         - idc/models/policy.py
         - idc/models/reward_net.py
         - idc/params.py
-        - idc/plots.py
+        - idc/report/plots.py
         - idc/resume.py
         - idc/shipped.py
         - idc/sim/crowd/base.py
@@ -289,18 +289,18 @@ stages:
       - idc/envs/task.py
       - idc/eval/conditions.py
       - idc/eval/fairness.py
-      - idc/eval/figures.py
+      - idc/report/figures.py
       - idc/eval/oracle.py
       - idc/eval/orca.py
       - idc/eval/parallel.py
       - idc/eval/policies.py
-      - idc/eval/report.py
+      - idc/report/tables.py
       - idc/eval/runner.py
       - idc/io.py
-      - idc/metrics.py
+      - idc/report/metrics.py
       - idc/models/policy.py
       - idc/params.py
-      - idc/plots.py
+      - idc/report/plots.py
       - idc/shipped.py
       - idc/sim/crowd/base.py
       - idc/sim/crowd/random_walk.py

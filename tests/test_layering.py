@@ -27,17 +27,20 @@ ALGOS_FROM_PARAMS = ("idc.algos.rl", "idc.algos.irl.forward_rl", "idc.algos.irl.
 
 #: (who, must not import) — module-name prefixes
 RULES: tuple[tuple[tuple[str, ...], tuple[str, ...]], ...] = (
-    (("idc.sim",), (*CONFIG_SIDE, "idc.algos", "idc.eval", "idc.models", "idc.envs", "idc.launch")),
-    (PHYSICS_IN_ENVS, (*CONFIG_SIDE, "idc.algos", "idc.eval", "idc.models")),
-    (("idc.envs",), (*CONFIG_SIDE, "idc.algos", "idc.eval", "idc.models", "idc.launch")),
-    (("idc.models",), (*CONFIG_SIDE, "idc.envs", "idc.sim", "idc.algos", "idc.eval")),
-    (("idc.data",), ("idc.config", "idc.params", "idc.tracking", "idc.stages", "idc.algos", "idc.eval")),
+    (("idc.sim",), (*CONFIG_SIDE, "idc.algos", "idc.eval", "idc.report", "idc.models", "idc.envs", "idc.launch")),
+    (PHYSICS_IN_ENVS, (*CONFIG_SIDE, "idc.algos", "idc.eval", "idc.report", "idc.models")),
+    (("idc.envs",), (*CONFIG_SIDE, "idc.algos", "idc.eval", "idc.report", "idc.models", "idc.launch")),
+    (("idc.models",), (*CONFIG_SIDE, "idc.envs", "idc.sim", "idc.algos", "idc.eval", "idc.report")),
+    (("idc.data",), ("idc.config", "idc.params", "idc.tracking", "idc.stages", "idc.algos", "idc.eval",
+                     "idc.report")),
     # algorithms receive typed parameters built at the stage boundary (idc.stages.algo_params), not the Config
-    (("idc.algos",), ("idc.config", "idc.tracking", "idc.stages")),
+    (("idc.algos",), ("idc.config", "idc.tracking", "idc.stages", "idc.eval", "idc.report")),
     # the RL room is below the IRL room: IRL's learner uses RL's update and collectors, never the reverse
     (("idc.algos.rl",), ("idc.algos.irl",)),
     # ... and build no simulator from a config either, except the IRL loop's env set-up (ALGOS_READING_PARAMS)
     (ALGOS_FROM_PARAMS, ("idc.params",)),
+    # episode metrics, tables, figures and seed aggregates lay out rows; they run no episode and read no config
+    (("idc.report",), (*CONFIG_SIDE, "idc.algos", "idc.eval", "idc.launch")),
 )
 
 

@@ -34,7 +34,7 @@ import pandas as pd
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from idc.metrics import mcnemar_exact
+from idc.report.metrics import mcnemar_exact
 
 #: (column, label) of the compared metrics
 METRICS = (("min_distance", "min centre distance [m]"),

@@ -13,7 +13,7 @@
   same batches either way).
 * **Logs.** Every decision's ``log`` of ``sim.step`` (pose, velocity, torque, wheel speeds, driving force,
   distances to the 4 nearest pedestrians, time) is kept per episode and reduced to one row of
-  :func:`idc.metrics.episode_metrics`; the first ``record`` episodes also keep the full trace with the
+  :func:`idc.report.metrics.episode_metrics`; the first ``record`` episodes also keep the full trace with the
   pedestrians' positions (``sim.pedestrians()``) for figures and GIFs.
 * **Computation time per decision** (Table 1): for one decision of each env every ``eval.timing_period``
   simulated seconds (0.2 s: every 10th FMWR decision, every ADM decision), the wall-clock time of
@@ -34,10 +34,10 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from idc import metrics
 from idc.envs.nav_core import NavSim
 from idc.envs.task import Outcome
 from idc.eval.policies import Learned, PolicySpec, apply_settings, make_policy
+from idc.report import metrics
 
 TRACE_KEYS = ("pose", "velocity", "acceleration", "torque", "wheel_speed", "driving_force", "ped_dist", "time")
 

@@ -22,7 +22,7 @@ LAUNCHERS = ("local", "ray")
 #: worker): the simulator, torch, torchrl and matplotlib, so that a child starts in a fraction of a second
 #: instead of importing them again (~10 s here). One list for every caller, since a forkserver is started
 #: once per process and takes the preload list of its first start.
-FORKSERVER_PRELOAD = ["idc.eval.runner", "idc.params", "idc.eval.figures", "idc.algos.irl.ciirl"]
+FORKSERVER_PRELOAD = ["idc.eval.runner", "idc.params", "idc.report.figures", "idc.algos.irl.ciirl"]
 
 
 def process_context():

@@ -127,7 +127,8 @@ def _run(cfg: Config, run_, folder: Path | None = None) -> StageResult:
     import pandas as pd
 
     from idc import tracking
-    from idc.eval import conditions, parallel, policies, report, runner
+    from idc.eval import conditions, parallel, policies, runner
+    from idc.report import tables
     from idc.stages.sections import eval_sections
 
     _validate(cfg)
@@ -166,14 +167,14 @@ def _run(cfg: Config, run_, folder: Path | None = None) -> StageResult:
             if r.trace is not None:
                 traces.setdefault((f"{r.row['condition']}/{r.row['scene']}", r.row["policy"]), {})[
                     r.row["episode"]] = r.trace
-    df = report.episodes_frame(rows, keys, names)
-    summary = report.summary_frame(df, keys, names, seed=e.seed, n_boot=e.n_boot)
-    ratio = report.peak_ratio(summary)
-    paired = report.paired_outcomes(df, keys, names)
+    df = tables.episodes_frame(rows, keys, names)
+    summary = tables.summary_frame(df, keys, names, seed=e.seed, n_boot=e.n_boot)
+    ratio = tables.peak_ratio(summary)
+    paired = tables.paired_outcomes(df, keys, names)
     fair = pd.DataFrame([{"condition": c.condition, "scene": c.scene, **c.counts.as_dict()} for c in cells])
-    oracle_sum = report.oracle_summary(oracle_df) if oracle_df is not None and len(oracle_df) else None
-    rel = report.relative_to_oracle(df, oracle_df) if oracle_sum is not None else None
-    results_md = report.results_markdown(summary, keys, names, oracle_sum, rel, fair)
+    oracle_sum = tables.oracle_summary(oracle_df) if oracle_df is not None and len(oracle_df) else None
+    rel = tables.relative_to_oracle(df, oracle_df) if oracle_sum is not None else None
+    results_md = tables.results_markdown(summary, keys, names, oracle_sum, rel, fair)
     if oracle_sum is not None:
         un = [f"* {r['condition']} · {r['scene']}: {r['n'] - r['solved']} of {r['n']}"
               + (f" (episodes {r['unsolved']})" if r["unsolved"] else "") for _, r in oracle_sum.iterrows()]
@@ -195,7 +196,7 @@ def _run(cfg: Config, run_, folder: Path | None = None) -> StageResult:
         sub = summary[(summary["condition"] == c.condition) & (summary["scene"] == c.scene)]
         _write_frame(d / "summary.csv", sub, sum_keys)
         psub = paired[(paired["condition"] == c.condition) & (paired["scene"] == c.scene)] if len(paired) else None
-        io.write_text(d / "table.md", report.table_markdown(
+        io.write_text(d / "table.md", tables.table_markdown(
             sub, info, {c.key: ratio[c.key]} if ratio and c.key in ratio else None, psub))
     _write_frame(dest / "episodes.csv", df, ep_keys)
     _write_frame(dest / "summary.csv", summary, sum_keys)
@@ -203,9 +204,9 @@ def _run(cfg: Config, run_, folder: Path | None = None) -> StageResult:
     io.write_csv(dest / "fairness.csv", fair)
     if oracle_df is not None:
         io.write_csv(dest / "oracle.csv", oracle_df)
-    table = report.table_markdown(summary, info, ratio, paired, results_md)
+    table = tables.table_markdown(summary, info, ratio, paired, results_md)
     io.write_text(dest / "table.md", table)
-    mj = report.metrics_json(summary, ratio, oracle_sum)
+    mj = tables.metrics_json(summary, ratio, oracle_sum)
     io.write_json(dest / "metrics.json", _without_timings(mj))
     io.write_json(dest / "headline.json", headline_metrics(summary, [s.name for s in specs if s.path], ratio))
     io.write_text(dest / "config.yaml", to_yaml(cfg))
@@ -215,7 +216,7 @@ def _run(cfg: Config, run_, folder: Path | None = None) -> StageResult:
     t1 = time.perf_counter()
     calls = _figure_calls(cfg, dest, summary, traces, names, specs, cells) if (e.figures or e.gif) else []
     if e.figures and e.density:
-        from idc.eval import figures
+        from idc.report import figures
 
         calls.append((figures.density, dest / "fig_density.png", summary, e.density_scene, names))
     n_fig = len(parallel.run_calls(calls, e.workers, label="figures")) if calls else 0
@@ -225,7 +226,7 @@ def _run(cfg: Config, run_, folder: Path | None = None) -> StageResult:
     unit.commit()
     dest = final
 
-    flat = report.mlflow_metrics(summary, ratio, oracle_sum)
+    flat = tables.mlflow_metrics(summary, ratio, oracle_sum)
     flat["eval/wall_time_s"] = sim_wall
     rest, per_policy = tracking.split_by_policy(flat, names)
     run_.log_metrics(rest)
@@ -290,8 +291,8 @@ def _short_table(summary, oracle_sum=None) -> list[str]:
 
 def _figure_calls(cfg: Config, dest: Path, summary, traces, names, specs, cells) -> list[tuple]:
     """(function, *args) for every figure and GIF, to render in parallel."""
-    from idc.eval import figures
-    from idc.eval.report import SCENE_LABELS
+    from idc.report import figures
+    from idc.report.tables import SCENE_LABELS
 
     e = cfg.eval
     calls: list[tuple] = []

@@ -180,7 +180,7 @@ def plot_reward_loss(path: Path, rows: list[dict]) -> Path:
     rows = [r for r in rows if math.isfinite(r["loss_goed"])]  # rounds with an env phase
     k = np.array([r["round"] for r in rows])
     fig, ax = plt.subplots(figsize=(6.4, 3.8))
-    from idc.plots import curve_marker
+    from idc.report.plots import curve_marker
 
     marker = curve_marker(len(k))
     ax.plot(k, [r["loss_goed"] for r in rows], lw=1.6, marker=marker, ms=4, label="interaction with the GOED (E_G)")

@@ -114,8 +114,8 @@ def _two_panels(path: Path, runs: dict[str, list[dict]], panels, keep=None, ylim
                 yscales=(None, None)) -> Path:
     """One line per run in each of two panels; ``panels`` = ((column, title), (column, title))."""
     from idc.io import save_figure
-    from idc.plots import curve_marker
-    from idc.plots import pyplot as _plt
+    from idc.report.plots import curve_marker
+    from idc.report.plots import pyplot as _plt
 
     plt = _plt()
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))

@@ -131,7 +131,7 @@ def _rows(k: int, seed: int, traj: list) -> tuple[list[dict], list[dict]]:
 
 
 def _figures(dest: Path, k: int, cfg: Config, sim, rows: list[dict], traj: list) -> dict[str, Path]:
-    from idc import plots
+    from idc.report import plots
 
     t = np.array([r["t"] for r in rows])
     xy = np.array([[r["x"], r["y"]] for r in rows])

@@ -1,7 +1,7 @@
 """The aggregates, curves and paired table of ``idc rl sweep`` (:mod:`idc.stages.sweep`) over its arms and seeds.
 
 Every interval is rliable's 95 % stratified-bootstrap percentile interval of the interquartile mean (IQM) over
-the seeds of an arm (:mod:`idc.aggregate`), with ``sweep.bootstrap_reps`` resamples seeded with
+the seeds of an arm (:mod:`idc.report.aggregate`), with ``sweep.bootstrap_reps`` resamples seeded with
 ``sweep.bootstrap_seed``. Each call reseeds, so an arm's numbers do not depend on the other arms or the order
 they are computed in.
 
@@ -17,7 +17,7 @@ they are computed in.
 * :func:`paired_table` / :func:`paired_markdown` — from the episodes of the sweep's one ``idc eval``: per cell
   (condition, scene) and arm, the IQM of the seeds' completion rates with its CI; with exactly two arms, the
   paired comparison of their episodes, paired by (seed index, episode) and pooled over the seeds, with the
-  exact McNemar p (:func:`idc.metrics.mcnemar_exact`) on completion. The seeds' policies face the same
+  exact McNemar p (:func:`idc.report.metrics.mcnemar_exact`) on completion. The seeds' policies face the same
   episodes, so the pooled pairs of one episode index are not independent draws of the episode; they are
   of the training seed.
 """
@@ -31,9 +31,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from idc import aggregate
 from idc.errors import IdcError
-from idc.metrics import mcnemar_exact
+from idc.report import aggregate
+from idc.report.metrics import mcnemar_exact
 
 #: summary.csv columns aggregated by IQM and CI over an arm's seeds
 IQM_COLUMNS = ("final_completion", "best_completion", "final_tar")
@@ -142,7 +142,7 @@ def _title(aligned: dict[str, ArmCurves], reps: int) -> str:
 
 def figures(dest: Path, table: pd.DataFrame, aligned: dict[str, ArmCurves], reps: int) -> dict[str, Path]:
     """fig8_reward.png and fig9_completion.png from :func:`curves_iqm`'s table."""
-    from idc.plots import band_figure
+    from idc.report.plots import band_figure
 
     out = {}
     for metric, fname, ylabel in CURVES:

@@ -136,7 +136,7 @@ def test_a_file_that_cannot_make_a_fair_episode_is_named(tmp_path):
 def test_density_figure_has_one_band_per_policy(tmp_path):
     import pandas as pd
 
-    from idc.eval import figures
+    from idc.report import figures
 
     rows = [{"condition": "blind", "scene": f"eth@{n}", "policy": p, "completion_rate": c,
              "completion_rate_lo": max(0.0, c - 0.1), "completion_rate_hi": min(1.0, c + 0.1)}

@@ -66,7 +66,7 @@ def test_outcomes_rates_and_timing_fields():
     assert len(rows) == 6
     assert set(rows["outcome"]) <= {"goal", "collision", "timeout"}
     assert sorted(rows[rows.policy == "goal_pd"]["episode"]) == [0, 1, 2]
-    from idc import metrics
+    from idc.report import metrics
 
     for _, g in rows.groupby("policy"):
         r = metrics.outcome_rates(g["outcome"])

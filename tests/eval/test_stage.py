@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 
 from idc.config import load_config
-from idc.eval import report
+from idc.report import tables
 
 
 @pytest.fixture(scope="module")
@@ -79,16 +79,16 @@ def test_peak_ratio_and_table_with_paper_policies(evaluated):
     df["policy"] = df["policy"].map({"goal_pd": "idc_sran", "social_force": "adm_rl"})
     names = ["idc_sran", "adm_rl"]
     cells = [f"reactive/{s}" for s in cfg.eval.scenes]
-    summary = report.summary_frame(df, cells, names, n_boot=50)
-    ratio = report.peak_ratio(summary)
+    summary = tables.summary_frame(df, cells, names, n_boot=50)
+    ratio = tables.peak_ratio(summary)
     for scene in cfg.eval.scenes:
         g = summary[summary.scene == scene].set_index("policy")["acc_max_log_mean"]
         assert ratio[f"reactive/{scene}"] == pytest.approx(g["idc_sran"] / g["adm_rl"])
     info = {"repeats": cfg.eval.repeats, "crowd": "social_force", "task": "fixed", "robots": {}}
-    table = report.table_markdown(summary, info, ratio)
+    table = tables.table_markdown(summary, info, ratio)
     assert "## Peak acceleration, IDC-SRAN / ADM-RL" in table
     assert f"{100 * ratio['reactive/eth']:.1f}%" in table
-    got = report.metrics_json(summary, ratio)["peak_acceleration_ratio"]["reactive/eth"]
+    got = tables.metrics_json(summary, ratio)["peak_acceleration_ratio"]["reactive/eth"]
     assert got == pytest.approx(ratio["reactive/eth"])
 
 
@@ -104,16 +104,16 @@ def test_bad_eval_settings_are_config_errors(tmp_path):
 
 
 def test_mcnemar_and_paired_counts():
-    assert report.mcnemar_exact(0, 0) == 1.0
-    assert report.mcnemar_exact(0, 5) == pytest.approx(2 / 32)  # 2 · 0.5^5
-    assert report.mcnemar_exact(3, 3) == 1.0
-    assert report.mcnemar_exact(1, 9) == pytest.approx(2 * 11 / 1024)
+    assert tables.mcnemar_exact(0, 0) == 1.0
+    assert tables.mcnemar_exact(0, 5) == pytest.approx(2 / 32)  # 2 · 0.5^5
+    assert tables.mcnemar_exact(3, 3) == 1.0
+    assert tables.mcnemar_exact(1, 9) == pytest.approx(2 * 11 / 1024)
     df = pd.DataFrame({"condition": ["blind"] * 6, "scene": ["s"] * 6, "policy": ["a"] * 3 + ["b"] * 3,
                        "episode": [0, 1, 2] * 2, "outcome": ["goal", "goal", "collision", "goal", "collision", "goal"]})
-    p = report.paired_outcomes(df, ["blind/s"], ["a", "b"]).iloc[0]
+    p = tables.paired_outcomes(df, ["blind/s"], ["a", "b"]).iloc[0]
     assert (p["reference"], p["pairs"], p["both"], p["only_reference"], p["only_policy"], p["neither"]) == \
         ("a", 3, 1, 1, 1, 0)
     # the SF robot is the reference whenever it is evaluated
     df["policy"] = df["policy"].map({"a": "idc_sran", "b": "social_force"})
-    p = report.paired_outcomes(df, ["blind/s"], ["idc_sran", "social_force"]).iloc[0]
+    p = tables.paired_outcomes(df, ["blind/s"], ["idc_sran", "social_force"]).iloc[0]
     assert (p["reference"], p["policy"], p["only_reference"], p["only_policy"]) == ("social_force", "idc_sran", 1, 1)

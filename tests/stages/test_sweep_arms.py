@@ -11,9 +11,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from idc import aggregate
 from idc.config import load_config
 from idc.errors import ConfigError, IdcError
+from idc.report import aggregate
 from idc.stages import sweep
 from idc.stages import sweep_report as report
 from tests.conftest import invoke_main
@@ -153,7 +153,7 @@ def _synthetic_episodes():
 
 
 def test_the_paired_table_pairs_seed_index_and_episode():
-    from idc.metrics import mcnemar_exact
+    from idc.report.metrics import mcnemar_exact
 
     t = report.paired_table(_synthetic_episodes(), ["a", "b"], [0, 1], 100, 0)
     r = t.loc[0]

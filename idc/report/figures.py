@@ -4,7 +4,7 @@ Every function takes recorded traces (dicts from :func:`idc.eval.runner.run_chun
 (T, 3), ``velocity`` (T, 3), ``torque`` (T, 4), ``driving_force`` (T, 3), ``ped_dist`` (T, 4), ``ped_pos``
 (T, N, 2), ``ped_mask`` (T, N), ``walls``, ``start``, ``goal``, radii, ``mode``, ``policy``) or the summary
 table, and writes one PNG atomically (:func:`idc.io.save_figure`). matplotlib (Agg) is imported lazily;
-the scene drawing and the time-gradient lines are :mod:`idc.plots`' helpers.
+the scene drawing and the time-gradient lines are :mod:`idc.report.plots`' helpers.
 
 * :func:`trajectories` — Figs. 10a/11a: robot and pedestrian paths, time as colour gradient.
 * :func:`velocities` — Figs. 10b/11b: v_X, v_Y over time.
@@ -23,11 +23,11 @@ from pathlib import Path
 
 import numpy as np
 
-from idc import metrics
 from idc.io import atomic_path, save_figure
-from idc.plots import draw_scene as _draw_scene
-from idc.plots import gradient_line as _gradient_line
-from idc.plots import pyplot as _plt
+from idc.report import metrics
+from idc.report.plots import draw_scene as _draw_scene
+from idc.report.plots import gradient_line as _gradient_line
+from idc.report.plots import pyplot as _plt
 
 ROBOT_CMAP = "plasma"
 COMFORT, INTIMATE = 1.2, 0.5  # m, Hall's personal/intimate boundaries used in Fig. 15

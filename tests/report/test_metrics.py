@@ -1,4 +1,4 @@
-"""Known-answer tests for idc.metrics on hand-made trajectories (MODEL.md §11.1)."""
+"""Known-answer tests for idc.report.metrics on hand-made trajectories (MODEL.md §11.1)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from idc import metrics as M
+from idc.report import metrics as M
 
 DT = 0.02
 

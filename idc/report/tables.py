@@ -1,8 +1,8 @@
 """Tables from evaluation rows: ``episodes.csv``, ``summary.csv``, ``table.md`` and ``metrics.json``.
 
-The statistics are :mod:`idc.metrics`: :func:`~idc.metrics.summarise` (Wilson 95% intervals for the outcome
+The statistics are :mod:`idc.report.metrics`: :func:`~idc.report.metrics.summarise` (Wilson 95% intervals for the outcome
 rates, which add up to 1, A41; percentile-bootstrap 95% intervals for the mean of every other metric; the
-computation time pooled over all timed decisions) and :func:`~idc.metrics.peak_acceleration_ratio`
+computation time pooled over all timed decisions) and :func:`~idc.report.metrics.peak_acceleration_ratio`
 (IDC-SRAN over ADM-RL, the paper's 8.3 %, at the common 0.4 s rate, A38). This module only lays them out.
 """
 
@@ -14,7 +14,7 @@ from collections.abc import Sequence
 import numpy as np
 import pandas as pd
 
-from idc import metrics
+from idc.report import metrics
 
 SCENE_LABELS = {"eth": "scene 1 (eth, L-shaped plaza)", "corridor": "scene 2 (corridor)"}
 NOT_SUMMARISED = ("seed", "episode", "n_decisions", "start_x", "start_y", "goal_x", "goal_y")
