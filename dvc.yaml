@@ -191,18 +191,18 @@ stages:
         - idc/checkpoint.py
         - idc/config.py
         - idc/config_rules.py
+        - idc/controllers/goal_pd.py
+        - idc/controllers/sf_robot.py
         - idc/data/ethucy.py
         - idc/data/fetch.py
         - idc/data/goed.py
         - idc/data/tracks.py
-        - idc/envs/controllers.py
         - idc/envs/multi.py
         - idc/envs/nav_core.py
         - idc/envs/nav_env.py
         - idc/envs/observation.py
         - idc/envs/replay.py
         - idc/envs/rewards.py
-        - idc/envs/sf_robot.py
         - idc/envs/task.py
         - idc/eval/conditions.py
         - idc/eval/fairness.py
@@ -275,32 +275,33 @@ stages:
       - idc/checkpoint.py
       - idc/config.py
       - idc/config_rules.py
+      - idc/controllers/goal_pd.py
+      - idc/controllers/oracle.py
+      - idc/controllers/orca.py
+      - idc/controllers/sf_robot.py
       - idc/data/ethucy.py
       - idc/data/fetch.py
       - idc/data/goed.py
       - idc/data/tracks.py
-      - idc/envs/controllers.py
       - idc/envs/nav_core.py
       - idc/envs/nav_env.py
       - idc/envs/observation.py
       - idc/envs/replay.py
       - idc/envs/rewards.py
-      - idc/envs/sf_robot.py
       - idc/envs/task.py
       - idc/eval/conditions.py
       - idc/eval/fairness.py
-      - idc/report/figures.py
       - idc/eval/oracle.py
-      - idc/eval/orca.py
       - idc/eval/parallel.py
       - idc/eval/policies.py
-      - idc/report/tables.py
       - idc/eval/runner.py
       - idc/io.py
-      - idc/report/metrics.py
       - idc/models/policy.py
       - idc/params.py
+      - idc/report/figures.py
+      - idc/report/metrics.py
       - idc/report/plots.py
+      - idc/report/tables.py
       - idc/shipped.py
       - idc/sim/crowd/base.py
       - idc/sim/crowd/random_walk.py

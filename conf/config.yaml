@@ -30,7 +30,7 @@ rl:                    # idc rl train, run level (budgets live in conf/profile/*
   bc_rounds: 1         # DAgger rounds (1 = plain behaviour cloning)
   bc_epochs: 20        # passes over the imitation labels per round
   bc_teacher: null     # warm start by imitating: null (no warm start) | goal_pd | social_force
-  bc_teacher_params: {}  # social_force teacher: idc/envs/sf_robot.py SFRobotParams overrides, e.g. {B: 0.3}
+  bc_teacher_params: {}  # social_force teacher: idc/controllers/sf_robot.py SFRobotParams overrides, e.g. {B: 0.3}
   bc_launch_time: 0.0  # DAgger: the states of each episode's first bc_launch_time s (the launch from rest) ...
   bc_launch_weight: 1.0  # ... weigh this many times as much in the imitation loss (time 0 or weight 1: unweighted)
   critic_warmup: 0     # first iterations update only the critic

@@ -339,9 +339,9 @@ class EvalConfig:
     fair_attempts: int = num(COUNT, 50)  # candidate crowds / tasks per episode before giving up
     density: List[int] = num(COUNT, factory=list)  # density stress test: blind crowd of these sizes
     density_scene: str = "eth"
-    oracle: bool = True  # space-time oracle in the blind and replay cells (idc/eval/oracle.py)
-    oracle_params: Dict[str, float] = num(REAL, factory=dict)  # idc/eval/oracle.py OracleParams
-    orca: Dict[str, float] = num(REAL, factory=dict)  # ORCA baseline parameters (idc/eval/orca.py)
+    oracle: bool = True  # space-time oracle in the blind and replay cells (idc/controllers/oracle.py)
+    oracle_params: Dict[str, float] = num(REAL, factory=dict)  # idc/controllers/oracle.py OracleParams
+    orca: Dict[str, float] = num(REAL, factory=dict)  # ORCA baseline parameters (idc/controllers/orca.py)
     task: TaskMode = TaskMode.fixed  # fixed: the scene's start and goal (MODEL.md §10.3) | random
     workers: int = num(COUNT0, 0)  # worker processes; 0 = all available cores
     batch_size: int = num(COUNT, 25)  # episodes stepped together in one simulator (one work unit)
@@ -355,7 +355,7 @@ class EvalConfig:
     gif: bool = True
     gif_dt: float = num(POS, 0.2)  # simulated seconds per GIF frame
     gif_fps: int = num(COUNT, 10)
-    sf_robot: Dict[str, float] = num(REAL, factory=dict)  # SFRobotParams overrides (idc/envs/sf_robot.py)
+    sf_robot: Dict[str, float] = num(REAL, factory=dict)  # SFRobotParams overrides (idc/controllers/sf_robot.py)
 
 
 @dataclass

@@ -16,8 +16,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent / "idc"
 
-#: physics-side modules still in idc/envs (the replay crowd and the scripted robots); the rest is idc/sim
-PHYSICS_IN_ENVS = ("idc.envs.replay", "idc.envs.sf_robot", "idc.envs.controllers")
+#: physics-side modules still in idc/envs (the replay crowd); the rest is idc/sim
+PHYSICS_IN_ENVS = ("idc.envs.replay",)
 CONFIG_SIDE = ("idc.config", "idc.params", "idc.tracking", "idc.stages")
 #: the modules of idc.algos that still build simulators with idc.params.make_sim from config sections: the IRL
 #: loop's env set-up (its envs are built in a worker process too, from the config the worker receives)
@@ -27,18 +27,23 @@ ALGOS_FROM_PARAMS = ("idc.algos.rl", "idc.algos.irl.forward_rl", "idc.algos.irl.
 
 #: (who, must not import) — module-name prefixes
 RULES: tuple[tuple[tuple[str, ...], tuple[str, ...]], ...] = (
-    (("idc.sim",), (*CONFIG_SIDE, "idc.algos", "idc.eval", "idc.report", "idc.models", "idc.envs", "idc.launch")),
+    (("idc.sim",), (*CONFIG_SIDE, "idc.algos", "idc.eval", "idc.report", "idc.models", "idc.envs", "idc.launch",
+                    "idc.controllers")),
     (PHYSICS_IN_ENVS, (*CONFIG_SIDE, "idc.algos", "idc.eval", "idc.report", "idc.models")),
-    (("idc.envs",), (*CONFIG_SIDE, "idc.algos", "idc.eval", "idc.report", "idc.models", "idc.launch")),
-    (("idc.models",), (*CONFIG_SIDE, "idc.envs", "idc.sim", "idc.algos", "idc.eval", "idc.report")),
+    (("idc.envs",), (*CONFIG_SIDE, "idc.algos", "idc.eval", "idc.report", "idc.models", "idc.launch",
+                     "idc.controllers")),
+    # scripted robots drive the simulator from its true state: sim/ and envs/ only, no config, no learning
+    (("idc.controllers",), (*CONFIG_SIDE, "idc.algos", "idc.eval", "idc.report", "idc.models", "idc.launch")),
+    (("idc.models",), (*CONFIG_SIDE, "idc.envs", "idc.sim", "idc.algos", "idc.eval", "idc.report",
+                       "idc.controllers")),
     (("idc.data",), ("idc.config", "idc.params", "idc.tracking", "idc.stages", "idc.algos", "idc.eval",
                      "idc.report")),
     # algorithms receive typed parameters built at the stage boundary (idc.stages.algo_params), not the Config
     (("idc.algos",), ("idc.config", "idc.tracking", "idc.stages", "idc.eval", "idc.report")),
-    # the RL room is below the IRL room: IRL's learner uses RL's update and collectors, never the reverse
-    (("idc.algos.rl",), ("idc.algos.irl",)),
     # ... and build no simulator from a config either, except the IRL loop's env set-up (ALGOS_READING_PARAMS)
     (ALGOS_FROM_PARAMS, ("idc.params",)),
+    # the RL room is below the IRL room: IRL's learner uses RL's update and collectors, never the reverse
+    (("idc.algos.rl",), ("idc.algos.irl",)),
     # episode metrics, tables, figures and seed aggregates lay out rows; they run no episode and read no config
     (("idc.report",), (*CONFIG_SIDE, "idc.algos", "idc.eval", "idc.launch")),
 )

@@ -29,8 +29,8 @@ fair_attempts: 50      # candidate crowds or tasks per episode before the cell i
 density: []            # density stress test: scene density_scene with the blind crowd at these sizes, e.g. [5,10,15,25]
 density_scene: eth     # scene of the density stress test
 oracle: true           # space-time oracle (knows the crowd's future) in the blind and replay cells
-oracle_params: {}      # idc/eval/oracle.py OracleParams, e.g. {beam: 2000}
-orca: {}               # ORCA baseline (idc/eval/orca.py OrcaParams), e.g. {time_horizon: 3.0}
+oracle_params: {}      # idc/controllers/oracle.py OracleParams, e.g. {beam: 2000}
+orca: {}               # ORCA baseline (idc/controllers/orca.py OrcaParams), e.g. {time_horizon: 3.0}
 task: fixed            # fixed: the scene's start and goal (MODEL.md §10.3) | random: random start and goal
 workers: 0             # worker processes; 0 = all available cores
 batch_size: 25         # episodes stepped together in one simulator (one work unit; fixes the results)
@@ -44,4 +44,4 @@ closeups: 4            # episodes in the interaction close-ups (Fig. 16)
 gif: true              # write one animated GIF per policy and cell
 gif_dt: 0.2            # simulated seconds per GIF frame
 gif_fps: 10            # GIF frames per second
-sf_robot: {}           # social-force robot parameters (idc/envs/sf_robot.py SFRobotParams), e.g. {A: 2000}
+sf_robot: {}           # social-force robot parameters (idc/controllers/sf_robot.py SFRobotParams), e.g. {A: 2000}

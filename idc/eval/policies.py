@@ -14,9 +14,9 @@ A policy follows the small :class:`Policy` protocol:
 Implementations:
 
 * :class:`GoalPD` — the goal-seeking PD torque controller (point mass: P velocity controller) of
-  :mod:`idc.envs.controllers`; reads the true state.
-* :class:`SocialForceRobot` — a robot that moves like a pedestrian (:mod:`idc.envs.sf_robot`).
-* :class:`Orca` — optimal reciprocal collision avoidance (:mod:`idc.eval.orca`): ``orca`` on the robot of
+  :mod:`idc.controllers.goal_pd`; reads the true state.
+* :class:`SocialForceRobot` — a robot that moves like a pedestrian (:mod:`idc.controllers.sf_robot`).
+* :class:`Orca` — optimal reciprocal collision avoidance (:mod:`idc.controllers.orca`): ``orca`` on the robot of
   ``robot`` (the FMWR through a velocity-tracking torque controller), ``orca_pm`` on the point mass.
 * :class:`Learned` — a trained actor from ``outputs/rl/<run>/policy.pt`` through
   ``idc.models.policy.load_policy(path)``, evaluated with its mean action.
@@ -83,18 +83,18 @@ class GoalPD:
         return None
 
     def act(self, sim, obs):
-        from idc.envs import controllers
+        from idc.controllers import goal_pd
 
         if self.mode == "idc":
-            return controllers.goal_pd_torque(sim, self.kp, self.kv, self.v_pref)
-        return controllers.goal_p_velocity(sim, self.kp, self.v_pref)
+            return goal_pd.goal_pd_torque(sim, self.kp, self.kv, self.v_pref)
+        return goal_pd.goal_p_velocity(sim, self.kp, self.v_pref)
 
 
 class SocialForceRobot:
-    """The robot as a social-force agent (MODEL.md §10.2 force law, :mod:`idc.envs.sf_robot`)."""
+    """The robot as a social-force agent (MODEL.md §10.2 force law, :mod:`idc.controllers.sf_robot`)."""
 
     def __init__(self, name: str = "social_force", mode: str = "idc", **params: float):
-        from idc.envs import sf_robot
+        from idc.controllers import sf_robot
 
         self.name, self.mode, self.settings = name, mode, {}
         try:
@@ -106,7 +106,7 @@ class SocialForceRobot:
         return None
 
     def act(self, sim, obs):
-        from idc.envs import sf_robot
+        from idc.controllers import sf_robot
 
         if self.mode == "idc":
             return sf_robot.torque_increments(self.p, sim)
@@ -114,11 +114,11 @@ class SocialForceRobot:
 
 
 class Orca:
-    """ORCA (:mod:`idc.eval.orca`): the point mass commands the ORCA velocity; the FMWR tracks it with the
+    """ORCA (:mod:`idc.controllers.orca`): the point mass commands the ORCA velocity; the FMWR tracks it with the
     velocity-tracking torque controller."""
 
     def __init__(self, name: str = "orca", mode: str = "idc", **params: float):
-        from idc.eval import orca
+        from idc.controllers import orca
 
         self.name, self.mode, self.settings = name, mode, {}
         self.p = orca.params_from_dict(params)
@@ -127,7 +127,7 @@ class Orca:
         return None
 
     def act(self, sim, obs):
-        from idc.eval import orca
+        from idc.controllers import orca
 
         v = orca.desired_velocities(self.p, sim)
         if self.mode == "idc":

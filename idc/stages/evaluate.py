@@ -4,7 +4,7 @@ Conditions (:mod:`idc.eval.conditions`): ``reactive`` (social-force pedestrians 
 (the same pedestrians ignoring it) and ``replay`` (recorded ETH/UCY people), e.g. ``--conditions
 reactive,blind,replay``; ``--replay FILE`` replays any ETH/UCY file. Every episode is fair
 (:mod:`idc.eval.fairness`). In the blind and replay cells an oracle that knows the crowd's future
-(:mod:`idc.eval.oracle`) bounds which episodes can be solved. Reads the learned policies named in
+(:mod:`idc.controllers.oracle`) bounds which episodes can be solved. Reads the learned policies named in
 ``eval.policy_paths`` (the scripted baselines ``goal_pd``, ``social_force``, ``orca``, ``orca_pm`` need
 nothing); runs ``eval.repeats`` episodes per (cell, policy) in parallel (:mod:`idc.eval.parallel`), all
 policies on the same episodes; writes under ``outputs/eval/``:

@@ -145,14 +145,14 @@ def imitates(cfg) -> bool:
 
 def bc_teacher(cfg):
     """The scripted controller ``rl.bc_teacher`` as ``sim -> actions``: ``goal_pd`` (the goal-PD controller of
-    :mod:`idc.envs.controllers`, ``sim.kp``/``sim.kv``/``sim.v_pref``) or ``social_force`` (the social-force
-    robot of :mod:`idc.envs.sf_robot` with ``rl.bc_teacher_params`` and v0 = ``sim.v_pref``)."""
-    from idc.envs import controllers, sf_robot
+    :mod:`idc.controllers.goal_pd`, ``sim.kp``/``sim.kv``/``sim.v_pref``) or ``social_force`` (the social-force
+    robot of :mod:`idc.controllers.sf_robot` with ``rl.bc_teacher_params`` and v0 = ``sim.v_pref``)."""
+    from idc.controllers import goal_pd, sf_robot
 
     name = cfg.rl.bc_teacher
     if name == "goal_pd":
         rng = np.random.default_rng([cfg.seed, 7919])
-        return lambda sim: controllers.scripted(sim, "goal_pd", cfg.sim.kp, cfg.sim.kv, cfg.sim.v_pref, rng)
+        return lambda sim: goal_pd.scripted(sim, "goal_pd", cfg.sim.kp, cfg.sim.kv, cfg.sim.v_pref, rng)
     if name == "social_force":
         try:
             p = sf_robot.params_from_dict({"v0": cfg.sim.v_pref, **dict(cfg.rl.bc_teacher_params)})

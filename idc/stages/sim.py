@@ -35,7 +35,7 @@ def run(cfg: Config) -> StageResult:
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     from idc import tracking
-    from idc.envs.controllers import scripted
+    from idc.controllers.goal_pd import scripted
     from idc.params import make_sim
 
     dest = out_dir(cfg)

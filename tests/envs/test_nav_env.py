@@ -8,7 +8,7 @@ import torch
 from torchrl.envs.utils import check_env_specs
 
 from idc.config import load_config
-from idc.envs.controllers import goal_p_velocity, goal_pd_torque
+from idc.controllers.goal_pd import goal_p_velocity, goal_pd_torque
 from idc.envs.nav_core import TERMS
 from idc.envs.nav_env import LOG_COLUMNS, unpack
 from idc.params import make_env, make_sim

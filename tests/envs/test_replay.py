@@ -351,7 +351,7 @@ def test_neighbour_sigma_matches_goed_after_the_first_step(root, goed):
 
 
 def test_fmwr_runs_replay_episodes_to_completion(root):
-    from idc.envs.controllers import goal_pd_torque
+    from idc.controllers.goal_pd import goal_pd_torque
 
     cfg = _cfg(root, "scene=zara01", "crowd=zara_replay")
     sim = make_sim(cfg, batch_size=3)

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from idc.config import load_config
-from idc.envs import sf_robot
+from idc.controllers import sf_robot
 from idc.errors import IdcError
 from idc.models import policy as pol
 from idc.params import make_sim

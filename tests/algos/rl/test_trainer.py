@@ -215,7 +215,7 @@ def test_social_reward_is_picked_up(tmp_path):
 
 @pytest.mark.slow
 def test_bc_warm_start_imitates_the_goal_pd_controller(tmp_path):
-    from idc.envs.controllers import scripted
+    from idc.controllers.goal_pd import scripted
     from idc.params import make_sim
 
     cfg = _cfg(tmp_path, "rl.bc_frames=1200", "rl.bc_epochs=40", "rl.bc_teacher=goal_pd", "rl.bc_rounds=1",

@@ -297,7 +297,7 @@ def desired_velocities(p: OrcaParams, sim) -> np.ndarray:
 def velocity_torque(sim, v_des: np.ndarray, kv: float, k_omega: float) -> np.ndarray:
     """(B, 4) torque increments in [-1, 1] that make the FMWR of ``sim`` track the world velocity ``v_des``:
     world force m̄·kv·(v_des − v), yaw-rate damping, least-norm wheel torques B(φ)⁺ (Eq. 7) plus the wheel
-    friction, and the increment toward them (the controller of idc.envs.controllers.goal_pd_torque with the
+    friction, and the increment toward them (the controller of idc.controllers.goal_pd.goal_pd_torque with the
     ORCA velocity as its set point)."""
     from idc.sim import fmwr
 

@@ -1,11 +1,11 @@
-"""The social-force robot (idc/envs/sf_robot.py) against the force law's closed forms."""
+"""The social-force robot (idc/controllers/sf_robot.py) against the force law's closed forms."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from idc.envs import sf_robot
+from idc.controllers import sf_robot
 from idc.sim.scene import make_box_scene
 
 P = sf_robot.SFRobotParams()

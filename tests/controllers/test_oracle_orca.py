@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from idc.eval import oracle, orca
+from idc.controllers import oracle, orca
 from idc.sim.scene import make_box_scene
 
 R_ROBOT, R_PED, EPS = 0.36, 0.25, 0.3

@@ -19,7 +19,7 @@ How the two robot models follow it:
   v_sfm = v + τ·a_sfm = v0·e + τ·Σf/m (the velocity the SFM relaxes toward), with gain m̄/τ, i.e. the desired
   world force is m̄·a_sfm: the robot obeys the SFM with its own inertia, limited by its torque bounds. The
   wrench (plus a yaw-rate damper) is mapped to wheel torques by the pseudo-inverse of B(φ) (Eq. 7) with
-  wheel-friction compensation, as :func:`idc.envs.controllers.goal_pd_torque` does; the action is the
+  wheel-friction compensation, as :func:`idc.controllers.goal_pd.goal_pd_torque` does; the action is the
   increment toward those torques.
 * Point mass (velocity commands held for the decision period Δt_A = 0.4 s, mode ``adm``): the SFM agent is
   integrated over Δt_A by semi-implicit Euler at ``h`` = 0.02 s (pedestrians extrapolated at their current
