@@ -109,7 +109,7 @@ def import_graph(root: Path) -> tuple[dict[str, set[str]], list[tuple[str, str, 
 
 
 def package_of(mod: str, files: Mapping[str, Path]) -> str:
-    """The package a module belongs to (``idc.envs`` for ``idc.envs.task``; ``idc`` for ``idc.plots``)."""
+    """The package a module belongs to (``idc.envs`` for ``idc.envs.task``; ``idc`` for ``idc.io``)."""
     path = files.get(mod)
     if path is not None and path.name == "__init__.py":
         return mod
