@@ -79,21 +79,21 @@ stages:
     deps:
       - data/goed/goed.parquet
       - data/raw/eth_ucy
-      - idc/algos/actor_critic.py
-      - idc/algos/ciirl.py
-      - idc/algos/conditional.py
-      - idc/algos/dagger.py
-      - idc/algos/forward_rl.py
-      - idc/algos/irl_bc.py
-      - idc/algos/irl_envs.py
-      - idc/algos/irl_eval.py
-      - idc/algos/irl_expert.py
-      - idc/algos/irl_sampling.py
-      - idc/algos/irl_workers.py
-      - idc/algos/maxent.py
-      - idc/algos/reward_loss.py
-      - idc/algos/rl.py
-      - idc/algos/rollout.py
+      - idc/algos/irl/bc.py
+      - idc/algos/irl/ciirl.py
+      - idc/algos/irl/conditional.py
+      - idc/algos/irl/envs.py
+      - idc/algos/irl/eval.py
+      - idc/algos/irl/expert.py
+      - idc/algos/irl/forward_rl.py
+      - idc/algos/irl/maxent.py
+      - idc/algos/irl/reward_loss.py
+      - idc/algos/irl/sampling.py
+      - idc/algos/irl/workers.py
+      - idc/algos/rl/actor_critic.py
+      - idc/algos/rl/dagger.py
+      - idc/algos/rl/rollout.py
+      - idc/algos/rl/trainer.py
       - idc/checkpoint.py
       - idc/config.py
       - idc/config_rules.py
@@ -113,7 +113,7 @@ stages:
       - idc/models/policy.py
       - idc/models/reward_net.py
       - idc/params.py
-      - idc/plots.py
+      - idc/report/plots.py
       - idc/resume.py
       - idc/shipped.py
       - idc/sim/crowd/base.py
@@ -129,7 +129,7 @@ stages:
       - idc/stages/irl.py
       - idc/stages/sections.py
       - idc/stages/social_reward.py
-    # The learner's reward, robot and A2C settings come from irl.* (idc/algos/irl_envs.py: learner_config),
+    # The learner's reward, robot and A2C settings come from irl.* (idc/algos/irl/envs.py: learner_config),
     # so conf/reward and conf/algo are not params: a reward weight never reruns IRL. The GOED-replay envs
     # compose conf/scene/zara0*.yaml and conf/crowd/zara_replay.yaml (idc/stages/sections.py).
     params:
@@ -184,25 +184,25 @@ stages:
       cmd: python -m idc rl train algo=${item.algo} ${item.args} profile=${profile}
       deps:
         - outputs/irl/eth/reward.pt
-        - idc/algos/actor_critic.py
-        - idc/algos/dagger.py
-        - idc/algos/rl.py
-        - idc/algos/rollout.py
+        - idc/algos/rl/actor_critic.py
+        - idc/algos/rl/dagger.py
+        - idc/algos/rl/rollout.py
+        - idc/algos/rl/trainer.py
         - idc/checkpoint.py
         - idc/config.py
         - idc/config_rules.py
+        - idc/controllers/goal_pd.py
+        - idc/controllers/sf_robot.py
         - idc/data/ethucy.py
         - idc/data/fetch.py
         - idc/data/goed.py
         - idc/data/tracks.py
-        - idc/envs/controllers.py
         - idc/envs/multi.py
         - idc/envs/nav_core.py
         - idc/envs/nav_env.py
         - idc/envs/observation.py
         - idc/envs/replay.py
         - idc/envs/rewards.py
-        - idc/envs/sf_robot.py
         - idc/envs/task.py
         - idc/eval/conditions.py
         - idc/eval/fairness.py
@@ -210,7 +210,7 @@ stages:
         - idc/models/policy.py
         - idc/models/reward_net.py
         - idc/params.py
-        - idc/plots.py
+        - idc/report/plots.py
         - idc/resume.py
         - idc/shipped.py
         - idc/sim/crowd/base.py
@@ -275,32 +275,33 @@ stages:
       - idc/checkpoint.py
       - idc/config.py
       - idc/config_rules.py
+      - idc/controllers/goal_pd.py
+      - idc/controllers/oracle.py
+      - idc/controllers/orca.py
+      - idc/controllers/sf_robot.py
       - idc/data/ethucy.py
       - idc/data/fetch.py
       - idc/data/goed.py
       - idc/data/tracks.py
-      - idc/envs/controllers.py
       - idc/envs/nav_core.py
       - idc/envs/nav_env.py
       - idc/envs/observation.py
       - idc/envs/replay.py
       - idc/envs/rewards.py
-      - idc/envs/sf_robot.py
       - idc/envs/task.py
       - idc/eval/conditions.py
       - idc/eval/fairness.py
-      - idc/eval/figures.py
       - idc/eval/oracle.py
-      - idc/eval/orca.py
       - idc/eval/parallel.py
       - idc/eval/policies.py
-      - idc/eval/report.py
       - idc/eval/runner.py
       - idc/io.py
-      - idc/metrics.py
       - idc/models/policy.py
       - idc/params.py
-      - idc/plots.py
+      - idc/report/figures.py
+      - idc/report/metrics.py
+      - idc/report/plots.py
+      - idc/report/tables.py
       - idc/shipped.py
       - idc/sim/crowd/base.py
       - idc/sim/crowd/random_walk.py

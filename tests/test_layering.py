@@ -16,27 +16,36 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent / "idc"
 
-#: physics-side modules still in idc/envs (the replay crowd and the scripted robots); the rest is idc/sim
-PHYSICS_IN_ENVS = ("idc.envs.replay", "idc.envs.sf_robot", "idc.envs.controllers")
+#: physics-side modules still in idc/envs (the replay crowd); the rest is idc/sim
+PHYSICS_IN_ENVS = ("idc.envs.replay",)
 CONFIG_SIDE = ("idc.config", "idc.params", "idc.tracking", "idc.stages")
 #: the modules of idc.algos that still build simulators with idc.params.make_sim from config sections: the IRL
 #: loop's env set-up (its envs are built in a worker process too, from the config the worker receives)
-ALGOS_READING_PARAMS = ("idc.algos.irl_envs", "idc.algos.irl_bc")
-ALGOS_FROM_PARAMS = ("idc.algos.actor_critic", "idc.algos.rl", "idc.algos.forward_rl", "idc.algos.rollout",
-                     "idc.algos.dagger", "idc.algos.irl_sampling", "idc.algos.irl_expert", "idc.algos.ciirl",
-                     "idc.algos.irl_workers")
+ALGOS_READING_PARAMS = ("idc.algos.irl.envs", "idc.algos.irl.bc")
+ALGOS_FROM_PARAMS = ("idc.algos.rl", "idc.algos.irl.forward_rl", "idc.algos.irl.sampling", "idc.algos.irl.expert",
+                     "idc.algos.irl.ciirl", "idc.algos.irl.workers")
 
 #: (who, must not import) — module-name prefixes
 RULES: tuple[tuple[tuple[str, ...], tuple[str, ...]], ...] = (
-    (("idc.sim",), (*CONFIG_SIDE, "idc.algos", "idc.eval", "idc.models", "idc.envs", "idc.launch")),
-    (PHYSICS_IN_ENVS, (*CONFIG_SIDE, "idc.algos", "idc.eval", "idc.models")),
-    (("idc.envs",), (*CONFIG_SIDE, "idc.algos", "idc.eval", "idc.models", "idc.launch")),
-    (("idc.models",), (*CONFIG_SIDE, "idc.envs", "idc.sim", "idc.algos", "idc.eval")),
-    (("idc.data",), ("idc.config", "idc.params", "idc.tracking", "idc.stages", "idc.algos", "idc.eval")),
+    (("idc.sim",), (*CONFIG_SIDE, "idc.algos", "idc.eval", "idc.report", "idc.models", "idc.envs", "idc.launch",
+                    "idc.controllers")),
+    (PHYSICS_IN_ENVS, (*CONFIG_SIDE, "idc.algos", "idc.eval", "idc.report", "idc.models")),
+    (("idc.envs",), (*CONFIG_SIDE, "idc.algos", "idc.eval", "idc.report", "idc.models", "idc.launch",
+                     "idc.controllers")),
+    # scripted robots drive the simulator from its true state: sim/ and envs/ only, no config, no learning
+    (("idc.controllers",), (*CONFIG_SIDE, "idc.algos", "idc.eval", "idc.report", "idc.models", "idc.launch")),
+    (("idc.models",), (*CONFIG_SIDE, "idc.envs", "idc.sim", "idc.algos", "idc.eval", "idc.report",
+                       "idc.controllers")),
+    (("idc.data",), ("idc.config", "idc.params", "idc.tracking", "idc.stages", "idc.algos", "idc.eval",
+                     "idc.report")),
     # algorithms receive typed parameters built at the stage boundary (idc.stages.algo_params), not the Config
-    (("idc.algos",), ("idc.config", "idc.tracking", "idc.stages")),
+    (("idc.algos",), ("idc.config", "idc.tracking", "idc.stages", "idc.eval", "idc.report")),
     # ... and build no simulator from a config either, except the IRL loop's env set-up (ALGOS_READING_PARAMS)
     (ALGOS_FROM_PARAMS, ("idc.params",)),
+    # the RL room is below the IRL room: IRL's learner uses RL's update and collectors, never the reverse
+    (("idc.algos.rl",), ("idc.algos.irl",)),
+    # episode metrics, tables, figures and seed aggregates lay out rows; they run no episode and read no config
+    (("idc.report",), (*CONFIG_SIDE, "idc.algos", "idc.eval", "idc.launch")),
 )
 
 
@@ -100,7 +109,7 @@ def import_graph(root: Path) -> tuple[dict[str, set[str]], list[tuple[str, str, 
 
 
 def package_of(mod: str, files: Mapping[str, Path]) -> str:
-    """The package a module belongs to (``idc.envs`` for ``idc.envs.task``; ``idc`` for ``idc.plots``)."""
+    """The package a module belongs to (``idc.envs`` for ``idc.envs.task``; ``idc`` for ``idc.io``)."""
     path = files.get(mod)
     if path is not None and path.name == "__init__.py":
         return mod
