@@ -101,7 +101,10 @@ def main() -> None:
             print(name, seed, sim_fingerprint(ov, seed=seed, **kw), flush=True)
 
     # the RL training env and the IRL loop's forward-RL envs, through the algos' own builders
-    from idc.algos.irl import ciirl
+    try:
+        from idc.algos.irl import ciirl
+    except ImportError:  # trees before the algos/irl room
+        from idc.algos import ciirl
     from idc.config import load_config
     from idc.stages import rl_setup
 
