@@ -30,8 +30,9 @@ RULES: tuple[tuple[tuple[str, ...], tuple[str, ...]], ...] = (
     (("idc.sim",), (*CONFIG_SIDE, "idc.algos", "idc.eval", "idc.report", "idc.models", "idc.envs", "idc.launch",
                     "idc.controllers")),
     (PHYSICS_IN_ENVS, (*CONFIG_SIDE, "idc.algos", "idc.eval", "idc.report", "idc.models")),
+    # the task reads no data files: GOED (idc.data) builds on the env's features, never the reverse
     (("idc.envs",), (*CONFIG_SIDE, "idc.algos", "idc.eval", "idc.report", "idc.models", "idc.launch",
-                     "idc.controllers")),
+                     "idc.controllers", "idc.data")),
     # scripted robots drive the simulator from its true state: sim/ and envs/ only, no config, no learning
     (("idc.controllers",), (*CONFIG_SIDE, "idc.algos", "idc.eval", "idc.report", "idc.models", "idc.launch")),
     (("idc.models",), (*CONFIG_SIDE, "idc.envs", "idc.sim", "idc.algos", "idc.eval", "idc.report",

@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from idc.envs.observation import SOCIAL_LAYOUT, nearest_k, social_features
+from idc.envs.observation import EPISODE_STRIDE, SOCIAL_LAYOUT, nearest_k, social_features
 
 FEATURE_COLUMNS = tuple(f"f{i:02d}" for i in range(SOCIAL_LAYOUT.dim))
 GOED_COLUMNS = ("scene", "ped", "episode", "step", "frame", "t", "x", "y", "goal_x", "goal_y",
@@ -34,7 +34,6 @@ GOED_COLUMNS = ("scene", "ped", "episode", "step", "frame", "t", "x", "y", "goal
 #: scene → integer code; ``episode = code * EPISODE_STRIDE + ped`` is unique over scenes.
 SCENE_CODES = {"eth": 1, "eth_train": 2, "eth_val": 3, "zara01": 4, "zara01_train": 5, "zara01_val": 6,
                "zara02": 7, "zara02_train": 8, "zara02_val": 9, "zara03": 10, "hotel": 11, "univ": 12}
-EPISODE_STRIDE = 1_000_000
 
 BoundaryFn = Callable[[np.ndarray], np.ndarray]
 

@@ -44,6 +44,9 @@ PAD_REL_POS = (7.07, 7.07)  # m, MODEL.md §5.1 padding: a phantom pedestrian 10
 DIST_SCALE = 10.0  # m, relative distances and boundary distances
 VEL_SCALE = 1.5  # m/s
 OMEGA_SCALE = float(np.pi)  # rad/s, heading extension [P]
+#: a GOED episode's id is ``scene code * EPISODE_STRIDE + pedestrian id`` (idc.data.goed), unique over scenes;
+#: the replay crowd (idc.envs.replay) labels its walkers the same way, so it is defined here, below both
+EPISODE_STRIDE = 1_000_000
 
 
 # ----------------------------------------------------------------------------------------------- layouts

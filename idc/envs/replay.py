@@ -189,7 +189,7 @@ def build_replay(tracks: pd.DataFrame, sample_dt: float, targets: Sequence[int] 
     part of any episode's crowd (placeholder tracks that only define an episode's window and task, as the
     evaluation's fair replay tasks do, :mod:`idc.eval.fairness`).
     """
-    from idc.data.goed import EPISODE_STRIDE
+    from idc.envs.observation import EPISODE_STRIDE
 
     if not (np.isfinite(sample_dt) and sample_dt > 0):
         raise ValueError(f"sample_dt must be positive, got {sample_dt!r}")
