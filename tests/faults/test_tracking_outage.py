@@ -45,6 +45,19 @@ def _holder(code: str) -> subprocess.Popen:
     return proc
 
 
+def _sim_while_held(code: str, root: Path) -> tuple[int, str, float]:
+    """``idc sim`` under ``root`` while a :func:`_holder` running ``code`` holds a lock: exit code, stderr,
+    seconds."""
+    holder = _holder(code)
+    try:
+        t0 = time.monotonic()
+        exit_code, _, err = invoke_main(*SIM, f"paths.root={root}")
+        return exit_code, err, time.monotonic() - t0
+    finally:
+        holder.kill()
+        holder.wait()
+
+
 def _one_warning(err: str) -> str:
     flat = " ".join(err.split())  # rich wraps long lines
     assert "Traceback" not in err and flat.count("MLflow tracking failed") == 1, err
@@ -76,14 +89,8 @@ def test_a_held_store_lock_is_waited_for_10_s_then_one_warning(tmp_path, env):
 
     env.setattr(filelock, "FileLock", Spy)
     lock = tmp_path / "mlflow.db.lock"
-    holder = _holder(f"from filelock import FileLock\nheld = FileLock({str(lock)!r})\nheld.acquire()")
-    try:
-        t0 = time.monotonic()
-        code, _, err = invoke_main(*SIM, f"paths.root={tmp_path}")
-        seconds = time.monotonic() - t0
-    finally:
-        holder.kill()
-        holder.wait()
+    code, err, seconds = _sim_while_held(
+        f"from filelock import FileLock\nheld = FileLock({str(lock)!r})\nheld.acquire()", tmp_path)
     assert code == 0, err
     assert f"{lock} is held by another process; gave up after 10 s" in _one_warning(err)
     assert timeouts == [tracking.WAIT_S] == [10]
@@ -94,15 +101,9 @@ def test_a_held_store_lock_is_waited_for_10_s_then_one_warning(tmp_path, env):
 def test_a_database_locked_by_another_writer_is_waited_for_10_s_per_statement(tmp_path, env):
     _store(tmp_path)
     db = tmp_path / "mlflow.db"
-    holder = _holder(f"import sqlite3\nc = sqlite3.connect({str(db)!r}, isolation_level=None)\n"
-                     "c.execute('BEGIN IMMEDIATE')")  # a writer: reads go on, the next write waits
-    try:
-        t0 = time.monotonic()
-        code, _, err = invoke_main(*SIM, f"paths.root={tmp_path}")
-        seconds = time.monotonic() - t0
-    finally:
-        holder.kill()
-        holder.wait()
+    code, err, seconds = _sim_while_held(  # a writer: reads go on, the next write waits
+        f"import sqlite3\nc = sqlite3.connect({str(db)!r}, isolation_level=None)\nc.execute('BEGIN IMMEDIATE')",
+        tmp_path)
     assert code == 0, err
     assert "database is locked" in _one_warning(err)
     assert 10 <= seconds < 60
